@@ -1,0 +1,65 @@
+"""The ``rig`` command line.
+
+Each command family lives in its own module under ``rig.cli`` and adds itself through
+``register(app, sim)``: ``app`` is the top-level ``rig`` app, ``sim`` the ``rig sim``
+group that serves simulated devices. Errors from hdrig (:class:`rig.errors.RigError`)
+are printed as one clear message, without a traceback, and exit with status 2.
+"""
+
+from __future__ import annotations
+
+import sys
+
+import typer
+from rich.console import Console
+
+from rig.errors import RigError
+
+app = typer.Typer(
+    name="rig",
+    help="Capture-rig controller and tethered HDR acquisition.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+sim = typer.Typer(help="Serve simulated devices until Ctrl-C.", no_args_is_help=True)
+app.add_typer(sim, name="sim")
+
+# Command families, one module each; a module adds its commands in register().
+_FAMILIES: list[str] = []
+
+
+def _register_all() -> None:
+    import importlib
+
+    for name in _FAMILIES:
+        importlib.import_module(name).register(app, sim)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the ``rig`` CLI; return the exit status."""
+    _register_all()
+    try:
+        rv = app(args=argv, standalone_mode=False)
+    except RigError as exc:
+        Console(stderr=True).print(f"[bold red]error:[/] {exc}", highlight=False)
+        return 2
+    except KeyboardInterrupt:
+        Console(stderr=True).print("interrupted")
+        return 130
+    except SystemExit as exc:  # typer/click exit paths (--help, usage errors)
+        return int(exc.code or 0)
+    except Exception as exc:  # click usage errors arrive as ClickException
+        import click
+
+        if isinstance(exc, click.exceptions.ClickException):
+            exc.show()
+            return exc.exit_code
+        if isinstance(exc, click.exceptions.Abort):
+            return 130
+        raise
+    return rv if isinstance(rv, int) else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

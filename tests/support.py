@@ -1,0 +1,39 @@
+"""Helpers shared by the tests (not fixtures: plain functions)."""
+
+from __future__ import annotations
+
+import os
+import shutil
+
+import pytest
+
+IN_CI = os.environ.get("CI", "").lower() == "true"
+
+
+def require_tool(name: str, *, install: str) -> str:
+    """Return the path of system tool ``name``, or skip (fail when ``CI=true``).
+
+    CI never skips silently: a missing tool there is a broken install step.
+    """
+    path = shutil.which(name)
+    if path:
+        return path
+    message = f"{name} is not installed (install it with: {install})"
+    if IN_CI:
+        pytest.fail(f"CI=true but {message}", pytrace=False)
+    pytest.skip(message)
+    raise AssertionError("unreachable")
+
+
+def require_module(name: str, *, install: str) -> object:
+    """Import and return optional module ``name``, or skip (fail when ``CI=true``)."""
+    import importlib
+
+    try:
+        return importlib.import_module(name)
+    except ImportError:
+        message = f"Python module {name} is not installed (install it with: {install})"
+        if IN_CI:
+            pytest.fail(f"CI=true but {message}", pytrace=False)
+        pytest.skip(message)
+        raise AssertionError("unreachable") from None
