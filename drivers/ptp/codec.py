@@ -93,6 +93,8 @@ def pack_string(s: str, *, field: str = "string") -> bytes:
     """
     if not s:
         return b"\x00"
+    if "\x00" in s:
+        raise PTPProtocolError(f"{field}: a PTP string cannot hold a NUL character", field=field)
     units = s.encode("utf-16-le") + b"\x00\x00"
     count = len(units) // 2
     if count > MAX_STRING_UNITS:
@@ -113,10 +115,10 @@ def pack_value(dtype: int, value: Any, *, field: str = "value") -> bytes:
         return pack_string(value, field=field)
     if dtype & ARRAY_FLAG:
         base = dtype & ~ARRAY_FLAG
-        if isinstance(value, (str, bytes)) or not isinstance(value, Sequence):
-            raise PTPProtocolError(f"{field}: expected a sequence, got {value!r}", field=field)
         if base == DataType.UINT8 and isinstance(value, (bytes, bytearray, memoryview)):
             return struct.pack("<I", len(value)) + bytes(value)
+        if isinstance(value, (str, bytes)) or not isinstance(value, Sequence):
+            raise PTPProtocolError(f"{field}: expected a sequence, got {value!r}", field=field)
         parts = [struct.pack("<I", len(value))]
         parts += [_pack_scalar(base, v, f"{field}[{i}]") for i, v in enumerate(value)]
         return b"".join(parts)
