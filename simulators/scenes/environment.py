@@ -1,0 +1,281 @@
+"""HDR environments at infinity: an analytic sun-and-sky, or a user's lat-long map.
+
+An environment is a radiance function of direction only, ``L(omega)``, and also a
+scene (a camera pointed at it sees the sky). Lat-long convention (DESIGN.md):
+``u = 0.5 + atan2(x, -z) / (2 pi)``, ``v = acos(y) / pi``; pixel ``(i, j)`` of a W x H
+map has its centre at ``u = (j + 0.5) / W``, ``v = (i + 0.5) / H``; the image centre is
+-Z. Azimuths of the sun are measured from -Z toward +X, so they grow with ``u``.
+"""
+
+from __future__ import annotations
+
+import abc
+import math
+from pathlib import Path
+
+import numpy as np
+
+from simulators.optics import PinholeCamera
+from simulators.scenes.base import Scene, SceneError, SceneFileError, Shading, WaveTexture
+from simulators.world import RigPose
+
+
+def latlong_directions(width: int, height: int) -> np.ndarray:
+    """Unit world directions (H, W, 3) float64 at the pixel centres of a lat-long map."""
+    u = (np.arange(width) + 0.5) / width
+    v = (np.arange(height) + 0.5) / height
+    phi = (u - 0.5) * 2 * np.pi  # atan2(x, -z)
+    theta = v * np.pi  # acos(y)
+    st = np.sin(theta)[:, None]
+    x = st * np.sin(phi)[None, :]
+    z = -st * np.cos(phi)[None, :]
+    y = np.broadcast_to(np.cos(theta)[:, None], x.shape)
+    return np.stack([x, y, z], axis=-1)
+
+
+def direction_from_angles(azimuth_deg: float, elevation_deg: float) -> np.ndarray:
+    """Unit vector at ``azimuth`` (from -Z toward +X) and ``elevation`` above the horizon."""
+    az, el = math.radians(azimuth_deg), math.radians(elevation_deg)
+    return np.array([math.sin(az) * math.cos(el), math.sin(el), -math.cos(az) * math.cos(el)])
+
+
+class Environment(Scene):
+    """Radiance at infinity as a function of direction; rendered directly it is a sky view."""
+
+    @abc.abstractmethod
+    def radiance(self, dirs: np.ndarray) -> np.ndarray:
+        """Scene-linear RGB radiance (..., 3) float32 arriving from unit ``dirs`` (..., 3)."""
+
+    def latlong(self, width: int, height: int | None = None) -> np.ndarray:
+        """The environment as a lat-long image (H, W, 3) float32 (``height = width / 2``).
+
+        Each pixel is the radiance at its centre direction (point sampled, the truth
+        a panorama stage should recover at that resolution).
+        """
+        height = height or width // 2
+        out = np.empty((height, width, 3), np.float32)
+        step = max(1, (1 << 20) // width)
+        for r0 in range(0, height, step):
+            r1 = min(height, r0 + step)
+            d = latlong_directions(width, height)[r0:r1]
+            out[r0:r1] = self.radiance(d)
+        return out
+
+    def shade(
+        self,
+        origins: np.ndarray,
+        dirs: np.ndarray,
+        *,
+        camera: PinholeCamera,
+        pose: RigPose,
+        frame_index: int,
+    ) -> Shading:
+        """Rays see the environment directly."""
+        return Shading(radiance=self.radiance(dirs))
+
+    def default_camera(self, width: int, height: int) -> PinholeCamera:
+        """A 12 mm wide angle (about 113 x 90 degrees on full frame): sky, horizon, ground."""
+        return PinholeCamera(width, height, focal_length_mm=12.0, distance_mm=1000.0)
+
+    def ambient(self) -> np.ndarray:
+        """Mean radiance over the upper hemisphere (3,) float64, Fibonacci-sampled.
+
+        Used as the diffuse light on objects in the scene (camera body, tripod).
+        """
+        n = 512
+        k = np.arange(n) + 0.5
+        y = k / n
+        r = np.sqrt(1 - y * y)
+        phi = k * math.pi * (3 - math.sqrt(5))
+        d = np.stack([r * np.cos(phi), y, r * np.sin(phi)], axis=-1)
+        return self.radiance(d).astype(np.float64).mean(axis=0)
+
+
+class SkyEnvironment(Environment):
+    """Analytic daylight: sun disk, sky with horizon glow and clouds, textured ground.
+
+    Radiance model (scene-linear RGB, ~cd/m^2), ``s`` the sun direction, ``el`` the
+    elevation of the view direction, ``gamma`` its angle from the sun:
+
+    - sky (``y >= 0``): ``L = Lz * blue * (1 + 2 (1 - sin el)^3) * (1 + 3 exp(-gamma/0.15))``
+      times a cloud factor ``1 + c * texture`` (a smooth whitening), a crude stand-in for
+      Preetham's model that keeps its horizon and circumsolar brightening;
+    - ground (``y < 0``): ``L = albedo(omega) * E_g / pi`` with ``E_g`` the ground
+      illuminance from sun and sky, albedo a texture clipped to [0.03, 0.35], so
+      asphalt-dark patches sit exactly at the darkest value;
+    - sun disk: angular radius ``sun_radius_deg``, radiance ``dynamic_range`` times the
+      darkest ground radiance (limb darkening ``1 - 0.6 (1 - mu)``).
+
+    Parameters
+    ----------
+    sun_elevation_deg, sun_azimuth_deg : float
+        Sun position (azimuth from -Z toward +X).
+    dynamic_range : float
+        Sun radiance over the darkest ground radiance (>= 1e6 gives a real HDR scene).
+    seed : int
+        Seed of the cloud and ground textures.
+    sun_radius_deg : float
+        Angular radius of the sun disk (0.266 for the real sun).
+    cloud_cover : float
+        0 (clear) .. 1 (strong cloud modulation).
+    zenith_radiance : float
+        Sky radiance at the zenith, ~cd/m^2.
+    """
+
+    def __init__(
+        self,
+        sun_elevation_deg: float = 35.0,
+        sun_azimuth_deg: float = 120.0,
+        dynamic_range: float = 1e6,
+        seed: int = 0,
+        *,
+        sun_radius_deg: float = 0.266,
+        cloud_cover: float = 0.5,
+        zenith_radiance: float = 3000.0,
+    ) -> None:
+        if not -5 <= sun_elevation_deg <= 90:
+            raise SceneError(f"sun elevation must be in [-5, 90] degrees, got {sun_elevation_deg}")
+        if not dynamic_range >= 10:
+            raise SceneError(f"dynamic range must be >= 10, got {dynamic_range}")
+        if not 0 < sun_radius_deg < 20:
+            raise SceneError(f"sun radius must be in (0, 20) degrees, got {sun_radius_deg}")
+        self.sun_elevation_deg = float(sun_elevation_deg)
+        self.sun_azimuth_deg = float(sun_azimuth_deg)
+        self.dynamic_range = float(dynamic_range)
+        self.seed = int(seed)
+        self.sun_radius_deg = float(sun_radius_deg)
+        self.cloud_cover = float(np.clip(cloud_cover, 0, 1))
+        self.zenith_radiance = float(zenith_radiance)
+        self.sun_direction = direction_from_angles(sun_azimuth_deg, sun_elevation_deg)
+        self._clouds = WaveTexture(seed * 2 + 1, dims=3, waves=20, min_period=0.08, max_period=1.5)
+        self._ground = WaveTexture(seed * 2 + 2, dims=3, waves=24, min_period=0.01, max_period=0.5)
+        self.blue = np.array([0.55, 0.75, 1.0])
+        sin_sun = max(0.0, math.sin(math.radians(sun_elevation_deg)))
+        # ground illuminance: sun (clear-sky ~1e5 lux at zenith scaled to our units) + sky
+        self.ground_illuminance = self.zenith_radiance * (math.pi * 1.5 + 25.0 * sin_sun)
+        self.albedo_range = (0.03, 0.35)
+        self.min_radiance = self.albedo_range[0] * self.ground_illuminance / math.pi
+        self.sun_radiance = self.dynamic_range * self.min_radiance
+        self.sun_color = np.array([1.0, 0.96, 0.9])
+
+    def radiance(self, dirs: np.ndarray) -> np.ndarray:
+        """Scene-linear RGB radiance (..., 3) float32 from unit ``dirs`` (..., 3)."""
+        d = np.asarray(dirs, np.float64)
+        y = d[..., 1]
+        cos_g = np.clip(d @ self.sun_direction, -1.0, 1.0)
+        gamma = np.arccos(cos_g)
+        sky_shape = (1 + 2 * (1 - np.clip(y, 0, 1)) ** 3) * (1 + 3 * np.exp(-gamma / 0.15))
+        cloud = 1 + 1.5 * self.cloud_cover * np.clip(self._clouds.value(d) - 0.45, 0, None)
+        sky = (self.zenith_radiance * sky_shape * cloud)[..., None] * (
+            self.blue + (1 - self.blue) * np.clip(cloud - 1, 0, 1)[..., None]
+        )
+        raw = self._ground.value(d * 3.0).astype(np.float64)
+        lo, hi = self.albedo_range
+        albedo = np.clip(lo + (hi - lo) * (1.6 * raw - 0.35), lo, hi)
+        ground = (albedo * self.ground_illuminance / math.pi)[..., None] * np.array(
+            [1.0, 0.93, 0.8]
+        )
+        out = np.where((y >= 0)[..., None], sky, ground)
+        # sun disk with limb darkening
+        r = math.radians(self.sun_radius_deg)
+        inside = gamma < r
+        if np.any(inside):
+            mu = np.sqrt(np.clip(1 - (gamma / r) ** 2, 0, 1))
+            sun = (self.sun_radiance * (1 - 0.6 * (1 - mu)))[..., None] * self.sun_color
+            out = np.where(inside[..., None], sun, out)
+        return out.astype(np.float32)
+
+    def scene_truth(self, camera: PinholeCamera, pose: RigPose, frame_index: int) -> dict:
+        """Sun position and the radiance range."""
+        return {
+            "scene": "SkyEnvironment",
+            "sun_direction": self.sun_direction.tolist(),
+            "sun_elevation_deg": self.sun_elevation_deg,
+            "sun_azimuth_deg": self.sun_azimuth_deg,
+            "sun_radius_deg": self.sun_radius_deg,
+            "sun_radiance": self.sun_radiance,
+            "min_radiance": self.min_radiance,
+            "dynamic_range": self.dynamic_range,
+            "seed": self.seed,
+        }
+
+
+class EnvironmentMap(Environment):
+    """A lat-long radiance image (any size), sampled bilinearly with wrap in ``u``.
+
+    Parameters
+    ----------
+    image : ndarray, (H, W, 3) or (H, W)
+        Lat-long radiance in the DESIGN.md convention (centre = -Z).
+    name : str
+        Where it came from (shown in the truth).
+    """
+
+    def __init__(self, image: np.ndarray, *, name: str = "array") -> None:
+        img = np.asarray(image, np.float32)
+        if img.ndim == 2:
+            img = np.repeat(img[..., None], 3, axis=2)
+        if img.ndim != 3 or img.shape[2] < 3 or img.shape[0] < 2 or img.shape[1] < 2:
+            raise SceneFileError(
+                f"environment {name!r}: expected an (H, W, 3) lat-long image, got {img.shape}"
+            )
+        img = img[..., :3]
+        if not np.all(np.isfinite(img)):
+            raise SceneFileError(f"environment {name!r} holds NaN or Inf pixels")
+        self.image = np.ascontiguousarray(np.maximum(img, 0))
+        self.name = name
+
+    @classmethod
+    def from_file(cls, path: str | Path) -> EnvironmentMap:
+        """Read a lat-long ``.hdr``/``.exr`` (or any float image) with OpenImageIO."""
+        import OpenImageIO as oiio  # noqa: N813 - the library's usual alias
+
+        p = Path(path)
+        if not p.is_file():
+            raise SceneFileError(f"environment map {p} does not exist")
+        inp = oiio.ImageInput.open(str(p))
+        if inp is None:
+            raise SceneFileError(f"cannot read environment map {p}: {oiio.geterror()}")
+        try:
+            pixels = inp.read_image(0, 0, 0, -1, "float")
+        finally:
+            inp.close()
+        if pixels is None or pixels.ndim != 3:
+            raise SceneFileError(f"cannot decode environment map {p}")
+        h, w = pixels.shape[:2]
+        if abs(w - 2 * h) > 1:
+            raise SceneFileError(
+                f"environment map {p} is {w}x{h}; a lat-long map is twice as wide as high"
+            )
+        return cls(pixels, name=str(p))
+
+    def radiance(self, dirs: np.ndarray) -> np.ndarray:
+        """Bilinear lookup at unit ``dirs`` (..., 3) -> (..., 3) float32."""
+        d = np.asarray(dirs, np.float64)
+        h, w = self.image.shape[:2]
+        u = 0.5 + np.arctan2(d[..., 0], -d[..., 2]) / (2 * np.pi)
+        v = np.arccos(np.clip(d[..., 1], -1, 1)) / np.pi
+        x = u * w - 0.5
+        y = np.clip(v * h - 0.5, 0, h - 1)
+        x0 = np.floor(x)
+        y0 = np.minimum(np.floor(y), h - 2)
+        fx = (x - x0)[..., None].astype(np.float32)
+        fy = (y - y0)[..., None].astype(np.float32)
+        xi0 = x0.astype(np.int64) % w
+        xi1 = (xi0 + 1) % w
+        yi0 = y0.astype(np.int64)
+        yi1 = yi0 + 1
+        im = self.image
+        top = im[yi0, xi0] * (1 - fx) + im[yi0, xi1] * fx
+        bot = im[yi1, xi0] * (1 - fx) + im[yi1, xi1] * fx
+        return (top * (1 - fy) + bot * fy).astype(np.float32)
+
+    def scene_truth(self, camera: PinholeCamera, pose: RigPose, frame_index: int) -> dict:
+        """Source and range of the map."""
+        return {
+            "scene": "EnvironmentMap",
+            "source": self.name,
+            "size": [int(self.image.shape[1]), int(self.image.shape[0])],
+            "max_radiance": float(self.image.max()),
+            "min_radiance": float(self.image.min()),
+        }
