@@ -1,0 +1,152 @@
+"""Fourier slice refocusing (Ng 2005) for many depths at once.
+
+Ng's Fourier Slice Photography theorem (ACM TOG 24(3), 2005, Theorem 1 and eq. 6): a
+photograph refocused at ``alpha`` is, up to scale, a 2D slice of the light field's 4D
+Fourier transform, ``F[E_alpha](f) = L^(alpha f, f)`` in our disparity
+parameterisation: the angular frequency sampled is ``alpha`` times the spatial one.
+
+The 4D transform factors into a 2D FFT of every view (spatial axes) and a transform
+over the view positions (angular axes). Ng resamples the angular axes of a zero-padded
+4D FFT with a Kaiser-Bessel kernel; here the angular transform is instead evaluated
+exactly at the slice frequencies, as the non-uniform DFT
+``F[E_alpha](fy, fx) = sum_g e^(-2 pi i fy alpha v_g) sum_k w_gk V^_gk(fy, fx)
+e^(-2 pi i fx alpha u_gk)``. The inner sum over the views of one grid row is a
+matrix product of the spectra with a (views x depths) phase matrix per horizontal
+frequency, so all depths come out of one BLAS call per frequency block. There is no
+angular resampling error: the result equals shift-and-add with ideal band-limited
+(sinc) interpolation of each view, which is why this module doubles as the exact
+refocus of the benchmark.
+
+Each view is mirror-padded by the largest shift plus a taper margin and its deviation
+from its mean faded to zero across the margin, so the periodic FFT sees no jump at the
+border; FFT sizes are odd 3-5-7-smooth numbers, so no Nyquist bin needs a convention.
+The coverage map reports where mirror-extended samples were used.
+
+Cost: ``views`` real 2D FFTs per channel, then ``views x depths`` complex
+multiply-adds per frequency inside ``cgemm``, then ``depths`` inverse FFTs. Memory:
+one channel's spectra (``views x Hp x Wp / 2`` complex64) plus the output stack.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from pipeline.lightfield._geometry import plan_views
+
+#: width (pixels) of the raised-cosine fade in the padding
+TAPER = 16
+
+
+def odd_fast_len(n: int) -> int:
+    """Smallest odd ``m >= n`` whose only prime factors are 3, 5 and 7."""
+    m = max(int(n), 1)
+    if m % 2 == 0:
+        m += 1
+    while True:
+        r = m
+        for p in (3, 5, 7):
+            while r % p == 0:
+                r //= p
+        if r == 1:
+            return m
+        m += 2
+
+
+def _fade(total: int, start: int, length: int, inner: int) -> np.ndarray:
+    """1 on ``[start - inner, start + length + inner)``, raised-cosine to 0 at the seam."""
+    idx = np.arange(total)
+    lo, hi = start - inner, start + length + inner  # flat region [lo, hi)
+    # distance from the flat region, going around through the periodic seam
+    gap = total - (hi - lo)
+    d_right = np.where(idx >= hi, idx - hi + 1, 0)
+    d_left = np.where(idx < lo, lo - idx, 0)
+    d = np.maximum(d_right, d_left).astype(np.float64)
+    half = max(gap / 2.0, 1.0)
+    w = np.where(d <= 0, 1.0, 0.5 * (1 + np.cos(np.pi * np.minimum(d / half, 1.0))))
+    return w
+
+
+def fourier_slice_stack(
+    views: np.ndarray,
+    offsets: np.ndarray,
+    weights: np.ndarray,
+    alphas: np.ndarray,
+    *,
+    block: int = 16,
+    workers: int | None = None,
+) -> np.ndarray:
+    """Refocus a light field at every alpha through Fourier slices.
+
+    Parameters
+    ----------
+    views : ndarray, float32, shape (rows, cols, H, W, C)
+        Linear radiance.
+    offsets : ndarray, shape (rows, cols, 2)
+        ``(u, v)`` offsets of the views from the refocus centre (position units).
+    weights : ndarray, shape (rows, cols)
+        Synthetic-aperture weights, summing to 1.
+    alphas : ndarray, shape (D,)
+        Refocus parameters, pixels of shift per unit of offset.
+    block : int
+        Horizontal frequencies per matrix-product batch (memory ``block x views x Hp x
+        depths`` complex64).
+    workers : int, optional
+        Threads for the FFTs (scipy.fft ``workers``).
+
+    Returns
+    -------
+    ndarray, float32, shape (D, H, W, C)
+    """
+    import scipy.fft as sfft
+
+    rows, cols, height, width, channels = views.shape
+    plan = plan_views(offsets, weights, alphas)
+    depths = plan.dx.shape[0]
+    groups, per = plan.index.shape
+    inner = math.ceil(plan.max_shift) + 2
+    pad = inner + TAPER
+    hp = odd_fast_len(height + 2 * pad)
+    wp = odd_fast_len(width + 2 * pad)
+    kx_n = wp // 2 + 1
+    fy = np.fft.fftfreq(hp)  # cycles per pixel
+    fx = np.arange(kx_n) / wp
+    fade = _fade(hp, pad, height, inner)[:, None] * _fade(wp, pad, width, inner)[None, :]
+    fade = fade.astype(np.float32)
+    # phase matrices: horizontal per (kx, group, view, depth), vertical per (group, ky, depth)
+    bx = np.exp(-2j * np.pi * fx[:, None, None, None] * np.moveaxis(plan.dx, 0, -1)[None])
+    bx = (bx * plan.weight[None, :, :, None]).astype(np.complex64)
+    by = np.exp(-2j * np.pi * fy[None, :, None] * plan.dy.T[:, None, :]).astype(np.complex64)
+    flat = views.reshape(rows * cols, height, width, channels)
+    out = np.empty((depths, height, width, channels), dtype=np.float32)
+    spectra = np.empty((kx_n, groups, hp, per), dtype=np.complex64)
+    slab = np.empty((kx_n, hp, depths), dtype=np.complex64)
+    for ch in range(channels):
+        done: dict[int, tuple[int, int]] = {}
+        for g in range(groups):
+            for k in range(per):
+                vi = int(plan.index[g, k])
+                if vi in done:  # padding entry of a short group (weight 0): reuse
+                    spectra[:, g, :, k] = spectra[:, done[vi][0], :, done[vi][1]]
+                    continue
+                done[vi] = (g, k)
+                img = flat[vi, :, :, ch]
+                widths = ((pad, hp - height - pad), (pad, wp - width - pad))
+                padded = np.pad(img, widths, "symmetric")
+                mean = np.float32(img.mean())
+                padded -= mean
+                padded *= fade
+                padded += mean
+                spectra[:, g, :, k] = sfft.rfft2(padded, workers=workers).T
+        for k0 in range(0, kx_n, block):
+            k1 = min(k0 + block, kx_n)
+            t = np.matmul(spectra[k0:k1], bx[k0:k1])  # (b, G, Hp, D)
+            slab[k0:k1] = np.einsum("bgyd,gyd->byd", t, by)
+        for d in range(depths):
+            img = sfft.irfft2(slab[:, :, d].T, s=(hp, wp), workers=workers)
+            out[d, :, :, ch] = img[pad : pad + height, pad : pad + width]
+    return out
+
+
+__all__ = ["TAPER", "fourier_slice_stack", "odd_fast_len"]
