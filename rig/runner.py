@@ -1,0 +1,405 @@
+"""The session runner: executes a plan, journals every step, resumes after a crash.
+
+What it guarantees:
+
+- A frame is journaled (``saved``) only after every file of its shot is on disk,
+  fsynced, renamed and hashed. The journal is the truth for resume.
+- Resume replays the plan against the journal: positions whose frames are all saved
+  and verified are skipped without moving; metered brackets are replayed from the
+  journal, never re-metered, so the plan is the same plan.
+- Downloads overlap the next move: the last shot of a position streams to disk while
+  the rig moves to the next position (the camera is idle then; a PTP session runs one
+  transaction at a time, so a download never overlaps a capture).
+- First Ctrl-C: the current shot is finished and saved, motion is held, the journal
+  says ``interrupted``, and the run exits resumable. A second Ctrl-C stops at once;
+  the journal is still consistent because records are only ever appended after the
+  fact.
+- Device faults (a pulled cable, an alarm) and a full disk stop the run with a clear
+  message and leave it resumable.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import queue
+import threading
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from fractions import Fraction
+from pathlib import Path
+from typing import Any
+
+from rig.errors import ConfigError, DataError, RigError, StorageError
+from rig.exposure import NoiseModel, format_time, nearest, plan_bracket
+from rig.journal import CaptureDir, Journal, free_bytes, sha256_file
+from rig.metering import decode_jpeg_luma, meter_scene
+from rig.plans import Auto, Expose, Exposure, Meter, Move, Plan, Settle, resolve_static
+from rig.protocols import Camera, CapturedObject, Rig, SavedFile
+
+Event = dict[str, Any]
+EventSink = Callable[[Event], None]
+
+
+class Interrupted(RigError, KeyboardInterrupt):
+    """The operator stopped the run; it is resumable."""
+
+
+@dataclass
+class RunResult:
+    """What a run did."""
+
+    shot: int = 0
+    skipped: int = 0
+    moved: int = 0
+    metered: int = 0
+    complete: bool = False
+    wall_s: float = 0.0
+    orphaned: list[Path] = field(default_factory=list)
+
+
+@dataclass
+class _Done:
+    files: list[dict[str, Any]]
+    exposure: Exposure
+
+
+class Runner:
+    """Run a plan on a camera (and optionally a rig) into a capture directory.
+
+    Parameters
+    ----------
+    directory : CaptureDir
+        Where the session lives (made by :meth:`CaptureDir.create` first).
+    camera : Camera
+        The camera.
+    rig : Rig, optional
+        The motion side; plans with Move steps need one.
+    on_event : callable, optional
+        Receives progress events (dicts with ``event`` and fields) for the CLI.
+    noise : NoiseModel, optional
+        Sensor noise for the auto bracket planner.
+    delete_from_card : bool
+        Delete each object from the card after it is saved.
+    """
+
+    def __init__(
+        self,
+        directory: CaptureDir,
+        camera: Camera,
+        rig: Rig | None = None,
+        *,
+        on_event: EventSink | None = None,
+        noise: NoiseModel | None = None,
+        delete_from_card: bool = False,
+    ) -> None:
+        self.dir = directory
+        self.camera = camera
+        self.rig = rig
+        self.emit = on_event or (lambda e: None)
+        self.noise = noise or NoiseModel()
+        self.delete_from_card = delete_from_card
+        self.journal = Journal.open(directory.journal_file)
+        self._journal_lock = threading.Lock()
+        self._stop = threading.Event()
+        self._downloads: queue.Queue[Any] = queue.Queue()
+        self._download_error: BaseException | None = None
+        self._worker: threading.Thread | None = None
+        self._allowed: list[Fraction] | None = None
+        self.position: str | None = None
+        self._pending: Move | None = None
+        self._done: dict[tuple[str, int], _Done] = {}
+        self._metered: dict[str, list[Exposure]] = {}
+
+    # ------------------------------------------------------------------ journal replay
+
+    def _replay(self) -> list[Path]:
+        """Verify what the journal vouches for; sweep the rest aside."""
+        vouched: set[Path] = set()
+        for rec in self.journal.of_kind("saved"):
+            key = (rec["position"], int(rec["index"]))
+            files = rec["files"]
+            ok = True
+            for f in files:
+                path = self.dir.root / f["file"]
+                if (
+                    not path.exists()
+                    or path.stat().st_size != f["size"]
+                    or sha256_file(path) != f["sha256"]
+                ):
+                    ok = False
+            if ok:
+                self._done[key] = _Done(files, Exposure.from_json(rec["exposure"]))
+                vouched.update((self.dir.root / f["file"]).resolve() for f in files)
+            else:
+                self.emit({"event": "reshoot", "position": key[0], "index": key[1],
+                           "why": "file missing or its hash does not match the journal"})
+                self._done.pop(key, None)
+        for rec in self.journal.of_kind("metered"):
+            self._metered[rec["position"]] = [Exposure.from_json(e) for e in rec["exposures"]]
+        for rec in self.journal.of_kind("moved"):
+            self.position = rec["position"]
+        removed, orphaned = self.dir.sweep(vouched)
+        for p in orphaned:
+            self.emit({"event": "orphan", "path": str(p),
+                       "why": "on disk but not in the journal: kept aside, shot again"})
+        if removed:
+            self.emit({"event": "cleaned", "count": len(removed)})
+        return orphaned
+
+    def _log(self, kind: str, **data: Any) -> dict[str, Any]:
+        with self._journal_lock:
+            return self.journal.append(kind, **data)
+
+    # ------------------------------------------------------------------ control
+
+    def request_stop(self) -> None:
+        """Finish the current shot, start no further motion, stop (first Ctrl-C)."""
+        # A move already under way is allowed to settle (its position stays known);
+        # no further move or exposure starts.
+        self._stop.set()
+
+    # ------------------------------------------------------------------ devices
+
+    def _allowed_times(self) -> list[Fraction]:
+        if self._allowed is None:
+            self._allowed = sorted(self.camera.allowed_exposure_times())
+        return self._allowed
+
+    def _ensure_at(self, position: str) -> None:
+        move = self._pending
+        if move is None or move.position != position:
+            return
+        self._pending = None
+        # After a restart the rig may have been moved or power-cycled: the first move
+        # of a run always goes out; later ones are skipped when already there.
+        if self._trust_position and self.position == position:
+            return
+        if self._stop.is_set():
+            raise Interrupted("stopped by the operator")
+        if self.rig is None:
+            raise ConfigError(
+                f"the plan moves to {position} ({dict(move.target)}) but no motion controller "
+                "was given; pass --motion URL --profile FILE"
+            )
+        self.emit({"event": "move", "position": position, "target": dict(move.target)})
+        reached = self.rig.move_to(move.target)
+        self.position = position
+        self._trust_position = True
+        self._log("moved", position=position, target=dict(move.target), reached=reached)
+        self.emit({"event": "settled", "position": position, "reached": reached})
+
+    # ------------------------------------------------------------------ downloads
+
+    def _download_worker(self) -> None:
+        while True:
+            job = self._downloads.get()
+            if job is None:
+                return
+            try:
+                if self._download_error is None:
+                    self._save(*job)
+            except BaseException as exc:  # handed to the main thread
+                self._download_error = exc
+            finally:
+                self._downloads.task_done()
+
+    def _wait_downloads(self) -> None:
+        self._downloads.join()
+        if self._download_error is not None:
+            exc, self._download_error = self._download_error, None
+            raise exc
+
+    def _save(self, step: Expose, applied: Exposure, objects: list[CapturedObject]) -> None:
+        files: list[dict[str, Any]] = []
+        saved: list[SavedFile] = []
+        for obj in objects:
+            ext = Path(obj.filename).suffix.lower() or ".bin"
+            dest = self.dir.frame_path(step.position, step.index, ext)
+            if any(f["file"] == str(dest.relative_to(self.dir.root)) for f in files):
+                dest = dest.with_name(f"{dest.stem}_{len(files)}{ext}")
+            dest.parent.mkdir(parents=True, exist_ok=True)
+            label = f"{step.position}/{step.index}{ext}"
+
+            def progress(done: int, total: int, label: str = label) -> None:
+                self.emit({"event": "download", "frame": label, "done": done, "total": total})
+
+            s = self.camera.download(obj, dest, progress)
+            saved.append(s)
+            files.append(
+                {
+                    "file": str(s.path.relative_to(self.dir.root)),
+                    "sha256": s.sha256,
+                    "size": s.size,
+                    "camera_name": s.camera_name,
+                }
+            )
+        self._log(
+            "saved",
+            position=step.position,
+            index=step.index,
+            exposure=applied.as_json(),
+            requested=step.exposure.as_json(),
+            files=files,
+        )
+        self._done[(step.position, step.index)] = _Done(files, applied)
+        self.emit({"event": "saved", "position": step.position, "index": step.index,
+                   "files": [f["file"] for f in files], "exposure": applied.describe()})
+        if self.delete_from_card:
+            for obj in objects:
+                with contextlib.suppress(RigError):
+                    self.camera.delete(obj)
+
+    # ------------------------------------------------------------------ metering
+
+    def _meter(self, step: Meter) -> list[Exposure]:
+        if step.position in self._metered:
+            return self._metered[step.position]
+        allowed = self._allowed_times()
+        static = resolve_static(step, self.camera.current_exposure_time())
+        reason = "given by the plan"
+        if static is None:
+            if not isinstance(step.policy, Auto):
+                raise ConfigError(f"cannot resolve the bracket policy {step.policy!r}")
+            self._ensure_at(step.position)
+            metering, shots = meter_scene(self._test_shot(step), allowed)
+            choice = plan_bracket(
+                metering,
+                allowed,
+                noise=self.noise,
+                target_snr=step.policy.target_snr,
+                max_shots=step.policy.max_shots,
+            )
+            static = [Exposure(t, step.f_number, step.iso) for t in choice.times]
+            reason = f"{choice.reason}; metered with {len(shots)} test shot(s)"
+        snapped: list[Exposure] = []
+        for e in static:
+            t = nearest(e.exposure_time, allowed)
+            if all(s.exposure_time != t for s in snapped):
+                snapped.append(Exposure(t, e.f_number, e.iso))
+        snapped.sort(key=lambda e: e.exposure_time)
+        self._log(
+            "metered",
+            position=step.position,
+            exposures=[e.as_json() for e in snapped],
+            reason=reason,
+        )
+        self.emit({"event": "metered", "position": step.position,
+                   "times": [format_time(e.exposure_time) for e in snapped], "reason": reason})
+        self._metered[step.position] = snapped
+        return snapped
+
+    def _test_shot(self, step: Meter) -> Callable[[Fraction], Any]:
+        def shoot(t: Fraction):
+            self.camera.apply(Exposure(t, step.f_number, step.iso))
+            objects = self.camera.trigger()
+            try:
+                jpeg = None
+                for obj in objects:
+                    jpeg = self.camera.thumbnail(obj)
+                    if jpeg:
+                        break
+                if not jpeg:
+                    raise DataError(
+                        f"{self.camera.label} gives no thumbnail or JPEG to meter from; use "
+                        "--bracket EVS or --times instead of --bracket auto"
+                    )
+                return decode_jpeg_luma(jpeg)
+            finally:
+                for obj in objects:
+                    with contextlib.suppress(RigError):
+                        self.camera.delete(obj)
+
+        return shoot
+
+    # ------------------------------------------------------------------ the loop
+
+    def run(self, plan: Plan, *, estimate_bytes: int | None = None) -> RunResult:
+        """Execute ``plan``; return what happened. Raises on faults (resumable)."""
+        t0 = time.monotonic()
+        result = RunResult()
+        resumed = bool(self.journal.records)
+        self._trust_position = False
+        result.orphaned = self._replay()
+        if estimate_bytes is not None:
+            free = free_bytes(self.dir.root)
+            if estimate_bytes * 1.1 > free:
+                raise StorageError(
+                    28,
+                    f"the plan needs about {estimate_bytes / 1e6:.0f} MB but {self.dir.root} "
+                    f"has {free / 1e6:.0f} MB free; free space or choose another disk",
+                )
+        self._log("started", resumed=resumed, done=len(self._done))
+        self._worker = threading.Thread(target=self._download_worker, daemon=True)
+        self._worker.start()
+        reply: Any = None
+        try:
+            while True:
+                try:
+                    step = plan.send(reply)
+                except StopIteration:
+                    break
+                reply = None
+                if isinstance(step, Move):
+                    self._pending = step
+                elif isinstance(step, Settle):
+                    pass  # Move returns settled: the driver's settled rule
+                elif isinstance(step, Meter):
+                    was = step.position in self._metered
+                    reply = self._meter(step)
+                    result.metered += 0 if was else 1
+                elif isinstance(step, Expose):
+                    if (step.position, step.index) in self._done:
+                        result.skipped += 1
+                        continue
+                    if self._stop.is_set():
+                        raise Interrupted("stopped by the operator")
+                    self._ensure_at(step.position)
+                    self._wait_downloads()
+                    applied = self.camera.apply(step.exposure)
+                    self.emit({"event": "expose", "position": step.position,
+                               "index": step.index, "exposure": applied.describe()})
+                    objects = self.camera.trigger()
+                    self._downloads.put((step, applied, objects))
+                    result.shot += 1
+                else:
+                    raise ConfigError(f"a plan yielded {step!r}, which is not a step")
+            self._wait_downloads()
+            result.complete = True
+            self._log("complete", frames=len(self._done))
+        except Interrupted:
+            self._drain_quietly()
+            self._log("interrupted", frames=len(self._done))
+            raise
+        except KeyboardInterrupt:
+            self._log("aborted", frames=len(self._done))
+            raise
+        except RigError as exc:
+            self._drain_quietly()
+            with contextlib.suppress(RigError):
+                self._log("fault", error=type(exc).__name__, message=str(exc),
+                          frames=len(self._done))
+            raise
+        finally:
+            self._downloads.put(None)
+            result.wall_s = time.monotonic() - t0
+        return result
+
+    def _drain_quietly(self) -> None:
+        with contextlib.suppress(Exception):
+            self._wait_downloads()
+
+
+def frames_of(directory: CaptureDir) -> dict[tuple[str, int], dict[str, Any]]:
+    """The saved frames a journal vouches for (last record per position and index)."""
+    journal = Journal.open(directory.journal_file)
+    out: dict[tuple[str, int], dict[str, Any]] = {}
+    for rec in journal.of_kind("saved"):
+        out[(rec["position"], int(rec["index"]))] = rec
+    return out
+
+
+def poses_of(directory: CaptureDir) -> Mapping[str, dict[str, float]]:
+    """The target of each position's last move."""
+    journal = Journal.open(directory.journal_file)
+    return {rec["position"]: rec["target"] for rec in journal.of_kind("moved")}
