@@ -503,6 +503,12 @@ class Session:
                         log.warning("%s: retrying %s after recovery", self.device, name_of(code))
                         continue
                     raise _after_recovery(exc, code, repeated=attempt > 1) from exc
+                except BaseException as exc:
+                    # the sink or a callback failed (disk full, Ctrl-C) mid-phase: the link
+                    # may still hold the rest of the data, so reset it before passing it on
+                    with contextlib.suppress(RigError):
+                        self._recover(exc)
+                    raise
                 if response.code in (RC.SESSION_NOT_OPEN, RC.INVALID_TRANSACTION_ID):
                     err = response_error(response, code, self.device)
                     self._recover(err)

@@ -1,0 +1,266 @@
+"""The standard PTP vendor: ISO 15740 properties and InitiateCapture, nothing else.
+
+Also defines what every vendor module provides (:class:`Vendor`) and how a camera
+property maps between wire codes and user values (:class:`PropertySpec`).
+
+Standard properties (ISO 15740 §13.5):
+
+- ExposureTime 0x500D, u32 in units of 0.1 ms: the value is kept exact as
+  ``Fraction(code, 10000)`` seconds; 0xFFFFFFFF is bulb (Nikon, libgphoto2
+  ``_get_ExpTime``);
+- FNumber 0x5007, u16 f-number x 100;
+- ExposureIndex 0x500F, u16 ISO speed; 0xFFFF is auto ISO on bodies that offer it.
+
+Snapping a requested value to an allowed one uses the distance in stops,
+``|log2(a / b)|`` (an f-number's stop is a factor of sqrt 2, so its distance uses
+``2 log2``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import re
+from collections.abc import Callable
+from fractions import Fraction
+from typing import TYPE_CHECKING, Any, Protocol
+
+from drivers.ptp.codec import DeviceInfo
+from drivers.ptp.constants import EventCode, PropertyCode
+from rig.errors import ConfigError
+
+if TYPE_CHECKING:
+    from drivers.ptp.session import Session
+    from drivers.ptp.transport import Event
+
+BULB = "bulb"
+AUTO = "auto"
+_BULB_CODE = 0xFFFFFFFF
+_AUTO_ISO_CODE = 0xFFFF
+
+
+@dataclasses.dataclass(frozen=True)
+class PropertySpec:
+    """How one camera setting maps between its wire code and the user's value.
+
+    Attributes
+    ----------
+    name : str
+        Logical name used by the camera API and CLI (``exposure_time``).
+    code : int
+        Device property code.
+    label : str
+        Heading for tables (``Exposure time``).
+    decode : callable
+        Wire value -> user value (``Fraction`` seconds, float f-number, int ISO, or a
+        string such as ``"bulb"``).
+    parse : callable
+        User text or number -> user value; raises :class:`rig.errors.ConfigError`.
+    format : callable
+        User value -> display text (``1/250 s``, ``f/8``, ``ISO 100``).
+    stops : callable
+        Distance in stops between two numeric user values (for snapping).
+    encode : callable
+        Numeric user value -> nearest wire value (for range forms and form-less
+        properties; enumerations are snapped by :attr:`stops` on decoded values).
+    """
+
+    name: str
+    code: int
+    label: str
+    decode: Callable[[Any], Any]
+    parse: Callable[[Any], Any]
+    format: Callable[[Any], str]
+    stops: Callable[[Any, Any], float]
+    encode: Callable[[Any], int]
+
+
+class Vendor(Protocol):
+    """What a vendor module provides to :class:`drivers.ptp.camera.Camera`."""
+
+    name: str
+    properties: dict[str, PropertySpec]
+    #: whether the body reports CaptureComplete (0x400D) after the last ObjectAdded
+    reports_capture_complete: bool
+
+    def prepare(self, session: Session) -> None:
+        """Set the body up after OpenSession (Canon: SetRemoteMode, SetEventMode)."""
+        ...
+
+    def trigger(self, session: Session, object_format: int = 0) -> None:
+        """Start one capture (standard: InitiateCapture; Canon: RemoteReleaseOn/Off).
+
+        ``object_format`` 0 lets the body choose (its image-quality setting); a format
+        code (0x3811 DNG) asks for that file, where the body honours it.
+        """
+        ...
+
+    def poll_events(self, session: Session) -> list[Event]:
+        """Events the body only reports when asked (Canon GetEvent); [] otherwise."""
+        ...
+
+
+# --------------------------------------------------------------------------- values
+
+
+_TIME = re.compile(r"^\s*(\d+(?:\.\d*)?|\.\d+)\s*(?:/\s*(\d+(?:\.\d*)?))?\s*(s|sec|\"|'')?\s*$")
+
+
+def parse_exposure_time(value: Any) -> Fraction | str:
+    """Parse ``1/250``, ``0.5``, ``2``, ``30s``, ``30"``, a number, or ``bulb`` into seconds.
+
+    Fractions stay exact: ``"1/3"`` is ``Fraction(1, 3)``, not 0.333.
+    """
+    if isinstance(value, Fraction | int) and not isinstance(value, bool):
+        t = Fraction(value)
+    elif isinstance(value, float):
+        t = Fraction(value).limit_denominator(1_000_000)
+    else:
+        text = str(value).strip().lower()
+        if text == BULB:
+            return BULB
+        m = _TIME.match(text)
+        if not m:
+            raise ConfigError(
+                f"exposure time {value!r} is not a duration; write seconds like 1/250, "
+                "0.5, 2 or 30s"
+            )
+        t = Fraction(m[1])
+        if m[2] is not None:
+            den = Fraction(m[2])
+            if den == 0:
+                raise ConfigError(f"exposure time {value!r} divides by zero")
+            t /= den
+    if t <= 0:
+        raise ConfigError(f"exposure time {value!r} must be longer than 0 s")
+    return t
+
+
+def format_exposure_time(t: Any) -> str:
+    """``1/250 s``, ``0.5 s``, ``30 s``; ``≈1/60 s`` when the exact value is 0.0167 s."""
+    if not isinstance(t, Fraction):
+        return str(t)
+    if t >= 1 or t == 0:
+        return f"{float(t):g} s"
+    inv = 1 / t
+    n = round(inv)
+    if inv == n:
+        return f"1/{n} s"
+    if abs(float(inv) - n) / n < 0.02:
+        return f"≈1/{n} s"
+    return f"{float(t):.4g} s"
+
+
+def decode_exposure_time(code: int) -> Fraction | str:
+    """ExposureTime 0x500D wire value (0.1 ms units) -> exact seconds, or ``"bulb"``."""
+    if code == _BULB_CODE:
+        return BULB
+    return Fraction(int(code), 10000)
+
+
+def parse_f_number(value: Any) -> float:
+    """``8``, ``5.6``, ``f/5.6``, ``F8`` -> the f-number as a float."""
+    text = str(value).strip().lower().removeprefix("f/").removeprefix("f")
+    try:
+        f = float(text)
+    except ValueError:
+        raise ConfigError(f"f-number {value!r} is not a number; write 8 or f/5.6") from None
+    if not f > 0 or not math.isfinite(f):
+        raise ConfigError(f"f-number {value!r} must be a positive number")
+    return f
+
+
+def parse_iso(value: Any) -> int | str:
+    """``100``, ``ISO 400`` or ``auto`` -> the ISO speed."""
+    text = str(value).strip().lower().removeprefix("iso").strip()
+    if text == AUTO:
+        return AUTO
+    try:
+        f = float(text)
+    except ValueError:
+        raise ConfigError(f"ISO {value!r} is not a number; write 100 or 400") from None
+    if not f > 0 or not math.isfinite(f) or f != int(f):
+        raise ConfigError(f"ISO {value!r} must be a positive whole number")
+    return int(f)
+
+
+def _log_stops(a: Any, b: Any) -> float:
+    return abs(math.log2(float(a) / float(b)))
+
+
+def _aperture_stops(a: Any, b: Any) -> float:
+    return 2 * abs(math.log2(float(a) / float(b)))
+
+
+STANDARD_PROPERTIES: dict[str, PropertySpec] = {
+    "exposure_time": PropertySpec(
+        name="exposure_time",
+        code=PropertyCode.EXPOSURE_TIME,
+        label="Exposure time",
+        decode=decode_exposure_time,
+        parse=parse_exposure_time,
+        format=format_exposure_time,
+        stops=_log_stops,
+        encode=lambda t: max(1, round(Fraction(t) * 10000)),
+    ),
+    "f_number": PropertySpec(
+        name="f_number",
+        code=PropertyCode.F_NUMBER,
+        label="F-number",
+        decode=lambda code: round(int(code) / 100, 2),
+        parse=parse_f_number,
+        format=lambda f: f"f/{f:g}" if isinstance(f, float | int) else str(f),
+        stops=_aperture_stops,
+        encode=lambda f: round(float(f) * 100),
+    ),
+    "iso": PropertySpec(
+        name="iso",
+        code=PropertyCode.EXPOSURE_INDEX,
+        label="ISO",
+        decode=lambda code: AUTO if code == _AUTO_ISO_CODE else int(code),
+        parse=parse_iso,
+        format=lambda iso: f"ISO {iso}" if isinstance(iso, int) else str(iso),
+        stops=_log_stops,
+        encode=int,
+    ),
+}
+
+
+class GenericVendor:
+    """Standard ISO 15740 behaviour; the fallback for every VendorExtensionID."""
+
+    name = "generic PTP"
+
+    def __init__(self, info: DeviceInfo) -> None:
+        self.info = info
+        supported = set(info.device_properties_supported)
+        self.properties = {
+            k: spec for k, spec in STANDARD_PROPERTIES.items() if spec.code in supported
+        }
+        self.reports_capture_complete = EventCode.CAPTURE_COMPLETE in set(info.events_supported)
+
+    def prepare(self, session: Session) -> None:
+        """Nothing to do for a standard body."""
+
+    def trigger(self, session: Session, object_format: int = 0) -> None:
+        """InitiateCapture (0x100E) to the default storage, in ``object_format``."""
+        session.initiate_capture(0, object_format)
+
+    def poll_events(self, session: Session) -> list[Event]:
+        """Standard bodies push events on the interrupt endpoint / event channel."""
+        return []
+
+
+__all__ = [
+    "AUTO",
+    "BULB",
+    "STANDARD_PROPERTIES",
+    "GenericVendor",
+    "PropertySpec",
+    "Vendor",
+    "decode_exposure_time",
+    "format_exposure_time",
+    "parse_exposure_time",
+    "parse_f_number",
+    "parse_iso",
+]
