@@ -75,3 +75,28 @@ class World:
         """Replace the whole pose."""
         with self._lock:
             self._pose = pose
+
+
+_shared: World | None = None
+_shared_lock = threading.Lock()
+
+
+def shared_world(*, clock: Clock | None = None, scene: Any = None) -> World:
+    """The process-wide world that in-process simulated devices share.
+
+    ``sim:`` cameras and ``sim://grbl`` controllers opened in one process use this
+    world, so a simulated turntable move is seen by the simulated camera. The first
+    call creates it (with ``clock`` and ``scene`` when given); later calls return it.
+    """
+    global _shared
+    with _shared_lock:
+        if _shared is None:
+            _shared = World(scene, clock=clock)
+        return _shared
+
+
+def reset_shared_world() -> None:
+    """Forget the shared world (tests and ``rig demo`` start from a fresh one)."""
+    global _shared
+    with _shared_lock:
+        _shared = None
