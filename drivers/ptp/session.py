@@ -42,7 +42,7 @@ from drivers.ptp.codec import (
     pack_value,
     unpack_value,
 )
-from drivers.ptp.constants import ALL, OperationCode, ResponseCode, name_of
+from drivers.ptp.constants import ALL, DataType, OperationCode, ResponseCode, name_of
 from drivers.ptp.errors import PTPProtocolError, PTPResponseError
 from drivers.ptp.transport import (
     BytesSink,
@@ -576,7 +576,7 @@ class Session:
     def get_storage_ids(self) -> tuple[int, ...]:
         """GetStorageIDs (0x1004): the storages (cards) present."""
         _, data = self.request(Op.GET_STORAGE_IDS)
-        return tuple(Reader(data, what="StorageIDs").array(0x4006, "storage_ids"))
+        return tuple(Reader(data, what="StorageIDs").array(DataType.UINT32, "storage_ids"))
 
     def get_storage_info(self, storage_id: int) -> StorageInfo:
         """GetStorageInfo (0x1005)."""
@@ -588,7 +588,7 @@ class Session:
     ) -> tuple[int, ...]:
         """GetObjectHandles (0x1007)."""
         _, data = self.request(Op.GET_OBJECT_HANDLES, (storage_id, object_format, parent))
-        return tuple(Reader(data, what="ObjectHandles").array(0x4006, "object_handles"))
+        return tuple(Reader(data, what="ObjectHandles").array(DataType.UINT32, "object_handles"))
 
     def get_object_info(self, handle: int) -> ObjectInfo:
         """GetObjectInfo (0x1008)."""

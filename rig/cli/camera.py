@@ -1,0 +1,210 @@
+"""``rig camera``: identify a PTP camera, read and set its exposure, shoot brackets.
+
+    rig camera info  --camera usb:
+    rig camera props --camera ptpip://192.168.1.1
+    rig camera set   --camera usb:04a9:3218 --exposure-time 1/250 --f-number 8 --iso 100
+    rig camera shoot --camera sim: --times 1/250,1/60,1/15 [--raw] -o DIR
+
+Camera URLs: ``usb:``, ``usb:VID:PID``, ``usb:BUS.ADDR``, ``ptpip://HOST[:PORT]``,
+``sim:`` (see :mod:`rig.camera_url`). ``RIG_CAMERA`` sets the default.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import typer
+
+from rig.errors import ConfigError
+
+CAMERA_HELP = "Camera URL: usb:, usb:VID:PID, usb:BUS.ADDR, ptpip://HOST[:PORT] or sim:"
+
+
+def _camera_option() -> Any:
+    return typer.Option("usb:", "--camera", "-c", help=CAMERA_HELP, envvar="RIG_CAMERA")
+
+
+def parse_times(text: str) -> list[Any]:
+    """``1/250,1/60,1/15`` -> exact exposure times (``Fraction`` seconds)."""
+    from drivers.ptp.vendors.generic import parse_exposure_time
+
+    items = [t.strip() for t in text.split(",") if t.strip()]
+    if not items:
+        raise ConfigError("--times needs at least one exposure time, e.g. 1/250,1/60,1/15")
+    return [parse_exposure_time(t) for t in items]
+
+
+def _console() -> Any:
+    from rich.console import Console
+
+    return Console(highlight=False)
+
+
+def info_command(camera: str = _camera_option()) -> None:
+    """Show what the camera says about itself (DeviceInfo, storages)."""
+    from rich.table import Table
+
+    from drivers.ptp.constants import name_of
+    from drivers.ptp.vendors import vendor_name
+    from rig.camera_url import open_camera
+
+    console = _console()
+    with open_camera(camera) as cam:
+        i = cam.info
+        table = Table(title=f"{cam.name} at {cam.url}", show_header=False)
+        table.add_column("field", style="bold")
+        table.add_column("value")
+        rows = [
+            ("Manufacturer", i.manufacturer),
+            ("Model", i.model),
+            ("Serial number", i.serial_number),
+            ("Firmware", i.device_version),
+            ("PTP version", f"{i.standard_version / 100:.2f}"),
+            ("Vendor extension", vendor_name(i.vendor_extension_id)),
+            ("Driver module", cam.vendor.name),
+            ("Operations", ", ".join(name_of(c) for c in i.operations_supported)),
+            ("Events", ", ".join(name_of(c) for c in i.events_supported)),
+            ("Properties", ", ".join(name_of(c) for c in i.device_properties_supported)),
+            ("Capture formats", ", ".join(name_of(c) for c in i.capture_formats)),
+        ]
+        if i.vendor_extension_desc:
+            rows.insert(6, ("Extension desc", i.vendor_extension_desc))
+        for sid, st in cam.storages():
+            free = st.free_space_in_bytes / 1e9
+            cap = st.max_capacity / 1e9
+            label = st.volume_label or st.storage_description or "storage"
+            rows.append((f"Storage 0x{sid:08X}", f"{label}: {free:.1f} GB free of {cap:.1f} GB"))
+        for k, v in rows:
+            table.add_row(k, str(v))
+        console.print(table)
+
+
+def props_command(camera: str = _camera_option()) -> None:
+    """List exposure time, f-number and ISO: current value and every allowed value."""
+    from rich.table import Table
+
+    from rig.camera_url import open_camera
+
+    console = _console()
+    with open_camera(camera) as cam:
+        table = Table(title=f"{cam.name} at {cam.url}")
+        table.add_column("setting", style="bold")
+        table.add_column("code")
+        table.add_column("current")
+        table.add_column("writable")
+        table.add_column("allowed values")
+        for st in cam.properties().values():
+            allowed = ", ".join(st.formatted(v) for v in st.allowed) or "(any)"
+            table.add_row(
+                st.label,
+                f"0x{st.code:04X}",
+                st.formatted(),
+                "yes" if st.writable else "no",
+                allowed,
+            )
+        console.print(table)
+
+
+def _print_results(console: Any, results: list[Any], cam: Any) -> None:
+    from rich.table import Table
+
+    table = Table(title=f"{cam.name} at {cam.url}")
+    for col in ("setting", "requested", "applied", "note"):
+        table.add_column(col)
+    for r in results:
+        spec = cam.vendor.properties[r.name]
+        note = "exact" if r.exact else f"nearest allowed ({r.stops_off:.2f} stop off)"
+        table.add_row(spec.label, spec.format(r.requested), spec.format(r.applied), note)
+    console.print(table)
+
+
+def set_command(
+    camera: str = _camera_option(),
+    exposure_time: str | None = typer.Option(
+        None, "--exposure-time", "-t", help="Seconds: 1/250, 0.5, 2, 30s or bulb."
+    ),
+    f_number: str | None = typer.Option(None, "--f-number", "-f", help="Aperture: 8, 5.6."),
+    iso: str | None = typer.Option(None, "--iso", help="ISO speed: 100, 400, auto."),
+) -> None:
+    """Set exposure; each value snaps to the nearest one the camera allows, and says so."""
+    from rig.camera_url import open_camera
+
+    if exposure_time is None and f_number is None and iso is None:
+        raise ConfigError("nothing to set: give --exposure-time, --f-number and/or --iso")
+    console = _console()
+    with open_camera(camera) as cam:
+        results = cam.set_exposure(exposure_time=exposure_time, f_number=f_number, iso=iso)
+        _print_results(console, results, cam)
+
+
+def shoot_command(
+    camera: str = _camera_option(),
+    times: str = typer.Option(
+        ..., "--times", help="Exposure times, comma-separated: 1/250,1/60,1/15."
+    ),
+    output: Path = typer.Option(..., "--output", "-o", help="Directory for the frames."),
+    raw: bool = typer.Option(False, "--raw", help="Ask for RAW files instead of JPEG."),
+    f_number: str | None = typer.Option(None, "--f-number", "-f", help="Set first: 8, 5.6."),
+    iso: str | None = typer.Option(None, "--iso", help="Set first: 100."),
+    delete: bool = typer.Option(False, "--delete", help="Delete each frame from the card."),
+) -> None:
+    """Shoot one frame per exposure time and download every file, hashed."""
+    from rich.progress import BarColumn, DownloadColumn, Progress, TransferSpeedColumn
+    from rich.table import Table
+
+    from rig.camera_url import open_camera
+
+    exposure_times = parse_times(times)
+    console = _console()
+    rows = []
+    with open_camera(camera) as cam:
+        spec = cam.vendor.properties.get("exposure_time")
+        if f_number is not None or iso is not None:
+            _print_results(console, cam.set_exposure(f_number=f_number, iso=iso), cam)
+        with Progress(
+            "[progress.description]{task.description}",
+            BarColumn(),
+            DownloadColumn(),
+            TransferSpeedColumn(),
+            console=console,
+            transient=True,
+        ) as bar:
+            for k, t in enumerate(exposure_times, 1):
+                result = cam.set("exposure_time", t)
+                task = bar.add_task(f"frame {k}/{len(exposure_times)}", total=None)
+
+                def progress(done: int, total: int | None, task: Any = task) -> None:
+                    bar.update(task, completed=done, total=total)
+
+                files = cam.capture(output, raw=raw, delete=delete, progress=progress)
+                bar.remove_task(task)
+                for f in files:
+                    rows.append((k, result, f))
+    table = Table(title=f"{len(exposure_times)} shots, {len(rows)} files in {output}")
+    for col in ("#", "requested", "applied", "file", "bytes", "sha256"):
+        table.add_column(col)
+    for k, result, f in rows:
+        fmt = spec.format if spec is not None else str
+        table.add_row(
+            str(k),
+            fmt(result.requested),
+            fmt(result.applied),
+            f.path.name,
+            f"{f.size:,}",
+            f.sha256[:16],
+        )
+    console.print(table)
+
+
+def register(app: typer.Typer, sim: typer.Typer) -> None:
+    """Add ``rig camera info|props|set|shoot``."""
+    camera = typer.Typer(help="PTP cameras over USB or PTP/IP.", no_args_is_help=True)
+    camera.command("info")(info_command)
+    camera.command("props")(props_command)
+    camera.command("set")(set_command)
+    camera.command("shoot")(shoot_command)
+    app.add_typer(camera, name="camera")
+
+
+__all__ = ["parse_times", "register"]
