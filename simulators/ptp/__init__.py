@@ -8,6 +8,14 @@ default frame source. The contract the driver codes against is
 
 from simulators.ptp.faults import Faults
 from simulators.ptp.pattern import TestPatternSource
+from simulators.ptp.ptpip import PtpIpServer
 from simulators.ptp.responder import CapturedFile, Reply, SimulatedCamera
 
-__all__ = ["CapturedFile", "Faults", "Reply", "SimulatedCamera", "TestPatternSource"]
+__all__ = [
+    "CapturedFile",
+    "Faults",
+    "PtpIpServer",
+    "Reply",
+    "SimulatedCamera",
+    "TestPatternSource",
+]

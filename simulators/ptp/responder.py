@@ -35,7 +35,7 @@ from drivers.ptp import codec
 from drivers.ptp.codec import DeviceInfo, DevicePropDesc, EnumForm, RangeForm
 from drivers.ptp.constants import DataType, EventCode, ObjectFormat, PropertyCode
 from drivers.ptp.constants import OperationCode as Op
-from drivers.ptp.constants import ResponseCode as RC
+from drivers.ptp.constants import ResponseCode as Resp
 from drivers.ptp.errors import PTPProtocolError
 from simulators.clock import Clock
 from simulators.frames import ExposureSettings, FrameSource, SimFile
@@ -319,6 +319,12 @@ class SimulatedCamera:
                 self._event_cv.wait_for(lambda: bool(self._events), timeout=timeout_s)
             return self._events.popleft() if self._events else None
 
+    def requeue_event(self, event: tuple[int, int, tuple[int, ...]]) -> None:
+        """Put back an event a transport popped but could not deliver (it goes first)."""
+        with self._event_cv:
+            self._events.appendleft(event)
+            self._event_cv.notify_all()
+
     def wake_event_waiters(self) -> None:
         """Wake threads blocked in :meth:`next_event` (on shutdown or unplug)."""
         with self._event_cv:
@@ -354,42 +360,42 @@ class SimulatedCamera:
         with self._lock:
             if op == Op.GET_DEVICE_INFO:
                 if self.faults.take_busy(op):
-                    return Reply(RC.DEVICE_BUSY)
-                return Reply(RC.OK, data=self.device_info().pack())
+                    return Reply(Resp.DEVICE_BUSY)
+                return Reply(Resp.OK, data=self.device_info().pack())
             if op == Op.OPEN_SESSION:
                 if self.faults.take_busy(op):
-                    return Reply(RC.DEVICE_BUSY)
+                    return Reply(Resp.DEVICE_BUSY)
                 if self._session_id:
-                    return Reply(RC.SESSION_ALREADY_OPEN, (self._session_id,))
+                    return Reply(Resp.SESSION_ALREADY_OPEN, (self._session_id,))
                 if p[0] == 0:
-                    return Reply(RC.INVALID_PARAMETER)
+                    return Reply(Resp.INVALID_PARAMETER)
                 self._session_id, self._last_tid = p[0], transaction_id
-                return Reply(RC.OK)
+                return Reply(Resp.OK)
             if not self._session_id:
-                return Reply(RC.SESSION_NOT_OPEN)
+                return Reply(Resp.SESSION_NOT_OPEN)
             if transaction_id <= self._last_tid:
-                return Reply(RC.INVALID_TRANSACTION_ID)
+                return Reply(Resp.INVALID_TRANSACTION_ID)
             self._last_tid = transaction_id
             if self.faults.take_busy(op):
-                return Reply(RC.DEVICE_BUSY)
+                return Reply(Resp.DEVICE_BUSY)
             handler = self._HANDLERS.get(op)
             if handler is None:
-                return Reply(RC.OPERATION_NOT_SUPPORTED)
+                return Reply(Resp.OPERATION_NOT_SUPPORTED)
             return handler(self, transaction_id, p, data_out)
 
     # each handler: (self, tid, params[5], data_out) -> Reply
     def _close_session(self, tid: int, p: list[int], data: bytes | None) -> Reply:
         self._session_id = 0
         self._last_tid = 0
-        return Reply(RC.OK)
+        return Reply(Resp.OK)
 
     def _get_storage_ids(self, tid: int, p: list[int], data: bytes | None) -> Reply:
-        return Reply(RC.OK, data=codec.pack_value(DataType.AUINT32, [STORAGE_ID]))
+        return Reply(Resp.OK, data=codec.pack_value(DataType.AUINT32, [STORAGE_ID]))
 
     def _get_storage_info(self, tid: int, p: list[int], data: bytes | None) -> Reply:
         if p[0] != STORAGE_ID:
-            return Reply(RC.INVALID_STORAGE_ID)
-        return Reply(RC.OK, data=self.card.storage_info(self._typical_file_bytes()).pack())
+            return Reply(Resp.INVALID_STORAGE_ID)
+        return Reply(Resp.OK, data=self.card.storage_info(self._typical_file_bytes()).pack())
 
     def _storage_ok(self, storage_id: int) -> bool:
         return storage_id in (STORAGE_ID, ALL_HANDLES)
@@ -402,113 +408,113 @@ class SimulatedCamera:
 
     def _get_num_objects(self, tid: int, p: list[int], data: bytes | None) -> Reply:
         if not self._storage_ok(p[0]):
-            return Reply(RC.INVALID_STORAGE_ID)
+            return Reply(Resp.INVALID_STORAGE_ID)
         if not self._parent_ok(p[2]):
-            return Reply(RC.INVALID_PARENT_OBJECT)
-        return Reply(RC.OK, (len(self.card.handles(p[1], p[2])),))
+            return Reply(Resp.INVALID_PARENT_OBJECT)
+        return Reply(Resp.OK, (len(self.card.handles(p[1], p[2])),))
 
     def _get_object_handles(self, tid: int, p: list[int], data: bytes | None) -> Reply:
         if not self._storage_ok(p[0]):
-            return Reply(RC.INVALID_STORAGE_ID)
+            return Reply(Resp.INVALID_STORAGE_ID)
         if not self._parent_ok(p[2]):
-            return Reply(RC.INVALID_PARENT_OBJECT)
+            return Reply(Resp.INVALID_PARENT_OBJECT)
         handles = self.card.handles(p[1], p[2])
-        return Reply(RC.OK, data=codec.pack_value(DataType.AUINT32, handles))
+        return Reply(Resp.OK, data=codec.pack_value(DataType.AUINT32, handles))
 
     def _get_object_info(self, tid: int, p: list[int], data: bytes | None) -> Reply:
         obj = self.card.get(p[0])
         if obj is None:
-            return Reply(RC.INVALID_OBJECT_HANDLE)
-        return Reply(RC.OK, data=obj.info().pack())
+            return Reply(Resp.INVALID_OBJECT_HANDLE)
+        return Reply(Resp.OK, data=obj.info().pack())
 
     def _get_object(self, tid: int, p: list[int], data: bytes | None) -> Reply:
         obj = self.card.get(p[0])
         if obj is None or obj.is_folder:
-            return Reply(RC.INVALID_OBJECT_HANDLE)
-        return Reply(RC.OK, data=memoryview(obj.data))
+            return Reply(Resp.INVALID_OBJECT_HANDLE)
+        return Reply(Resp.OK, data=memoryview(obj.data))
 
     def _get_partial_object(self, tid: int, p: list[int], data: bytes | None) -> Reply:
         obj = self.card.get(p[0])
         if obj is None or obj.is_folder:
-            return Reply(RC.INVALID_OBJECT_HANDLE)
+            return Reply(Resp.INVALID_OBJECT_HANDLE)
         offset, max_bytes = p[1], p[2]
         if offset > len(obj.data):
-            return Reply(RC.INVALID_PARAMETER)
+            return Reply(Resp.INVALID_PARAMETER)
         end = len(obj.data) if max_bytes == ALL_HANDLES else min(len(obj.data), offset + max_bytes)
         chunk = memoryview(obj.data)[offset:end]
-        return Reply(RC.OK, (len(chunk),), data=chunk)
+        return Reply(Resp.OK, (len(chunk),), data=chunk)
 
     def _get_thumb(self, tid: int, p: list[int], data: bytes | None) -> Reply:
         obj = self.card.get(p[0])
         if obj is None:
-            return Reply(RC.INVALID_OBJECT_HANDLE)
+            return Reply(Resp.INVALID_OBJECT_HANDLE)
         if not obj.thumbnail:
-            return Reply(RC.NO_THUMBNAIL_PRESENT)
-        return Reply(RC.OK, data=obj.thumbnail)
+            return Reply(Resp.NO_THUMBNAIL_PRESENT)
+        return Reply(Resp.OK, data=obj.thumbnail)
 
     def _delete_object(self, tid: int, p: list[int], data: bytes | None) -> Reply:
         if p[0] != ALL_HANDLES:
             obj = self.card.get(p[0])
             if obj is None:
-                return Reply(RC.INVALID_OBJECT_HANDLE)
+                return Reply(Resp.INVALID_OBJECT_HANDLE)
             if obj.is_folder:
-                return Reply(RC.OBJECT_WRITE_PROTECTED)
+                return Reply(Resp.OBJECT_WRITE_PROTECTED)
         self.card.delete(p[0], p[1])
-        return Reply(RC.OK)
+        return Reply(Resp.OK)
 
     def _get_prop_desc(self, tid: int, p: list[int], data: bytes | None) -> Reply:
         prop = self._props.get(p[0])
         if prop is None:
-            return Reply(RC.DEVICE_PROP_NOT_SUPPORTED)
+            return Reply(Resp.DEVICE_PROP_NOT_SUPPORTED)
         desc = prop.desc()
         if prop.code == PropertyCode.DATE_TIME:
             desc = dataclasses.replace(desc, current_value=self._now_string())
-        return Reply(RC.OK, data=desc.pack())
+        return Reply(Resp.OK, data=desc.pack())
 
     def _get_prop_value(self, tid: int, p: list[int], data: bytes | None) -> Reply:
         prop = self._props.get(p[0])
         if prop is None:
-            return Reply(RC.DEVICE_PROP_NOT_SUPPORTED)
+            return Reply(Resp.DEVICE_PROP_NOT_SUPPORTED)
         value = self._now_string() if prop.code == PropertyCode.DATE_TIME else prop.value
-        return Reply(RC.OK, data=codec.pack_value(prop.datatype, value))
+        return Reply(Resp.OK, data=codec.pack_value(prop.datatype, value))
 
     def _set_prop_value(self, tid: int, p: list[int], data: bytes | None) -> Reply:
         prop = self._props.get(p[0])
         if prop is None:
-            return Reply(RC.DEVICE_PROP_NOT_SUPPORTED)
+            return Reply(Resp.DEVICE_PROP_NOT_SUPPORTED)
         if prop.get_set != 1:
-            return Reply(RC.ACCESS_DENIED)
+            return Reply(Resp.ACCESS_DENIED)
         if data is None:
-            return Reply(RC.INVALID_DEVICE_PROP_FORMAT)
+            return Reply(Resp.INVALID_DEVICE_PROP_FORMAT)
         try:
             value, end = codec.unpack_value(prop.datatype, data, field="SetDevicePropValue")
         except PTPProtocolError:
-            return Reply(RC.INVALID_DEVICE_PROP_FORMAT)
+            return Reply(Resp.INVALID_DEVICE_PROP_FORMAT)
         if end != len(data):
-            return Reply(RC.INVALID_DEVICE_PROP_FORMAT)
+            return Reply(Resp.INVALID_DEVICE_PROP_FORMAT)
         if prop.code == PropertyCode.DATE_TIME:
             return self._set_clock(str(value))
         if not prop.allows(value):
-            return Reply(RC.INVALID_DEVICE_PROP_VALUE)
+            return Reply(Resp.INVALID_DEVICE_PROP_VALUE)
         prop.value = value
-        return Reply(RC.OK)
+        return Reply(Resp.OK)
 
     def _set_clock(self, text: str) -> Reply:
         try:
             when = _dt.datetime.strptime(text[:15], "%Y%m%dT%H%M%S")
         except ValueError:
-            return Reply(RC.INVALID_DEVICE_PROP_VALUE)
+            return Reply(Resp.INVALID_DEVICE_PROP_VALUE)
         self._base_time, self._base_clock = when, self.clock.now()
-        return Reply(RC.OK)
+        return Reply(Resp.OK)
 
     def _reset_prop_value(self, tid: int, p: list[int], data: bytes | None) -> Reply:
         prop = self._props.get(p[0])
         if prop is None:
-            return Reply(RC.DEVICE_PROP_NOT_SUPPORTED)
+            return Reply(Resp.DEVICE_PROP_NOT_SUPPORTED)
         if prop.get_set != 1:
-            return Reply(RC.ACCESS_DENIED)
+            return Reply(Resp.ACCESS_DENIED)
         prop.value = prop.default
-        return Reply(RC.OK)
+        return Reply(Resp.OK)
 
     # ------------------------------------------------------------------ capture
     def _typical_file_bytes(self) -> int:
@@ -518,7 +524,7 @@ class SimulatedCamera:
     def _initiate_capture(self, tid: int, p: list[int], data: bytes | None) -> Reply:
         storage, fmt = p[0], p[1]
         if storage not in (0, STORAGE_ID):
-            return Reply(RC.INVALID_STORAGE_ID)
+            return Reply(Resp.INVALID_STORAGE_ID)
         if fmt == 0:
             formats = IMAGE_FORMATS[int(self._props[PropertyCode.COMPRESSION_SETTING].value)]
         elif fmt == ObjectFormat.EXIF_JPEG:
@@ -526,12 +532,12 @@ class SimulatedCamera:
         elif fmt == ObjectFormat.DNG and 4 in self._compression_choices():
             formats = ("dng",)
         else:
-            return Reply(RC.INVALID_OBJECT_FORMAT_CODE)
+            return Reply(Resp.INVALID_OBJECT_FORMAT_CODE)
         if self._capturing:
-            return Reply(RC.DEVICE_BUSY)
+            return Reply(Resp.DEVICE_BUSY)
         if self.card.free_bytes < self._typical_file_bytes() * len(formats):
             self.post_event(EventCode.STORE_FULL, (STORAGE_ID,), tid)
-            return Reply(RC.STORE_FULL)
+            return Reply(Resp.STORE_FULL)
         self._capturing = True
         settings = self.settings
         index = self.frame_count
@@ -545,7 +551,7 @@ class SimulatedCamera:
         self._capture_threads = [t for t in self._capture_threads if t.is_alive()]
         self._capture_threads.append(worker)
         worker.start()
-        return Reply(RC.OK)
+        return Reply(Resp.OK)
 
     def _compression_choices(self) -> tuple[int, ...]:
         form = self._props[PropertyCode.COMPRESSION_SETTING].form

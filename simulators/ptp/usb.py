@@ -55,7 +55,7 @@ from drivers.ptp.constants import (
     GET_DEVICE_STATUS,
     ContainerType,
 )
-from drivers.ptp.constants import ResponseCode as RC
+from drivers.ptp.constants import ResponseCode as Resp
 from drivers.ptp.errors import PTPProtocolError
 
 if TYPE_CHECKING:
@@ -463,7 +463,7 @@ class SimUsbBackend(usb.backend.IBackend):
                 try:
                     cmd = Container.unpack(raw)
                 except PTPProtocolError:
-                    self._queue_reply(code, tid, _reply(RC.GENERAL_ERROR))
+                    self._queue_reply(code, tid, _reply(Resp.GENERAL_ERROR))
                     continue
                 if self.camera.expects_data_out(code):
                     self._pending = (code, tid, cmd.params)
@@ -620,7 +620,7 @@ class SimUsbBackend(usb.backend.IBackend):
         return len(raw)
 
     # ------------------------------------------------------------------ control
-    def ctrl_transfer(
+    def ctrl_transfer(  # noqa: PLR0917 - pyusb's IBackend signature
         self,
         dev_handle: _Handle,
         bmRequestType: int,
@@ -683,11 +683,11 @@ class SimUsbBackend(usb.backend.IBackend):
         with self._cv:
             halted = sorted(self._halted)
         if halted:
-            code = RC.TRANSACTION_CANCELLED
+            code = Resp.TRANSACTION_CANCELLED
         elif self.camera.capturing:
-            code = RC.DEVICE_BUSY
+            code = Resp.DEVICE_BUSY
         else:
-            code = RC.OK
+            code = Resp.OK
         return struct.pack(f"<HH{len(halted)}I", 4 + 4 * len(halted), code, *halted)
 
 
