@@ -148,7 +148,7 @@ class SkyEnvironment(Environment):
         self.zenith_radiance = float(zenith_radiance)
         self.sun_direction = direction_from_angles(sun_azimuth_deg, sun_elevation_deg)
         self._clouds = WaveTexture(seed * 2 + 1, dims=3, waves=20, min_period=0.08, max_period=1.5)
-        self._ground = WaveTexture(seed * 2 + 2, dims=3, waves=24, min_period=0.01, max_period=0.5)
+        self._ground = WaveTexture(seed * 2 + 2, dims=3, waves=24, min_period=0.05, max_period=1.0)
         self.blue = np.array([0.55, 0.75, 1.0])
         sin_sun = max(0.0, math.sin(math.radians(sun_elevation_deg)))
         # ground illuminance: sun (clear-sky ~1e5 lux at zenith scaled to our units) + sky

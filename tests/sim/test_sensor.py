@@ -11,10 +11,10 @@ from simulators.frames import ExposureSettings
 from simulators.scenes import SkyEnvironment
 from simulators.sensor import (
     RESPONSES,
+    XYZ_FROM_SRGB,
     Sensor,
     SensorError,
     SensorModel,
-    XYZ_FROM_SRGB,
     frame_rng,
     response_curve,
 )
@@ -77,7 +77,7 @@ def test_exifread_reports_exposure_in_every_file(bracket):
 
 
 def test_openimageio_reports_exposure(bracket, tmp_path):
-    import OpenImageIO as oiio
+    import OpenImageIO as oiio  # noqa: N813
 
     frame = bracket.frames[1]
     t, n, iso = _exif_expect(frame.settings)
