@@ -26,7 +26,12 @@ sim = typer.Typer(help="Serve simulated devices until Ctrl-C.", no_args_is_help=
 app.add_typer(sim, name="sim")
 
 # Command families, one module each; a module adds its commands in register().
-_FAMILIES: list[str] = ["rig.cli.tonemap", "rig.cli.lightfield", "rig.cli.camera"]
+_FAMILIES: list[str] = [
+    "rig.cli.tonemap",
+    "rig.cli.lightfield",
+    "rig.cli.camera",
+    "rig.cli.simcamera",
+]
 
 
 def _register_all() -> None:

@@ -1,0 +1,106 @@
+"""``rig sim camera``: serve the simulated PTP camera over PTP/IP until Ctrl-C.
+
+    rig sim camera                                  # ptpip://127.0.0.1:15740, test pattern
+    rig sim camera --ptpip 127.0.0.1:0 --scene probe --time-scale 0.1
+
+It prints the camera URL (``ptpip://HOST:PORT``) that ``rig camera ... --camera`` takes,
+and the matching gphoto2 port (``ptpip:HOST:PORT:PORT``: libgphoto2 reads the event port
+from the fourth field and would otherwise use 15740). Port 0 picks a free port.
+
+Scenes: ``pattern`` is the built-in test pattern scaled by exposure
+(:mod:`simulators.ptp.pattern`); every other name (``probe``, ``lightfield``, ``wedge``,
+``sky``, a lat-long ``.hdr``/``.exr`` path...) goes to the physically based source
+``simulators.camera_source.make_frame_source``.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import typer
+
+from rig.errors import ConfigError, RigError
+
+
+def _frame_source(scene: str, width: int, height: int, seed: int) -> Any:
+    if scene == "pattern":
+        from simulators.ptp import TestPatternSource
+
+        return TestPatternSource(width, height)
+    try:
+        from simulators.camera_source import make_frame_source
+    except ImportError as exc:
+        raise ConfigError(
+            f"scene {scene!r} needs the physically based camera source "
+            f"(simulators.camera_source), which cannot be imported here: {exc}; "
+            "use --scene pattern"
+        ) from exc
+    try:
+        return make_frame_source(scene, width=width, height=height, seed=seed)
+    except RigError:
+        raise
+    except (KeyError, ValueError, OSError) as exc:
+        raise ConfigError(f"scene {scene!r}: {exc}") from exc
+
+
+def camera_command(
+    ptpip: str = typer.Option(
+        "127.0.0.1:15740", "--ptpip", help="HOST:PORT to serve PTP/IP on (port 0: any free)."
+    ),
+    scene: str = typer.Option(
+        "pattern", "--scene", help="pattern, probe, lightfield, wedge, sky or a .hdr/.exr file."
+    ),
+    time_scale: float = typer.Option(
+        1.0, "--time-scale", help="Wall seconds per simulated second (0.1: ten times faster)."
+    ),
+    width: int = typer.Option(1200, "--width", help="Frame width in pixels."),
+    height: int = typer.Option(800, "--height", help="Frame height in pixels."),
+    seed: int = typer.Option(0, "--seed", help="Seed of the scene and sensor noise."),
+) -> None:
+    """Serve the simulated camera over PTP/IP until Ctrl-C."""
+    from simulators.clock import Clock
+    from simulators.ptp import PtpIpServer, SimulatedCamera
+    from simulators.ptp.ptpip import parse_hostport
+    from simulators.world import World
+
+    if time_scale < 0:
+        raise ConfigError(f"--time-scale must be >= 0, got {time_scale}")
+    if width < 16 or height < 16:
+        raise ConfigError(f"--width/--height must be at least 16, got {width}x{height}")
+    try:
+        host, port = parse_hostport(ptpip)
+    except ValueError as exc:
+        raise ConfigError(f"--ptpip {exc}") from exc
+    source = _frame_source(scene, width, height, seed)
+    clock = Clock(time_scale)
+    world = World(scene=getattr(source, "scene", None), clock=clock, seed=seed)
+    cam = SimulatedCamera(world, frame_source=source, clock=clock)
+    server = PtpIpServer(cam, host, port)
+    try:
+        server.start()
+    except OSError as exc:
+        raise ConfigError(str(exc)) from exc
+    host, port = server.address
+    typer.echo(server.url, color=False)
+    typer.echo(
+        f"simulated camera {cam.vendor} {cam.model} (scene {scene}, time scale {time_scale:g}); "
+        f"gphoto2: --port ptpip:{host}:{port}:{port} --camera 'PTP/IP Camera'; Ctrl-C stops",
+        err=True,
+    )
+    try:
+        while True:
+            time.sleep(0.5)
+    except KeyboardInterrupt:
+        typer.echo("stopping the simulated camera", err=True)
+    finally:
+        server.stop()
+        cam.wait_idle(5.0)
+
+
+def register(app: typer.Typer, sim: typer.Typer) -> None:
+    """Add ``rig sim camera``."""
+    sim.command("camera")(camera_command)
+
+
+__all__ = ["camera_command", "register"]
