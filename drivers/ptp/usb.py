@@ -178,9 +178,14 @@ class UsbTransport:
         A device with a class 6/1/1 interface (see :func:`find_cameras`).
     chunk_size : int
         Bytes per bulk read of a data phase; rounded to a multiple of wMaxPacketSize.
+    reconnect_wait : float
+        Seconds :meth:`reconnect` waits for the device to come back on the bus.
     """
 
-    def __init__(self, device: Any, *, chunk_size: int = DEFAULT_CHUNK) -> None:
+    def __init__(
+        self, device: Any, *, chunk_size: int = DEFAULT_CHUNK, reconnect_wait: float = 5.0
+    ) -> None:
+        self.reconnect_wait = reconnect_wait
         self.device = device
         self.url = device_url(device)
         self._backend = device.backend
@@ -548,7 +553,11 @@ class UsbTransport:
         with contextlib.suppress(Exception):
             usb.util.dispose_resources(self.device)
         vid, pid = self._ids
+        deadline = Deadline(self.reconnect_wait)
         found = find_cameras(backend=self._backend, vid=vid, pid=pid)
+        while not found and not deadline.expired():
+            time.sleep(0.1)  # a camera re-enumerates a second or two after a glitch
+            found = find_cameras(backend=self._backend, vid=vid, pid=pid)
         if not found:
             raise TransportClosed(
                 f"camera {self.url} ({vid:04x}:{pid:04x}) is no longer on the bus; plug it "
