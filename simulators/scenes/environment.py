@@ -237,7 +237,7 @@ class EnvironmentMap(Environment):
         if inp is None:
             raise SceneFileError(f"cannot read environment map {p}: {oiio.geterror()}")
         try:
-            pixels = inp.read_image(0, 0, 0, -1, "float")
+            pixels = inp.read_image("float")
         finally:
             inp.close()
         if pixels is None or pixels.ndim != 3:
