@@ -1,0 +1,1045 @@
+"""A simulated GRBL 1.1 controller: the firmware, without any transport.
+
+Bytes from the host arrive through :meth:`GrblSim.receive`; bytes to the host leave
+through the ``send`` callable given to :meth:`GrblSim.attach`. The front ends in
+:mod:`simulators.grbl.serve` put this on a pty, a TCP socket or the ``sim://`` pyserial
+scheme.
+
+What is modelled (GRBL 1.1h behaviour, gnea/grbl ``doc/markdown`` and source):
+
+* line protocol: one ``ok`` / ``error:N`` per line, lines up to 80 characters
+  (``error:11``), a 128-byte receive buffer whose overflow loses bytes, a 15-block
+  planner (a line waits, without ``ok``, while it is full);
+* real-time bytes picked off before the buffer: ``?``, ``!``, ``~``, ``0x18``, ``0x85``
+  (the override bytes ``0x90..0x9D`` are accepted and ignored: overrides stay 100 %);
+* G-code: G0, G1, G4, G17, G20, G21, G53, G54, G90, G91, G92, G92.1, G94, M0-M9/M30 as
+  no-ops, F, N; anything else is ``error:20``;
+* ``$``: ``$``, ``$$``, ``$#``, ``$G``, ``$I``, ``$N``, ``$C``, ``$X``, ``$H``, ``$J=``,
+  ``$N=value``;
+* motion: trapezoidal profiles limited per axis by ``$110..`` (units/min) and
+  ``$120..`` (units/s^2), targets rounded to whole steps (``$100..``); feed hold
+  decelerates and resumes; jog cancel decelerates and flushes;
+* states Idle, Run, Hold:0/1, Jog, Alarm, Check, Home; status reports with MPos or WPos
+  and Bf per ``$10``, FS, Pn, WCO and Ov at GRBL's refresh counts;
+* homing (``$H``, ``error:5`` when ``$22=0``), soft limits (``$20``: ``ALARM:2`` for
+  G-code, ``error:15`` for jogs), start-up alarm lock when homing is enabled, critical
+  alarms that need a reset (``[MSG:Reset to continue]``);
+* quirks: the reset-on-open with a bootloader delay before the banner (bytes sent
+  meanwhile are lost), ``[MSG:...]`` lines;
+* fault knobs (:class:`Faults` and the ``arm_*`` methods): dropped or corrupted bytes
+  either way, a spurious reset mid-move, an alarm mid-move, a stall that never reaches
+  Idle; the front ends add disconnect / replug.
+
+Truth for tests: :attr:`GrblSim.stops` records the simulated time each motion truly
+came to rest. The machine position drives the shared :class:`~simulators.world.World`
+through ``World.set_axis(logical_name, value)``.
+"""
+
+from __future__ import annotations
+
+import collections
+import dataclasses
+import math
+import random
+import re
+import threading
+from collections.abc import Callable, Mapping
+
+from simulators.clock import Clock
+from simulators.grbl.motion import Trapezoid
+from simulators.world import World
+
+AXES = "XYZ"
+RX_BUFFER_SIZE = 128
+PLANNER_BLOCKS = 15
+LINE_MAX = 80
+
+#: GRBL 1.1 defaults (grbl/defaults.h, DEFAULTS_GENERIC)
+DEFAULT_SETTINGS: dict[int, float] = {
+    0: 10, 1: 25, 2: 0, 3: 0, 4: 0, 5: 0, 6: 0, 10: 1, 11: 0.010, 12: 0.002, 13: 0,
+    20: 0, 21: 0, 22: 0, 23: 0, 24: 25.0, 25: 500.0, 26: 250, 27: 1.0, 30: 1000, 31: 0,
+    32: 0, 100: 250.0, 101: 250.0, 102: 250.0, 110: 500.0, 111: 500.0, 112: 500.0,
+    120: 10.0, 121: 10.0, 122: 10.0, 130: 200.0, 131: 200.0, 132: 200.0,
+}  # fmt: skip
+
+_INT_SETTINGS = {0, 2, 3, 4, 5, 6, 10, 13, 20, 21, 22, 23, 26, 30, 31, 32}
+_BOOL_SETTINGS = {4, 5, 6, 13, 20, 21, 22, 32}
+
+MSG_UNLOCK = "[MSG:'$H'|'$X' to unlock]"
+MSG_RESET = "[MSG:Reset to continue]"
+MSG_UNLOCKED = "[MSG:Caution: Unlocked]"
+
+_WORD = re.compile(r"([A-Z])([-+]?(?:\d+\.?\d*|\.\d+))")
+
+
+@dataclasses.dataclass
+class Faults:
+    """Fault knobs of the link (all off by default).
+
+    Attributes
+    ----------
+    drop_rate, corrupt_rate : float
+        Probability that one byte is lost / has one bit flipped.
+    direction : {"out", "in", "both"}
+        Which way the noise hits: "out" = controller to host.
+    """
+
+    drop_rate: float = 0.0
+    corrupt_rate: float = 0.0
+    direction: str = "out"
+
+
+@dataclasses.dataclass(frozen=True)
+class SimConfig:
+    """Static configuration of one simulated controller.
+
+    Attributes
+    ----------
+    settings : dict
+        ``$N`` overrides on top of GRBL's defaults.
+    axis_map : dict
+        Controller axis letter -> World logical axis (``"azimuth"``, ``"x"``...).
+    boot_delay : float
+        Simulated seconds between a hardware reset and the banner (bootloader).
+    reset_on_open : bool
+        Opening the port resets the board (Arduino DTR); False for boards that don't.
+    version, build : str
+        Reported by the banner and ``$I``.
+    seed : int
+        Seed of the fault generator.
+    """
+
+    settings: Mapping[int, float] = dataclasses.field(default_factory=dict)
+    axis_map: Mapping[str, str] = dataclasses.field(default_factory=dict)
+    boot_delay: float = 1.0
+    reset_on_open: bool = True
+    version: str = "1.1h"
+    build: str = "20190830"
+    seed: int = 0
+
+
+@dataclasses.dataclass(frozen=True)
+class Stop:
+    """One true stop: the simulated time motion came to rest, and where (MPos)."""
+
+    time: float
+    position: tuple[float, ...]
+    kind: str
+
+
+@dataclasses.dataclass
+class _Block:
+    target: list[float]
+    vmax: float
+    accel: float
+    kind: str  # "run", "jog", "home"
+    feed: float  # units/min for FS
+    start: list[float] = dataclasses.field(default_factory=list)
+    t0: float = math.nan
+    profile: Trapezoid | None = None
+    stall_at: float | None = None  # fraction of the duration
+    v0: float = 0.0
+
+    def begin(self, start: list[float], t0: float) -> None:
+        self.start = list(start)
+        self.t0 = t0
+        length = math.dist(start, self.target)
+        self.profile = Trapezoid(length, self.vmax, self.accel, self.v0)
+
+    @property
+    def end_time(self) -> float:
+        assert self.profile is not None
+        if self.stall_at is not None:
+            return math.inf
+        return self.t0 + self.profile.duration
+
+    def at(self, t: float) -> tuple[list[float], float]:
+        """Position and speed at time ``t``."""
+        assert self.profile is not None
+        if self.stall_at is not None:
+            t = min(t, self.t0 + self.stall_at * self.profile.duration)
+        s, v = self.profile.at(t - self.t0)
+        if self.stall_at is not None and t >= self.t0 + self.stall_at * self.profile.duration:
+            v = 0.0
+        length = self.profile.length
+        if length == 0:
+            return list(self.target), 0.0
+        f = s / length
+        return [a + (b - a) * f for a, b in zip(self.start, self.target, strict=True)], v
+
+
+class GrblSim:
+    """The simulated controller (thread-safe; runs one worker thread).
+
+    Parameters
+    ----------
+    config : SimConfig, optional
+    world : World, optional
+        The shared world whose rig pose this controller moves.
+    clock : Clock, optional
+        Simulated time (defaults to the world's clock, else real time).
+    """
+
+    def __init__(
+        self,
+        config: SimConfig | None = None,
+        *,
+        world: World | None = None,
+        clock: Clock | None = None,
+    ) -> None:
+        self.config = config or SimConfig()
+        self.world = world
+        self.clock = clock or (world.clock if world is not None else Clock(1.0))
+        self.settings: dict[int, float] = {**DEFAULT_SETTINGS, **self.config.settings}
+        self.faults = Faults()
+        self.stops: list[Stop] = []
+        self.lines_received: list[str] = []
+        self._rng = random.Random(self.config.seed)
+        self._cond = threading.Condition(threading.RLock())
+        self._send: Callable[[bytes], None] | None = None
+        self._rx = bytearray()
+        self._mpos = [0.0] * len(AXES)
+        self._phys_offset = [0.0] * len(AXES)  # physical = MPos + offset (lost on reset)
+        self._blocks: collections.deque[_Block] = collections.deque()
+        self._active: _Block | None = None
+        self._power = True
+        self._booting_until: float | None = None
+        self._alarm_on_boot = False
+        self._stopping = False
+        self._pending_alarm: tuple[float, int] | None = None
+        self._pending_reset: float | None = None
+        self._arm: dict[str, tuple[float, int]] = {}
+        self._pins = ""
+        self._reports_wco = 0
+        self._reports_ovr = 0
+        self._set_initial_state()
+        self._thread = threading.Thread(target=self._run, name="grbl-sim", daemon=True)
+        self._thread.start()
+
+    # ------------------------------------------------------------------ lifecycle
+    def _set_initial_state(self) -> None:
+        self.state = "Alarm" if self.settings[22] else "Idle"
+        self._hold: str | None = None  # None, "decel", "held"
+        self._resume_pending = False
+        self._critical = False
+        self._check_mode = False
+        self._wait: tuple[str, float] | None = None
+        self._after_dwell: tuple[list[float], float | None] | None = None
+        self._modal = {"motion": 0, "distance": 90, "units": 21, "feed": 0.0}
+        self._g92 = [0.0] * len(AXES)
+        self._rx.clear()
+        self._blocks.clear()
+        self._active = None
+
+    def close(self) -> None:
+        """Stop the worker thread."""
+        with self._cond:
+            self._stopping = True
+            self._cond.notify_all()
+        self._thread.join(timeout=2)
+
+    def attach(self, send: Callable[[bytes], None]) -> None:
+        """The host opened the port; output now goes to ``send``."""
+        with self._cond:
+            self._send = send
+            if self.config.reset_on_open:
+                self._hardware_reset()
+            self._cond.notify_all()
+
+    def detach(self) -> None:
+        """The host closed the port; output is discarded."""
+        with self._cond:
+            self._send = None
+
+    def power_off(self) -> None:
+        """Cut power (USB-powered board unplugged): motion stops, position is lost."""
+        with self._cond:
+            self._advance(self.clock.now())
+            self._power = False
+            self._stop_all("power")
+
+    def power_on(self) -> None:
+        """Power back on: boots like a hardware reset."""
+        with self._cond:
+            self._power = True
+            self._hardware_reset()
+            self._cond.notify_all()
+
+    @property
+    def powered(self) -> bool:
+        """False while the board has no power (unplugged USB-powered board)."""
+        return self._power
+
+    # ------------------------------------------------------------------ fault knobs
+    def set_noise(
+        self, *, drop_rate: float = 0.0, corrupt_rate: float = 0.0, direction: str = "out"
+    ) -> None:
+        """Drop or corrupt bytes on the link (``direction``: "out", "in" or "both")."""
+        if direction not in ("out", "in", "both"):
+            raise ValueError(f"direction must be out, in or both, got {direction!r}")
+        with self._cond:
+            self.faults = Faults(drop_rate, corrupt_rate, direction)
+
+    def arm_reset_mid_move(self, at: float = 0.5) -> None:
+        """The next move triggers a spurious hardware reset at fraction ``at`` of its time."""
+        with self._cond:
+            self._arm["reset"] = (at, 0)
+
+    def arm_alarm_mid_move(self, code: int = 1, at: float = 0.5) -> None:
+        """The next move raises ``ALARM:code`` (1 = hard limit) at fraction ``at``."""
+        with self._cond:
+            self._arm["alarm"] = (at, code)
+
+    def arm_stall(self, at: float = 0.5) -> None:
+        """The next move freezes at fraction ``at`` and never reaches Idle."""
+        with self._cond:
+            self._arm["stall"] = (at, 0)
+
+    # ------------------------------------------------------------------ truth
+    @property
+    def position(self) -> tuple[float, ...]:
+        """Machine position (MPos) right now."""
+        with self._cond:
+            self._advance(self.clock.now())
+            return tuple(self._current()[0])
+
+    @property
+    def physical_position(self) -> tuple[float, ...]:
+        """Where the axes physically are (differs from MPos after a lost position)."""
+        with self._cond:
+            self._advance(self.clock.now())
+            pos = self._current()[0]
+            return tuple(p + o for p, o in zip(pos, self._phys_offset, strict=True))
+
+    @property
+    def is_moving(self) -> bool:
+        """True while a block is executing (including a stall)."""
+        with self._cond:
+            self._advance(self.clock.now())
+            return self._active is not None
+
+    # ------------------------------------------------------------------ output
+    def _noisy(self, data: bytes, direction: str) -> bytes:
+        f = self.faults
+        if f.direction not in (direction, "both") or not (f.drop_rate or f.corrupt_rate):
+            return data
+        out = bytearray()
+        for byte in data:
+            r = self._rng.random()
+            if r < f.drop_rate:
+                continue
+            flip = 1 << self._rng.randrange(7) if r < f.drop_rate + f.corrupt_rate else 0
+            out.append(byte ^ flip)
+        return bytes(out)
+
+    def _emit(self, text: str) -> None:
+        if self._send is None or not self._power:
+            return
+        data = self._noisy((text + "\r\n").encode("ascii"), "out")
+        if data:
+            self._send(data)
+
+    # ------------------------------------------------------------------ input
+    def receive(self, data: bytes) -> None:
+        """Bytes from the host (called by the front end's reader)."""
+        with self._cond:
+            if not self._power:
+                return
+            now = self.clock.now()
+            if self._booting_until is not None and now < self._booting_until:
+                return  # the bootloader eats what arrives before GRBL runs
+            data = self._noisy(data, "in")
+            for b in data:
+                if b == 0x3F:  # ?
+                    self._advance(self.clock.now())
+                    if self._booting_until is None:
+                        self._emit(self._status_report())
+                elif b == 0x21:  # !
+                    self._feed_hold()
+                elif b == 0x7E:  # ~
+                    self._cycle_start()
+                elif b == 0x18:
+                    self._soft_reset()
+                elif b == 0x85:
+                    self._jog_cancel()
+                elif b >= 0x80:
+                    pass  # overrides and other extended real-time commands: not modelled
+                elif len(self._rx) < RX_BUFFER_SIZE:
+                    self._rx.append(b)
+                # else: receive buffer overflow, the byte is lost (as on the real UART)
+            self._cond.notify_all()
+
+    # ------------------------------------------------------------------ time
+    def _run(self) -> None:
+        with self._cond:
+            while not self._stopping:
+                now = self.clock.now()
+                self._advance(now)
+                self._execute_lines(now)
+                wake = self._next_event(now)
+                if wake is None:
+                    timeout = 0.05
+                else:
+                    timeout = min(0.05, max(0.0002, self.clock.to_wall(wake - now)))
+                self._cond.wait(timeout)
+
+    def _next_event(self, now: float) -> float | None:
+        times = []
+        if self._active is not None and self._hold != "held":
+            times.append(self._active.end_time)
+        if self._wait is not None and self._wait[0] == "dwell":
+            times.append(self._wait[1])
+        if self._booting_until is not None:
+            times.append(self._booting_until)
+        if self._pending_alarm is not None:
+            times.append(self._pending_alarm[0])
+        if self._pending_reset is not None:
+            times.append(self._pending_reset)
+        finite = [t for t in times if math.isfinite(t)]
+        if self.world is not None and self._active is not None:
+            finite.append(now + 0.02)  # keep the world's pose fresh during motion
+        return min(finite) if finite else None
+
+    def _advance(self, now: float) -> None:
+        """Bring every time-driven state change up to ``now``."""
+        if not self._power:
+            return
+        if self._booting_until is not None and now >= self._booting_until:
+            self._booting_until = None
+            self._boot_banner()
+        if self._pending_reset is not None and now >= self._pending_reset:
+            self._pending_reset = None
+            self._advance_motion(now)
+            self._hardware_reset()
+            return
+        if self._pending_alarm is not None and now >= self._pending_alarm[0]:
+            t, code = self._pending_alarm
+            self._pending_alarm = None
+            self._advance_motion(t)
+            self._raise_alarm(code, at=t)
+            return
+        self._advance_motion(now)
+
+    def _advance_motion(self, now: float) -> None:
+        while self._active is not None and self._hold != "held" and now >= self._active.end_time:
+            blk = self._active
+            end = blk.end_time
+            self._mpos = list(blk.target)
+            self._active = None
+            if blk.kind == "hold":
+                self._hold = "held"
+                self._stops_append(end, "hold")
+                if self._resume_pending:
+                    self._resume(end)
+                break
+            if blk.kind == "home":
+                self._mpos = [0.0] * len(AXES)
+                self._phys_offset = [0.0] * len(AXES)
+            if self._blocks:
+                self._start_next(end)
+            else:
+                self._stops_append(end, blk.kind)
+                if self.state in ("Run", "Jog", "Home"):
+                    self.state = "Idle"
+        self._update_world()
+
+    def _stops_append(self, t: float, kind: str) -> None:
+        self.stops.append(Stop(t, tuple(round(p, 6) for p in self._mpos), kind))
+
+    def _start_next(self, t0: float) -> None:
+        blk = self._blocks.popleft()
+        blk.begin(self._mpos, t0)
+        self._active = blk
+        assert blk.profile is not None
+        duration = blk.profile.duration
+        for name in ("reset", "alarm", "stall"):
+            if name in self._arm and blk.kind in ("run", "jog"):
+                at, code = self._arm.pop(name)
+                when = t0 + at * duration
+                if name == "reset":
+                    self._pending_reset = when
+                elif name == "alarm":
+                    self._pending_alarm = (when, code)
+                else:
+                    blk.stall_at = at
+
+    def _current(self) -> tuple[list[float], float]:
+        if self._active is None:
+            return list(self._mpos), 0.0
+        if self._hold == "held":
+            return list(self._mpos), 0.0
+        return self._active.at(self.clock.now())
+
+    def _update_world(self) -> None:
+        if self.world is None:
+            return
+        pos = self._current()[0]
+        for i, letter in enumerate(AXES):
+            name = self.config.axis_map.get(letter)
+            if name:
+                self.world.set_axis(name, pos[i] + self._phys_offset[i])
+
+    # ------------------------------------------------------------------ resets and alarms
+    def _stop_all(self, kind: str) -> None:
+        """Stop at once where the axes are now (reset, alarm, power loss)."""
+        now = self.clock.now()
+        if self._active is not None:
+            pos, _ = self._current()
+            self._mpos = pos
+            self._active = None
+            self._stops_append(now, kind)
+        self._blocks.clear()
+        self._hold = None
+        self._wait = None
+        self._pending_alarm = None
+        self._pending_reset = None
+        self._update_world()
+
+    def _hardware_reset(self) -> None:
+        """Power-on / DTR reset: the position counter restarts at zero."""
+        self._stop_all("reset")
+        for i in range(len(AXES)):
+            self._phys_offset[i] += self._mpos[i]
+        self._mpos = [0.0] * len(AXES)
+        self._set_initial_state()
+        self._pins = ""
+        self._booting_until = self.clock.now() + self.config.boot_delay
+        self._alarm_on_boot = bool(self.settings[22])
+
+    def _banner(self) -> str:
+        return f"\r\nGrbl {self.config.version} ['$' for help]"
+
+    def _boot_banner(self) -> None:
+        self._emit(self._banner())
+        if self._alarm_on_boot or self.state == "Alarm":
+            self.state = "Alarm"
+            self._emit(MSG_UNLOCK)
+
+    def _soft_reset(self) -> None:
+        self._advance(self.clock.now())
+        moving = self._active is not None or self.state in ("Run", "Jog", "Home")
+        homing = self.state == "Home"
+        was_alarm = self.state == "Alarm"
+        self._stop_all("reset")
+        if moving:
+            self._emit(f"ALARM:{6 if homing else 3}")
+        self._set_initial_state()
+        self._pins = ""
+        self.state = "Alarm" if (moving or was_alarm) else "Idle"
+        self._emit(self._banner())
+        if self.state == "Alarm":
+            self._emit(MSG_UNLOCK)
+
+    def _raise_alarm(self, code: int, *, at: float) -> None:
+        self._stop_all("alarm")
+        self.state = "Alarm"
+        if code == 1:
+            moving = [i for i in range(len(AXES)) if AXES[i] in self.config.axis_map]
+            self._pins = AXES[moving[0]] if moving else "X"
+        self._emit(f"ALARM:{code}")
+        if code in (1, 2):
+            self._critical = True
+            self._emit(MSG_RESET)
+
+    # ------------------------------------------------------------------ real-time
+    def _feed_hold(self) -> None:
+        self._advance(self.clock.now())
+        if self.state == "Jog":
+            self._jog_cancel()
+            return
+        if self.state != "Run" or self._active is None or self._hold is not None:
+            return
+        now = self.clock.now()
+        blk = self._active
+        pos, v = blk.at(now)
+        remaining = _Block(list(blk.target), blk.vmax, blk.accel, blk.kind, blk.feed)
+        self._blocks.appendleft(remaining)
+        if v <= 0:
+            self._mpos = pos
+            self._active = None
+            self._hold = "held"
+        else:
+            d = v * v / (2 * blk.accel)
+            length = math.dist(pos, blk.target)
+            f = min(1.0, d / length) if length > 0 else 0.0
+            stop_at = [a + (b - a) * f for a, b in zip(pos, blk.target, strict=True)]
+            decel = _Block(stop_at, v, blk.accel, "hold", blk.feed, v0=v)
+            decel.begin(pos, now)
+            self._mpos = pos
+            self._active = decel
+            self._hold = "decel"
+        self.state = "Hold"
+        self._cond.notify_all()
+
+    def _cycle_start(self) -> None:
+        self._advance(self.clock.now())
+        if self.state != "Hold":
+            return
+        if self._hold == "held":
+            self._resume(self.clock.now())
+        else:
+            self._resume_pending = True
+
+    def _resume(self, t: float) -> None:
+        self._hold = None
+        self._resume_pending = False
+        self.state = "Run"
+        if self._blocks:
+            self._start_next(t)
+        else:
+            self.state = "Idle"
+        self._cond.notify_all()
+
+    def _jog_cancel(self) -> None:
+        self._advance(self.clock.now())
+        if self.state != "Jog" or self._active is None:
+            return
+        now = self.clock.now()
+        blk = self._active
+        pos, v = blk.at(now)
+        self._blocks.clear()
+        if v <= 0:
+            self._mpos = pos
+            self._active = None
+            self.state = "Idle"
+            self._stops_append(now, "jog")
+            return
+        d = v * v / (2 * blk.accel)
+        length = math.dist(pos, blk.target)
+        f = min(1.0, d / length) if length > 0 else 0.0
+        stop_at = [a + (b - a) * f for a, b in zip(pos, blk.target, strict=True)]
+        decel = _Block(stop_at, v, blk.accel, "jog", blk.feed, v0=v)
+        decel.begin(pos, now)
+        self._mpos = pos
+        self._active = decel
+        self._cond.notify_all()
+
+    # ------------------------------------------------------------------ status
+    def _status_report(self) -> str:
+        pos, v = self._current()
+        if self.state == "Hold":
+            state = f"Hold:{0 if self._hold == 'held' else 1}"
+        elif self._check_mode:
+            state = "Check"
+        else:
+            state = self.state
+        inches = bool(self.settings[13])
+        scale, nd = (1 / 25.4, 4) if inches else (1.0, 3)
+        wco = [o + g for o, g in zip([0.0] * len(AXES), self._g92, strict=True)]
+        mask = int(self.settings[10])
+        if mask & 1:
+            fields = ["MPos:" + ",".join(f"{p * scale:.{nd}f}" for p in pos)]
+        else:
+            work = [p - w for p, w in zip(pos, wco, strict=True)]
+            fields = ["WPos:" + ",".join(f"{p * scale:.{nd}f}" for p in work)]
+        if mask & 2:
+            rx_free = RX_BUFFER_SIZE - len(self._rx)
+            used = len(self._blocks) + (1 if self._active is not None else 0)
+            fields.append(f"Bf:{PLANNER_BLOCKS - used},{rx_free}")
+        fields.append(f"FS:{round(v * 60 * scale)},0")
+        if self._pins:
+            fields.append(f"Pn:{self._pins}")
+        busy = self.state in ("Run", "Jog", "Home", "Hold")
+        wco_shown = False
+        if self._reports_wco > 0:
+            self._reports_wco -= 1
+        else:
+            self._reports_wco = (30 if busy else 10) - 1
+            fields.append("WCO:" + ",".join(f"{w * scale:.{nd}f}" for w in wco))
+            wco_shown = True
+        if self._reports_ovr > 0:
+            self._reports_ovr -= 1
+        elif not wco_shown:
+            self._reports_ovr = (20 if busy else 10) - 1
+            fields.append("Ov:100,100,100")
+        return "<" + state + "|" + "|".join(fields) + ">"
+
+    # ------------------------------------------------------------------ lines
+    def _execute_lines(self, now: float) -> None:
+        if not self._power or self._booting_until is not None:
+            return
+        while True:
+            if self._wait is not None and not self._resolve_wait(now):
+                return
+            if self._critical:
+                return  # GRBL sits in its critical-event loop until reset
+            end = -1
+            for i, b in enumerate(self._rx):
+                if b in (0x0A, 0x0D):
+                    end = i
+                    break
+            if end < 0:
+                if len(self._rx) >= RX_BUFFER_SIZE:
+                    # a full buffer without a line end: GRBL's line overflows
+                    self._rx.clear()
+                    self._emit("error:11")
+                return
+            raw = bytes(self._rx[:end]).decode("ascii", errors="replace")
+            del self._rx[: end + 1]
+            # like GRBL, "\r\n" from a host is a line and an empty line: two oks
+            self._line(raw, now)
+
+    def _resolve_wait(self, now: float) -> bool:
+        """True when the blocked line is done and the next line may run."""
+        assert self._wait is not None
+        kind, t = self._wait
+        if kind == "planner":
+            if len(self._blocks) >= PLANNER_BLOCKS:
+                return False
+            self._wait = None  # the line was put back in the buffer: it runs again
+            return True
+        if kind == "sync":
+            if self._active is not None or self._blocks:
+                return False
+            # planner empty: the dwell starts now (GRBL's mc_dwell syncs first)
+            self._wait = ("dwell", now + t)
+            kind, t = self._wait
+        if kind == "dwell":
+            if now < t:
+                return False
+            self._wait = None
+            after, self._after_dwell = self._after_dwell, None
+            if after is not None:
+                target, feed = after
+                self._plan(target, feed, now, kind="run")
+                self.state = "Run"
+            self._emit("ok")
+            return True
+        if kind == "home":
+            if self._active is not None:
+                return False
+            self._wait = None
+            self.state = "Idle"
+            self._emit("ok")
+            return True
+        return True
+
+    def _line(self, raw: str, now: float) -> None:
+        self.lines_received.append(raw)
+        line = re.sub(r"\([^)]*\)", "", raw)
+        line = line.split(";", 1)[0]
+        line = "".join(line.split()).upper()
+        if len(raw) > LINE_MAX:
+            self._emit("error:11")
+            return
+        if not line:
+            self._emit("ok")
+            return
+        if line.startswith("$"):
+            self._system(line, now)
+        else:
+            if self.state in ("Alarm", "Jog"):
+                self._emit("error:9")
+                return
+            code = self._gcode(line, now)
+            if code is not None:
+                self._emit("ok" if code == 0 else f"error:{code}")
+
+    # ------------------------------------------------------------------ $ commands
+    def _idle_or_alarm(self) -> bool:
+        return self.state in ("Idle", "Alarm") and self._active is None
+
+    def _system(self, line: str, now: float) -> None:
+        emit = self._emit
+        if line == "$":
+            emit("[HLP:$$ $# $G $I $N $x=val $Nx=line $J=line $SLP $C $X $H ~ ! ? ctrl-x]")
+        elif line == "$$":
+            if not self._idle_or_alarm():
+                emit("error:8")
+                return
+            for key in sorted(self.settings):
+                v = self.settings[key]
+                emit(f"${key}={int(v)}" if key in _INT_SETTINGS else f"${key}={v:.3f}")
+        elif line == "$#":
+            if not self._idle_or_alarm():
+                emit("error:8")
+                return
+            zero = ",".join("0.000" for _ in AXES)
+            for name in ("G54", "G55", "G56", "G57", "G58", "G59", "G28", "G30"):
+                emit(f"[{name}:{zero}]")
+            emit("[G92:" + ",".join(f"{g:.3f}" for g in self._g92) + "]")
+            emit("[TLO:0.000]")
+            emit(f"[PRB:{zero}:0]")
+        elif line == "$G":
+            m = self._modal
+            emit(
+                f"[GC:G{m['motion']} G54 G17 G{m['units']} G{m['distance']} G94 M5 M9 T0 "
+                f"F{m['feed']:g} S0]"
+            )
+        elif line == "$I":
+            if not self._idle_or_alarm():
+                emit("error:8")
+                return
+            emit(f"[VER:{self.config.version}.{self.config.build}:]")
+            emit(f"[OPT:V,{PLANNER_BLOCKS},{RX_BUFFER_SIZE}]")
+        elif line == "$N":
+            emit("$N0=")
+            emit("$N1=")
+        elif line == "$C":
+            if self._check_mode:
+                emit("[MSG:Disabled]")
+                emit("ok")
+                self._soft_reset()
+                return
+            if self.state != "Idle":
+                emit("error:8")
+                return
+            self._check_mode = True
+            emit("[MSG:Enabled]")
+        elif line == "$X":
+            if self.state == "Alarm":
+                self.state = "Idle"
+                emit(MSG_UNLOCKED)
+        elif line == "$H":
+            if not self.settings[22]:
+                emit("error:5")
+                return
+            if not self._idle_or_alarm() or self._check_mode:
+                emit("error:8")
+                return
+            self._home(now)
+            return  # ok when homing completes
+        elif line.startswith("$J="):
+            code = self._jog(line[3:], now)
+            emit("ok" if code == 0 else f"error:{code}")
+            return
+        elif re.fullmatch(r"\$\d+=.*", line):
+            key_s, _, value_s = line[1:].partition("=")
+            emit(self._set_setting(int(key_s), value_s))
+            return
+        else:
+            emit("error:3")
+            return
+        emit("ok")
+
+    def _set_setting(self, key: int, value_s: str) -> str:
+        if not self._idle_or_alarm():
+            return "error:8"
+        if key not in self.settings:
+            return "error:3"
+        if not re.fullmatch(r"[-+]?(\d+\.?\d*|\.\d+)", value_s):
+            return "error:2"
+        value = float(value_s)
+        if value < 0:
+            return "error:4"
+        if key in _BOOL_SETTINGS and value not in (0, 1):
+            return "error:3"
+        if key == 20 and value and not self.settings[22]:
+            return "error:10"
+        self.settings[key] = int(value) if key in _INT_SETTINGS else value
+        return "ok"
+
+    def _home(self, now: float) -> None:
+        self.state = "Home"
+        axes = [i for i, a in enumerate(AXES) if a in self.config.axis_map] or [0, 1, 2]
+        target = list(self._mpos)
+        for i in axes:
+            target[i] = -self._phys_offset[i]  # where the switch (physical zero) is
+        rate = self.settings[25] / 60.0
+        accel = min(self.settings[120 + i] for i in axes)
+        self._blocks.append(_Block(target, rate, accel, "home", self.settings[25]))
+        if self._active is None:
+            self._start_next(now)
+        self._wait = ("home", 0.0)
+
+    def _travel_ok(self, machine_target: list[float]) -> bool:
+        for i, p in enumerate(machine_target):
+            travel = self.settings[130 + i]
+            negative = bool(int(self.settings[23]) >> i & 1)
+            lo, hi = (0.0, travel) if negative else (-travel, 0.0)
+            if not lo - 1e-6 <= p <= hi + 1e-6:
+                return False
+        return True
+
+    def _jog(self, body: str, now: float) -> int:
+        if self.state not in ("Idle", "Jog") or self._check_mode:
+            return 8
+        words = _WORD.findall(body)
+        if "".join(a + b for a, b in words) != body:
+            return 1 if re.search(r"\d", body[:1]) else 2
+        distance, units, machine = self._modal["distance"], self._modal["units"], False
+        target = list(self._work_target_base(distance))
+        feed = None
+        seen_axis = False
+        for letter, value_s in words:
+            value = float(value_s)
+            if letter == "G":
+                if value in (90, 91):
+                    distance = int(value)
+                elif value in (20, 21):
+                    units = int(value)
+                elif value == 53:
+                    machine = True
+                else:
+                    return 16
+            elif letter == "F":
+                feed = value
+            elif letter in AXES:
+                seen_axis = True
+            elif letter != "N":
+                return 16
+        if feed is None or not seen_axis:
+            return 16
+        k = 25.4 if units == 20 else 1.0
+        pos = self._current()[0]
+        for letter, value_s in words:
+            if letter in AXES:
+                i = AXES.index(letter)
+                v = float(value_s) * k
+                if distance == 91:
+                    target[i] = pos[i] + v
+                else:
+                    target[i] = v if machine else v + self._g92[i]
+        target = self._quantise(target)
+        if self.settings[20] and not self._travel_ok(target):
+            return 15
+        self._plan(target, feed * k, now, kind="jog")
+        self.state = "Jog"
+        return 0
+
+    def _work_target_base(self, distance: int) -> list[float]:
+        end = self._blocks[-1].target if self._blocks else None
+        if end is None and self._active is not None:
+            end = self._active.target
+        return list(end) if end is not None else self._current()[0]
+
+    def _quantise(self, target: list[float]) -> list[float]:
+        out = []
+        for i, p in enumerate(target):
+            steps = self.settings[100 + i]
+            out.append(round(p * steps) / steps if steps > 0 else p)
+        return out
+
+    def _plan(self, target: list[float], feed: float | None, now: float, *, kind: str) -> None:
+        start = self._work_target_base(90)
+        delta = [b - a for a, b in zip(start, target, strict=True)]
+        length = math.sqrt(sum(d * d for d in delta))
+        if length == 0:
+            return  # GRBL's planner drops zero-length blocks
+        vmax = math.inf if feed is None else feed / 60.0
+        accel = math.inf
+        for i, d in enumerate(delta):
+            if d == 0:
+                continue
+            u = abs(d) / length
+            vmax = min(vmax, self.settings[110 + i] / 60.0 / u)
+            accel = min(accel, self.settings[120 + i] / u)
+        blk = _Block(target, vmax, accel, kind, vmax * 60)
+        self._blocks.append(blk)
+        if self._active is None and self._hold is None:
+            self._start_next(now)
+        self._cond.notify_all()
+
+    # ------------------------------------------------------------------ G-code
+    def _gcode(self, line: str, now: float) -> int | None:
+        """Execute one G-code block; return an error code, 0 for ok, None if it waits."""
+        words = _WORD.findall(line)
+        if "".join(a + b for a, b in words) != line:
+            bad = re.sub(_WORD, "", line)
+            return 1 if bad and bad[0].isdigit() else (2 if bad and bad[0].isalpha() else 1)
+        modal = dict(self._modal)
+        gs: list[float] = []
+        axes: dict[int, float] = {}
+        dwell = None
+        seen: set[str] = set()
+        for letter, value_s in words:
+            value = float(value_s)
+            if letter == "G":
+                gs.append(value)
+            elif letter == "M":
+                if value not in (0, 1, 2, 3, 4, 5, 7, 8, 9, 30):
+                    return 20
+            elif letter in AXES:
+                if letter in seen:
+                    return 25
+                axes[AXES.index(letter)] = value
+            elif letter == "F":
+                if value <= 0:
+                    return 4 if value < 0 else 22
+                modal["feed"] = value
+            elif letter == "P":
+                if value < 0:
+                    return 4
+                dwell = value
+            elif letter in "NST":
+                pass
+            else:
+                return 20
+            seen.add(letter)
+        g92 = g921 = g4 = g53 = False
+        motion_seen = False
+        for g in gs:
+            if g in (0, 1):
+                if motion_seen:
+                    return 21
+                motion_seen = True
+                modal["motion"] = int(g)
+            elif g == 4:
+                g4 = True
+            elif g in (90, 91):
+                modal["distance"] = int(g)
+            elif g in (20, 21):
+                modal["units"] = int(g)
+            elif g == 53:
+                g53 = True
+            elif g == 92:
+                g92 = True
+            elif abs(g - 92.1) < 1e-9:
+                g921 = True
+            elif g in (17, 54, 94):
+                pass
+            else:
+                return 20
+        if g4 and dwell is None:
+            return 28
+        if g92 and not axes:
+            return 26
+        k = 25.4 if modal["units"] == 20 else 1.0
+        if modal["motion"] == 1 and axes and not g92 and modal["feed"] <= 0:
+            return 22
+        self._modal = modal
+        if self._check_mode:
+            return 0
+        pos = self._work_target_base(90)
+        if g921:
+            self._g92 = [0.0] * len(AXES)
+        if g92:
+            for i, v in axes.items():
+                self._g92[i] = pos[i] - v * k
+            return 0
+        target = list(pos)
+        if axes:
+            for i, word in axes.items():
+                v = word * k
+                if modal["distance"] == 91:
+                    target[i] = pos[i] + v
+                elif g53:
+                    target[i] = v
+                else:
+                    target[i] = v + self._g92[i]
+            target = self._quantise(target)
+            if self.settings[20] and not self._travel_ok(target):
+                self._raise_alarm(2, at=now)
+                return None
+        feed = None if modal["motion"] == 0 else modal["feed"] * k
+        if g4:
+            assert dwell is not None
+            # GRBL runs the dwell (non-modal group) before the block's motion; the dwell
+            # first waits for the planner to empty; the ok comes after both
+            self._wait = ("sync", dwell)
+            self._after_dwell = (target, feed) if axes else None
+            return None
+        if axes:
+            if len(self._blocks) >= PLANNER_BLOCKS:
+                self._blocks_waiting_line(line)
+                return None
+            self._plan(target, feed, now, kind="run")
+            if self._hold is None:
+                self.state = "Run"
+        return 0
+
+    def _blocks_waiting_line(self, line: str) -> None:
+        """Planner full: put the line back and wait (GRBL withholds its ok)."""
+        self._rx[0:0] = (line + "\n").encode("ascii")
+        self.lines_received.pop()
+        self._wait = ("planner", 0.0)
