@@ -1,0 +1,355 @@
+"""Find the mirror ball in a view: sub-pixel centre and radius from its outline.
+
+Method (edge-based, robust to what the ball reflects):
+
+1. Work on log2 luminance, so an outline against a dark room and one against a bright
+   sky weigh alike; NaN/Inf are treated as black.
+2. Coarse candidates: the circle Hough transform (Yuen et al. 1990, "Comparative study
+   of Hough transform methods for circle finding", as :func:`cv2.HoughCircles`) on a
+   reduced, contrast-stretched copy.
+3. Refinement at full resolution for each candidate: the log-luminance profile along
+   ``n_rays`` rays from the centre, across a band around the radius; on each ray the
+   strongest radial edge, located to sub-pixel by a parabola through the gradient peak.
+   The edges inside the ball (horizon, sun, windows) land off the circle and are
+   rejected by the fit, not averaged in.
+4. Circle fit: algebraic (Kasa 1976) start, then geometric Gauss-Newton on the
+   point-to-circle distance with Tukey biweight reweighting (scale from the median
+   absolute deviation); the band is narrowed around the fit and the steps repeated.
+
+Quality: RMS of the inlier distances (pixels), inlier fraction of rays, and the median
+edge strength (stops per pixel). :func:`find_sphere` raises :class:`NoSphereFound` when
+no candidate has enough rays on a circle.
+"""
+
+from __future__ import annotations
+
+import math
+
+import cv2
+import numpy as np
+
+from pipeline.panorama.resample import remap
+from pipeline.probe.errors import NoSphereFound
+from pipeline.probe.models import SphereFit
+
+#: a fit needs this fraction of the rays on its circle
+MIN_INLIER_FRACTION = 0.5
+#: ... and this RMS distance relative to the radius at most
+MAX_RMS_FRACTION = 0.02
+#: ... and this median edge strength (log2 stops per pixel) at least
+MIN_CONTRAST = 0.02
+
+
+def log_luminance(image: np.ndarray) -> np.ndarray:
+    """log2 of the channel mean, floored at 1e-6 of the 99th percentile (float32)."""
+    img = np.nan_to_num(np.asarray(image, np.float32), nan=0.0, posinf=0.0, neginf=0.0)
+    lum = img.mean(axis=-1) if img.ndim == 3 else img
+    lum = np.maximum(lum, 0.0)
+    top = float(np.percentile(lum, 99)) if lum.size else 0.0
+    if not top > 0:
+        top = float(lum.max()) if lum.size and lum.max() > 0 else 1.0
+    return np.log2(np.maximum(lum, top * 1e-6)).astype(np.float32)
+
+
+def _hough_candidates(logl: np.ndarray, min_r: float, max_r: float) -> list[tuple[float, ...]]:
+    h, w = logl.shape
+    scale = min(1.0, 640.0 / max(h, w))
+    small = cv2.resize(logl, (max(8, round(w * scale)), max(8, round(h * scale))),
+                       interpolation=cv2.INTER_AREA)  # fmt: skip
+    lo, hi = np.percentile(small, [1, 99.5])
+    u8 = np.clip((small - lo) / max(hi - lo, 1e-6) * 255.0, 0, 255).astype(np.uint8)
+    u8 = cv2.GaussianBlur(u8, (0, 0), 1.5)
+    out: list[tuple[float, ...]] = []
+    for acc in (40, 25, 15):
+        circles = cv2.HoughCircles(
+            u8,
+            cv2.HOUGH_GRADIENT,
+            dp=1.5,
+            minDist=max(4.0, min_r * scale),
+            param1=60,
+            param2=acc,
+            minRadius=max(3, int(min_r * scale)),
+            maxRadius=max(4, int(max_r * scale)),
+        )
+        if circles is not None:
+            for cx, cy, r in circles[0][:6]:
+                # HoughCircles works in index coordinates of the small image
+                out.append(((cx + 0.5) / scale, (cy + 0.5) / scale, r / scale))
+        if len(out) >= 3:
+            break
+    return out
+
+
+def _circle_fit(x: np.ndarray, y: np.ndarray, w: np.ndarray | None = None) -> tuple[float, ...]:
+    """Weighted algebraic circle fit (Kasa): ``x^2 + y^2 + D x + E y + F = 0``."""
+    w = np.ones_like(x) if w is None else w
+    A = np.stack([x, y, np.ones_like(x)], -1) * w[:, None]
+    b = -(x * x + y * y) * w
+    (D, E, F), *_ = np.linalg.lstsq(A, b, rcond=None)
+    cx, cy = -D / 2, -E / 2
+    return cx, cy, math.sqrt(max(cx * cx + cy * cy - F, 1e-12))
+
+
+def _robust_fit(
+    x: np.ndarray, y: np.ndarray, start: tuple[float, float, float]
+) -> tuple[float, float, float, np.ndarray, np.ndarray]:
+    """Gauss-Newton on point-to-circle distances with Tukey weights; (cx, cy, r, res, w)."""
+    cx, cy, r = start
+    wts = np.ones_like(x)
+    res = np.zeros_like(x)
+    for _ in range(20):
+        dx, dy = x - cx, y - cy
+        dist = np.hypot(dx, dy)
+        res = dist - r
+        mad = np.median(np.abs(res - np.median(res)))
+        sigma = max(1.4826 * mad, 0.15)
+        c = 4.685 * sigma
+        u = res / c
+        wts = np.where(np.abs(u) < 1.0, (1.0 - u * u) ** 2, 0.0)
+        if wts.sum() < 3:
+            break
+        safe = np.maximum(dist, 1e-9)
+        J = np.stack([-dx / safe, -dy / safe, -np.ones_like(x)], -1)
+        sw = np.sqrt(wts)
+        step, *_ = np.linalg.lstsq(J * sw[:, None], -res * sw, rcond=None)
+        cx, cy, r = cx + step[0], cy + step[1], r + step[2]
+        if np.max(np.abs(step)) < 1e-4:
+            break
+    res = np.hypot(x - cx, y - cy) - r
+    return cx, cy, r, res, wts
+
+
+def _edge_points(
+    logl: np.ndarray,
+    cx: float,
+    cy: float,
+    r: float,
+    band: float,
+    n_rays: int,
+    k: int = 6,
+    polarity: int = 0,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Up to ``k`` strongest radial edges per ray: x, y, strength ``(n_rays, k)``, validity.
+
+    Each edge is a local maximum of the radial gradient (``polarity`` +1: brighter
+    outward, -1: darker outward, 0: either), located to sub-pixel by a parabola;
+    missing candidates have strength 0.
+    """
+    h, w = logl.shape
+    step = max(0.25, band / 200.0)
+    radii = np.arange(max(1.0, r - band), r + band + step, step)
+    ang = np.linspace(0.0, 2 * np.pi, n_rays, endpoint=False)
+    xs = cx + radii[None, :] * np.cos(ang)[:, None]
+    ys = cy + radii[None, :] * np.sin(ang)[:, None]
+    inside = (xs >= 1) & (xs <= w - 1) & (ys >= 1) & (ys <= h - 1)
+    valid = inside.all(axis=1)
+    prof = remap(logl, xs - 0.5, ys - 0.5)
+    g = np.gradient(prof, step, axis=1)
+    g = np.abs(g) if polarity == 0 else np.maximum(polarity * g, 0.0)
+    peak = np.zeros_like(g, bool)
+    peak[:, 1:-1] = (g[:, 1:-1] >= g[:, :-2]) & (g[:, 1:-1] > g[:, 2:])
+    score = np.where(peak, g, 0.0)
+    idx = np.argsort(-score, axis=1)[:, :k]
+    idx = np.clip(idx, 1, len(radii) - 2)
+    rows = np.arange(n_rays)[:, None]
+    g0, g1, g2 = g[rows, idx - 1], g[rows, idx], g[rows, idx + 1]
+    den = g0 - 2 * g1 + g2
+    off = np.where(np.abs(den) > 1e-12, 0.5 * (g0 - g2) / np.where(den == 0, 1, den), 0.0)
+    rad = radii[idx] + np.clip(off, -1, 1) * step
+    strength = np.where(score[rows, idx] > 0.25 * score.max(axis=1, keepdims=True), g1, 0.0)
+    px = cx + rad * np.cos(ang)[:, None]
+    py = cy + rad * np.sin(ang)[:, None]
+    return px, py, strength, valid
+
+
+def _ransac_pick(
+    px: np.ndarray, py: np.ndarray, strength: np.ndarray, tol: float, seed: int = 0
+) -> tuple[np.ndarray, int]:
+    """Index of the candidate per ray on the circle most rays agree on, and that support.
+
+    RANSAC (Fischler & Bolles 1981) over circles through three candidates of three
+    different rays; support = rays with some candidate within ``tol`` pixels.
+    """
+    n, k = px.shape
+    rng = np.random.default_rng(seed)
+    ok = strength > 0
+    rays = np.nonzero(ok.any(axis=1))[0]
+    if rays.size < 3:
+        return np.argmax(strength, axis=1), 0
+    m = 300
+    # three distinct usable rays per hypothesis, and one usable candidate on each
+    tri = np.argsort(rng.random((m, rays.size)), axis=1)[:, :3]
+    tri = rays[tri]
+    counts = ok.sum(axis=1).clip(1)
+    pick = (rng.random((m, 3)) * counts[tri]).astype(np.int64)
+    order = np.argsort(~ok, axis=1, kind="stable")  # usable candidates first
+    ci = order[tri, pick]
+    X, Y = px[tri, ci], py[tri, ci]
+    # circle through three points (solve the 2x2 linear system of perpendicular bisectors)
+    ax, ay, bx, by, qx, qy = X[:, 0], Y[:, 0], X[:, 1], Y[:, 1], X[:, 2], Y[:, 2]
+    d = 2 * (ax * (by - qy) + bx * (qy - ay) + qx * (ay - by))
+    d = np.where(np.abs(d) < 1e-9, np.nan, d)
+    a2, b2, q2 = ax * ax + ay * ay, bx * bx + by * by, qx * qx + qy * qy
+    ux = (a2 * (by - qy) + b2 * (qy - ay) + q2 * (ay - by)) / d
+    uy = (a2 * (qx - bx) + b2 * (ax - qx) + q2 * (bx - ax)) / d
+    ur = np.hypot(ax - ux, ay - uy)
+    good = np.isfinite(ur)
+    ux, uy, ur = ux[good], uy[good], ur[good]
+    if ux.size == 0:
+        return np.argmax(strength, axis=1), 0
+    fx = np.where(ok, px, np.inf).astype(np.float32)
+    fy = np.where(ok, py, np.inf).astype(np.float32)
+    dx = fx[None] - ux[:, None, None].astype(np.float32)
+    dy = fy[None] - uy[:, None, None].astype(np.float32)
+    with np.errstate(invalid="ignore"):
+        dist = np.abs(np.sqrt(dx * dx + dy * dy) - ur[:, None, None].astype(np.float32))
+    support = (np.nan_to_num(dist.min(axis=2), nan=np.inf) < tol).sum(axis=1)
+    best = int(np.argmax(support))
+    return np.argmin(np.nan_to_num(dist[best], nan=np.inf), axis=1), int(support[best])
+
+
+def refine_sphere(
+    image: np.ndarray,
+    cx: float,
+    cy: float,
+    radius: float,
+    *,
+    n_rays: int = 360,
+    band: float | None = None,
+    logl: np.ndarray | None = None,
+) -> SphereFit:
+    """Refine a rough circle to the ball's outline (steps 3-4 of the module docstring)."""
+    logl = log_luminance(image) if logl is None else logl
+    smooth = cv2.GaussianBlur(logl, (0, 0), 0.8)
+    band = 0.15 * radius if band is None else band
+    fit = (cx, cy, radius)
+    res = wts = g = valid = None
+    polarity = 0
+    for it in range(3):
+        tol = max(1.5, 0.01 * fit[2])
+        best_support = -1
+        # the ball's outline is one polarity all round (inside darker: the ball reflects
+        # less than all; or brighter, against a black backdrop): try both, keep the better
+        for pol in (1, -1) if it == 0 else (polarity,):
+            cand = _edge_points(smooth, *fit, band, n_rays, polarity=pol)
+            if it == 0:
+                sel, support = _ransac_pick(
+                    cand[0], cand[1], np.where(cand[3][:, None], cand[2], 0.0), tol
+                )
+            else:  # the circle is known: the candidate nearest to it on each ray
+                dist = np.abs(np.hypot(cand[0] - fit[0], cand[1] - fit[1]) - fit[2])
+                sel, support = np.argmin(np.where(cand[2] > 0, dist, np.inf), axis=1), 0
+            if support > best_support:
+                best_support, polarity, picked = support, pol, (cand, sel)
+        (cpx, cpy, cg, valid), sel = picked
+        rows = np.arange(n_rays)
+        px, py, g = cpx[rows, sel], cpy[rows, sel], cg[rows, sel]
+        valid = valid & (g > 0)
+        if valid.sum() < 12:
+            raise NoSphereFound(
+                f"the circle at ({fit[0]:.0f}, {fit[1]:.0f}) r={fit[2]:.0f} px leaves the "
+                "image on most rays; frame the whole ball"
+            )
+        start = _circle_fit(px[valid], py[valid]) if band > 0.1 * fit[2] else fit
+        cx2, cy2, r2, res, wts = _robust_fit(px[valid], py[valid], start)
+        if not (np.isfinite(r2) and r2 > 0):
+            break
+        fit = (cx2, cy2, r2)
+        inl = wts > 0
+        rms = float(np.sqrt(np.mean(res[inl] ** 2))) if inl.any() else band
+        band = max(3.0, min(band / 3.0, 6.0 * rms + 2.0))
+    assert res is not None and wts is not None and g is not None and valid is not None
+    inl = np.abs(res) < max(1.0, 3.0 * 1.4826 * np.median(np.abs(res)))
+    rms = float(np.sqrt(np.mean(res[inl] ** 2))) if inl.any() else float("inf")
+    contrast = float(np.median(g[valid][inl])) if inl.any() else 0.0
+    return SphereFit(
+        cx=float(fit[0]),
+        cy=float(fit[1]),
+        radius=float(fit[2]),
+        rms_px=rms,
+        inlier_fraction=float(inl.sum() / n_rays),
+        contrast=contrast,
+        source="auto",
+    )
+
+
+def fit_is_good(fit: SphereFit) -> bool:
+    """Whether a fit passes the quality thresholds of this module."""
+    return (
+        fit.inlier_fraction >= MIN_INLIER_FRACTION
+        and fit.rms_px <= MAX_RMS_FRACTION * fit.radius + 0.5
+        and fit.contrast >= MIN_CONTRAST
+    )
+
+
+def find_sphere(
+    image: np.ndarray,
+    *,
+    min_radius_fraction: float = 0.04,
+    max_radius_fraction: float = 0.5,
+    hint: tuple[float, float, float] | None = None,
+) -> SphereFit:
+    """Find the mirror ball's centre and radius (continuous pixels) automatically.
+
+    Parameters
+    ----------
+    image : ndarray, (H, W, C) or (H, W)
+        A linear HDR (or LDR) view.
+    min_radius_fraction, max_radius_fraction : float
+        Radius search range as fractions of the image's smaller side.
+    hint : (cx, cy, radius), optional
+        A rough circle (e.g. from the previous view); skips the Hough search.
+
+    Returns
+    -------
+    SphereFit
+        With its quality (RMS px, inlier fraction, edge contrast).
+
+    Raises
+    ------
+    NoSphereFound
+        When no candidate circle passes the quality thresholds; the message gives the
+        best candidate's figures and how to override by hand.
+    """
+    img = np.asarray(image)
+    if img.ndim not in (2, 3) or min(img.shape[:2]) < 16:
+        raise NoSphereFound(f"an image of shape {img.shape} cannot hold a mirror ball")
+    logl = log_luminance(img)
+    if float(logl.max() - logl.min()) < 1e-3:
+        raise NoSphereFound("the view is flat (no edges at all): no mirror ball in it")
+    side = min(logl.shape)
+    cands = [hint] if hint else _hough_candidates(
+        logl, min_radius_fraction * side, max_radius_fraction * side
+    )  # fmt: skip
+    best: SphereFit | None = None
+    for cx, cy, r in cands[:4]:
+        try:
+            fit = refine_sphere(img, cx, cy, r, logl=logl)
+        except NoSphereFound:
+            continue
+        score = fit.inlier_fraction * min(1.0, fit.contrast / 0.2)
+        if best is None or score > best.inlier_fraction * min(1.0, best.contrast / 0.2):
+            best = fit
+    if best is None or not fit_is_good(best):
+        detail = (
+            "no circular outline at all"
+            if best is None
+            else f"best circle ({best.cx:.1f}, {best.cy:.1f}) r={best.radius:.1f} px has "
+            f"{best.inlier_fraction:.0%} of rays on it, RMS {best.rms_px:.2f} px, "
+            f"edge {best.contrast:.3f} stops/px"
+        )
+        raise NoSphereFound(
+            f"no mirror ball found: {detail}; give the ball by hand (--center X,Y --radius R)"
+        )
+    return best
+
+
+__all__ = [
+    "MAX_RMS_FRACTION",
+    "MIN_CONTRAST",
+    "MIN_INLIER_FRACTION",
+    "find_sphere",
+    "fit_is_good",
+    "log_luminance",
+    "refine_sphere",
+]
