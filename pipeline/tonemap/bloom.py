@@ -8,7 +8,7 @@ PSF is approximated by a sum of Gaussians with radii ``r, 2r, 4r, 8r`` and weigh
 ``1, 1/2, 1/4, 1/8`` (normalised), applied to the energy above the threshold only:
 
     B      = C max(L - T, 0) / L                 (the part of each pixel above T)
-    B      <- median3x3(B)                        (isolated hot pixels do not bloom)
+    B      <- min(B, max of its 8 neighbours)    (isolated hot pixels do not bloom)
     glow   = sum_k w_k G(B; 2^k r)
     C_out  = C + strength * glow,   then the chosen tone curve
 
@@ -62,8 +62,9 @@ def add_bloom(
     radius : float
         Radius ``r`` of the narrowest Gaussian as a fraction of the long image side.
     reject_hot_pixels : bool
-        Median-filter (3 x 3) the energy above the threshold first, so isolated hot
-        pixels do not bloom (a point source one pixel wide does not either).
+        Clamp each pixel's energy above the threshold to that of its brightest
+        8-neighbour, so isolated hot pixels do not bloom; any source two or more pixels
+        wide keeps all its energy (a point source one pixel wide does not bloom either).
     """
     check_range("threshold_percentile", threshold_percentile, 0.0, 100.0)
     check_range("strength", strength, 0.0, 100.0)
@@ -76,11 +77,15 @@ def add_bloom(
     above = np.maximum(lum - np.float32(t), 0.0)
     above = np.minimum(above, np.float32(MAX_GAIN * t)) / np.maximum(lum, np.float32(TINY))
     bright = rgb * above[..., None]
-    if reject_hot_pixels and min(bright.shape[:2]) >= 3:
+    if reject_hot_pixels:
         import cv2
 
-        # a lone bright sample is a sensor defect, a light source covers several pixels
-        bright = cv2.medianBlur(np.ascontiguousarray(bright), 3)
+        # a lone bright sample is a sensor defect, a light source covers several pixels:
+        # no pixel may bloom more than its brightest 8-neighbour
+        ring = np.ones((3, 3), np.uint8)
+        ring[1, 1] = 0
+        neighbours = cv2.dilate(bright, ring, borderType=cv2.BORDER_CONSTANT, borderValue=0)
+        bright = np.minimum(bright, neighbours.reshape(bright.shape))
     r = radius * max(rgb.shape[:2])
     weights = np.array([1.0, 0.5, 0.25, 0.125])
     weights /= weights.sum()

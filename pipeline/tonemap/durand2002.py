@@ -64,12 +64,17 @@ def chrominance(rgb: np.ndarray, inten: np.ndarray) -> np.ndarray:
 def log_intensity(inten: np.ndarray, *, floor: float | None = None) -> np.ndarray:
     """Step 3: ``X = log2 I``.
 
-    Values below ``floor`` (default 2^-40 of the 99.9th percentile) are raised to it, so
-    black stays finite.
+    Values below ``floor`` are raised to it, so black stays finite. The default floor is
+    two stops below the darkest real signal (the 0.1th percentile of the non-zero
+    intensities), and never more than 40 stops below the 99.9th percentile: black
+    pixels (masked or dead) then sit just under the darkest shade instead of dragging
+    the base layer's range, and so the whole compression, towards minus infinity.
     """
     if floor is None:
-        hi = float(robust_percentile(inten, 99.9))
-        floor = max(hi, TINY) * 2.0**-40
+        hi = max(float(robust_percentile(inten, 99.9)), TINY)
+        positive = inten[inten > 0]
+        dark = float(robust_percentile(positive, 0.1)) if positive.size else hi
+        floor = max(dark * 0.25, hi * 2.0**-40)
     return safe_log2(inten, floor)
 
 

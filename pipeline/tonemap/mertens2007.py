@@ -188,26 +188,29 @@ def fuse(
 
 
 def virtual_bracket(
-    image: np.ndarray, *, step_ev: float = 2.0, max_frames: int = 8
+    image: np.ndarray, *, step_ev: float = 2.0, max_frames: int = 8, headroom_ev: float = 1.0
 ) -> list[np.ndarray]:
     """Render an HDR image as the 8-bit sRGB bracket a camera would shoot.
 
-    The darkest frame puts the 99.9th luminance percentile at display white; the others
-    are ``step_ev`` stops brighter each until the 1st percentile reaches mid-grey (at
-    most ``max_frames``; the step widens to fit).
+    The darkest frame puts the 99.9th percentile of the brightest channel ``headroom_ev``
+    stops below white (so the highlights have a well-exposed frame of their own); the
+    others are ``step_ev`` stops brighter each until the 1st luminance percentile reaches
+    a quarter of white (at most ``max_frames``; the step widens to fit).
     """
     check_positive("step_ev", step_ev)
     check_range("max_frames", max_frames, 1, 64)
+    check_range("headroom_ev", headroom_ev, 0.0, 16.0)
     rgb = sanitize(image)
-    lum = luminance(rgb)
-    white = reference_white(lum, 99.9)
-    dark = max(float(robust_percentile(lum, 1.0)), white * 2.0**-40)
-    span = max(0.0, math.log2(white / max(dark, 1e-300)) - 2.0)  # dark pixel to mid-grey
+    brightest = rgb.max(axis=2)  # a channel clips before the luminance does
+    white = reference_white(brightest, 99.9)
+    dark = max(float(robust_percentile(luminance(rgb), 1.0)), white * 2.0**-40)
+    # from the highlights below white to the dark pixels at a quarter of white
+    span = max(0.0, math.log2(white / max(dark, 1e-300)) - 2.0 + headroom_ev)
     count = min(int(max_frames), math.ceil(span / step_ev) + 1)
     step = span / (count - 1) if count > 1 else 0.0
     rel = relative(rgb, white)
     return [
-        to_srgb8(np.minimum(rel * np.float32(2.0 ** (k * step)), 1.0), encoded=False)
+        to_srgb8(np.minimum(rel * np.float32(2.0 ** (k * step - headroom_ev)), 1.0), encoded=False)
         for k in range(count)
     ]
 
@@ -217,6 +220,7 @@ def tonemap_mertens(
     *,
     step_ev: float = 2.0,
     max_frames: int = 8,
+    headroom_ev: float = 1.0,
     contrast_weight: float = 1.0,
     saturation_weight: float = 1.0,
     exposure_weight: float = 1.0,
@@ -228,7 +232,9 @@ def tonemap_mertens(
     """
     if not isinstance(max_frames, int | np.integer):
         raise TonemapParameterError(f"max_frames must be an integer, got {max_frames!r}")
-    frames = virtual_bracket(image, step_ev=step_ev, max_frames=int(max_frames))
+    frames = virtual_bracket(
+        image, step_ev=step_ev, max_frames=int(max_frames), headroom_ev=headroom_ev
+    )
     return fuse(
         frames,
         contrast_weight=contrast_weight,
