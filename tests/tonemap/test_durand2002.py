@@ -138,7 +138,7 @@ def test_steps_compose_to_the_operator(small):
 
 
 def test_default_sigmas():
-    assert d.SIGMA_RANGE_LOG2 == pytest.approx(0.4 * math.log2(10))
+    assert pytest.approx(0.4 * math.log2(10)) == d.SIGMA_RANGE_LOG2
     img = np.ones((10, 200, 3), np.float32)
     img[:, 100:] = 1000
     out = tonemap(img, "durand")

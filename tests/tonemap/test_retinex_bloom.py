@@ -33,7 +33,7 @@ def test_retinex_is_invariant_to_exposure():
 
 def test_retinex_removes_smooth_illumination():
     refl = _texture()
-    h, w = refl.shape
+    w = refl.shape[1]
     illum = np.exp(np.linspace(0, np.log(1e4), w, dtype=np.float32))[None, :]  # 13 stops
     lit = np.repeat((refl * illum)[..., None], 3, axis=2)
     plain = np.repeat(refl[..., None], 3, axis=2)
