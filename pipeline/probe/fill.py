@@ -199,7 +199,7 @@ def _feather(reject: np.ndarray, px: float) -> np.ndarray:
     """Dilate and blur a rejection mask by ``px`` pixels, wrapping around in azimuth."""
     if px <= 0:
         return reject
-    r = max(1, int(math.ceil(px)))
+    r = max(1, math.ceil(px))
     p = 4 * r
     padded = _wrap_pad(reject.astype(np.float32), p)
     k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
@@ -244,7 +244,7 @@ def merge_views(
     when not given.
     """
     opts = opts or FillOptions()
-    h, w = views[0].theta.shape
+    w = views[0].theta.shape[1]
     q = [quality_weight(v.theta, v.camera.theta_max, opts) * v.visible for v in views]
     if gains is None:
         gains, _ = match_gains(views, q)

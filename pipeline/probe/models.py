@@ -108,9 +108,7 @@ class BallCamera:
     principal: tuple[float, float] | None = None
     model: str = "perspective"
     azimuth_deg: float = 0.0
-    _table: tuple[np.ndarray, np.ndarray, np.ndarray] = field(
-        init=False, repr=False, compare=False
-    )
+    _table: tuple[np.ndarray, np.ndarray, np.ndarray] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         if self.model not in METHODS:

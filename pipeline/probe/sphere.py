@@ -121,11 +121,10 @@ def _robust_fit(
 
 def _edge_points(
     logl: np.ndarray,
-    cx: float,
-    cy: float,
-    r: float,
+    circle: tuple[float, float, float],
     band: float,
     n_rays: int,
+    *,
     k: int = 6,
     polarity: int = 0,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -136,6 +135,7 @@ def _edge_points(
     missing candidates have strength 0.
     """
     h, w = logl.shape
+    cx, cy, r = circle
     step = max(0.25, band / 200.0)
     radii = np.arange(max(1.0, r - band), r + band + step, step)
     ang = np.linspace(0.0, 2 * np.pi, n_rays, endpoint=False)
@@ -164,18 +164,17 @@ def _edge_points(
 
 def _ransac_pick(
     px: np.ndarray, py: np.ndarray, strength: np.ndarray, tol: float, seed: int = 0
-) -> tuple[np.ndarray, int]:
-    """Index of the candidate per ray on the circle most rays agree on, and that support.
+) -> tuple[np.ndarray, int, tuple[float, float, float] | None]:
+    """Candidate per ray on the circle most rays agree on, that support, and the circle.
 
     RANSAC (Fischler & Bolles 1981) over circles through three candidates of three
     different rays; support = rays with some candidate within ``tol`` pixels.
     """
-    n, k = px.shape
     rng = np.random.default_rng(seed)
     ok = strength > 0
     rays = np.nonzero(ok.any(axis=1))[0]
     if rays.size < 3:
-        return np.argmax(strength, axis=1), 0
+        return np.argmax(strength, axis=1), 0, None
     m = 300
     # three distinct usable rays per hypothesis, and one usable candidate on each
     tri = np.argsort(rng.random((m, rays.size)), axis=1)[:, :3]
@@ -196,7 +195,7 @@ def _ransac_pick(
     good = np.isfinite(ur)
     ux, uy, ur = ux[good], uy[good], ur[good]
     if ux.size == 0:
-        return np.argmax(strength, axis=1), 0
+        return np.argmax(strength, axis=1), 0, None
     fx = np.where(ok, px, np.inf).astype(np.float32)
     fy = np.where(ok, py, np.inf).astype(np.float32)
     dx = fx[None] - ux[:, None, None].astype(np.float32)
@@ -205,7 +204,8 @@ def _ransac_pick(
         dist = np.abs(np.sqrt(dx * dx + dy * dy) - ur[:, None, None].astype(np.float32))
     support = (np.nan_to_num(dist.min(axis=2), nan=np.inf) < tol).sum(axis=1)
     best = int(np.argmax(support))
-    return np.argmin(np.nan_to_num(dist[best], nan=np.inf), axis=1), int(support[best])
+    circle = (float(ux[best]), float(uy[best]), float(ur[best]))
+    return np.argmin(np.nan_to_num(dist[best], nan=np.inf), axis=1), int(support[best]), circle
 
 
 def refine_sphere(
@@ -225,32 +225,35 @@ def refine_sphere(
     fit = (cx, cy, radius)
     res = wts = g = valid = None
     polarity = 0
-    for it in range(3):
-        tol = max(1.5, 0.01 * fit[2])
+    for it in range(4):
+        tol = max(1.0, 0.005 * fit[2])
         best_support = -1
         # the ball's outline is one polarity all round (inside darker: the ball reflects
         # less than all; or brighter, against a black backdrop): try both, keep the better
         for pol in (1, -1) if it == 0 else (polarity,):
-            cand = _edge_points(smooth, *fit, band, n_rays, polarity=pol)
+            cand = _edge_points(smooth, fit, band, n_rays, polarity=pol)
+            circle = fit
             if it == 0:
-                sel, support = _ransac_pick(
+                sel, support, found = _ransac_pick(
                     cand[0], cand[1], np.where(cand[3][:, None], cand[2], 0.0), tol
                 )
+                circle = found or fit
             else:  # the circle is known: the candidate nearest to it on each ray
                 dist = np.abs(np.hypot(cand[0] - fit[0], cand[1] - fit[1]) - fit[2])
                 sel, support = np.argmin(np.where(cand[2] > 0, dist, np.inf), axis=1), 0
             if support > best_support:
-                best_support, polarity, picked = support, pol, (cand, sel)
-        (cpx, cpy, cg, valid), sel = picked
+                best_support, polarity, picked = support, pol, (cand, sel, circle)
+        (cpx, cpy, cg, valid), sel, start = picked
         rows = np.arange(n_rays)
         px, py, g = cpx[rows, sel], cpy[rows, sel], cg[rows, sel]
-        valid = valid & (g > 0)
+        near = np.abs(np.hypot(px - start[0], py - start[1]) - start[2]) < max(tol, band / 3)
+        strong = g > 0.4 * np.median(g[valid & near]) if np.any(valid & near) else g > 0
+        valid = valid & (g > 0) & near & strong
         if valid.sum() < 12:
             raise NoSphereFound(
                 f"the circle at ({fit[0]:.0f}, {fit[1]:.0f}) r={fit[2]:.0f} px leaves the "
                 "image on most rays; frame the whole ball"
             )
-        start = _circle_fit(px[valid], py[valid]) if band > 0.1 * fit[2] else fit
         cx2, cy2, r2, res, wts = _robust_fit(px[valid], py[valid], start)
         if not (np.isfinite(r2) and r2 > 0):
             break

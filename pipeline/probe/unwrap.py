@@ -80,7 +80,7 @@ class _BallImage:
     def read(self, x: np.ndarray, y: np.ndarray, lod: float) -> np.ndarray:
         """Trilinear read at continuous full-frame coordinates ``(x, y)``."""
         lod = max(0.0, lod)
-        k0 = int(math.floor(lod))
+        k0 = math.floor(lod)
         frac = lod - k0
         out = self._read_level(k0, x, y)
         if frac > 1e-3:
