@@ -31,6 +31,7 @@ _FAMILIES: list[str] = [
     "rig.cli.lightfield",
     "rig.cli.camera",
     "rig.cli.simcamera",
+    "rig.cli.probe",
 ]
 
 
