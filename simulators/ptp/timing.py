@@ -10,11 +10,14 @@ test runs with ``Clock(0)`` (instant, order kept) and a timing benchmark with
   card_write_bytes_per_s`` writing the files before ObjectAdded is sent.
 - Link: transfers are paced at ``bytes_per_s`` (USB 2.0 high speed moves about
   35 MB/s of bulk payload in practice; 480 Mbit/s is the signalling rate). The link
-  keeps a "busy until" time: a transfer of ``n`` bytes that starts at ``t0`` ends at
-  ``max(t0, busy_until) + n / bytes_per_s``. Sleeping to that end time, rather than
-  sleeping ``n / bytes_per_s`` each time, keeps scheduler overshoot from adding up over
-  thousands of reads, so the measured throughput converges to the modelled one; an idle
-  link earns no credit.
+  keeps a "busy until" time: a transfer of ``n`` bytes that the host asks for right
+  after the previous one returned starts when the previous one ended, and ends
+  ``n / bytes_per_s`` later; the simulator sleeps to that end time. Sleeping to an
+  absolute end time, rather than for ``n / bytes_per_s`` each time, keeps the
+  simulator's own scheduling overshoot (milliseconds on a loaded machine) from adding
+  up, so the measured throughput converges to the modelled one; at most ``max_debt_s``
+  of overshoot is carried. A host that leaves the link idle for longer than
+  ``slack_s`` (1 ms of wall time) between transfers loses that time, as on a real bus.
 """
 
 from __future__ import annotations
@@ -42,6 +45,11 @@ class Link:
         ``slow_link`` fault knob).
     """
 
+    #: wall seconds a host may take between transfers and still keep the link busy
+    slack_s = 1e-3
+    #: wall seconds of the simulator's own sleep overshoot that are made up later
+    max_debt_s = 20e-3
+
     def __init__(
         self,
         clock: Clock,
@@ -55,6 +63,7 @@ class Link:
         self.bytes_per_s = float(bytes_per_s)
         self._override = override
         self._busy_until = 0.0
+        self._returned_at = float("-inf")
         self._lock = threading.Lock()
 
     @property
@@ -67,11 +76,20 @@ class Link:
         """Take the simulated time that moving ``n_bytes`` needs, then return."""
         if n_bytes <= 0:
             return
+        scale = self.clock.scale
+        slack = self.slack_s / scale if scale > 0 else 0.0
+        debt = self.max_debt_s / scale if scale > 0 else 0.0
         with self._lock:
-            start = max(self.clock.now(), self._busy_until)
+            now = self.clock.now()
+            if now - self._returned_at > slack:  # the host left the link idle
+                start = max(now, self._busy_until)
+            else:  # back-to-back: continue where the last transfer ended
+                start = max(self._busy_until, now - debt)
             self._busy_until = start + n_bytes / self.effective_bytes_per_s
             end = self._busy_until
         self.clock.sleep_until(end)
+        with self._lock:
+            self._returned_at = self.clock.now()
 
 
 __all__ = ["USB2_BYTES_PER_S", "Link"]
