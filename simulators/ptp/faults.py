@@ -11,14 +11,17 @@ knob                   what the initiator sees
                        DeviceBusy 0x2019 at once, with no data-in phase (a data-out phase
                        the initiator sends is read and discarded)
 ``stall_data_phase``   USB: the bulk-in endpoint halts after ``after_bytes`` bytes of the
-                       data container (reads raise ``EPIPE`` until ClearHalt; the rest of
-                       the data phase and its response are dropped). PTP/IP: the responder
-                       stops sending that data phase (no End_Data, no response) until the
-                       initiator sends Cancel or reconnects
-``drop_connection``    USB: after ``after_bytes`` more bytes on bulk-in the device
+                       data container, header included (reads raise ``EPIPE`` until
+                       ClearHalt; the rest of the data phase and its response are dropped).
+                       PTP/IP: the responder stops after ``after_bytes`` payload bytes (no
+                       End_Data, no response) until the initiator sends Cancel (answered
+                       TransactionCancelled 0x201F) or reconnects
+``drop_connection``    USB: after ``after_bytes`` more bytes on the bulk endpoints (either
+                       direction, counted from the first transfer after arming) the device
                        vanishes (every call raises ``ENODEV``; it re-enumerates with a new
                        address after ``reappear_after_s`` simulated seconds, or when
                        :meth:`SimulatedCamera.replug` is called). PTP/IP: both sockets close
+                       after ``after_bytes`` more bytes sent on the command connection
 ``lying_length``       the next data phase of ``op`` carries a wrong length: USB container
                        length field ``+ extra`` (or ``= length``); PTP/IP Start_Data total
 ``slow_link``          the link moves ``bytes_per_s`` instead of the modelled bandwidth

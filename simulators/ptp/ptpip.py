@@ -344,7 +344,8 @@ class PtpIpServer:
         while True:
             end = min(total, pos + DATA_CHUNK)
             if stall is not None and end > stall:
-                self._send_chunk(conn, Data(tid, bytes(payload[pos:stall])), stall - pos)
+                if stall > pos:
+                    self._send_chunk(conn, Data(tid, bytes(payload[pos:stall])), stall - pos)
                 self._wait_cancel(conn, tid)
                 return False
             last = end == total
