@@ -25,8 +25,11 @@ at DEBUG level (a hex dump of the first bytes of each packet).
 
 from __future__ import annotations
 
+import array
 import dataclasses
 import logging
+import queue
+import threading
 import time
 from typing import Protocol, runtime_checkable
 
@@ -162,6 +165,66 @@ class DiscardSink:
         self.count += len(chunk)
 
 
+class ChunkPipeline:
+    """Feed a sink from a worker thread so the link never waits for the disk.
+
+    A synchronous driver leaves the link idle while it hashes and writes each chunk
+    (a USB device NAKs between bulk reads). The transport reads into one of ``depth``
+    buffers and submits it; the worker calls ``sink.write`` and recycles the buffer.
+    Memory is bounded by ``depth * size``. An error in the sink is raised in the
+    reading thread at the next :meth:`buffer` or at :meth:`close`.
+    """
+
+    def __init__(self, sink: DataSink, size: int, depth: int = 3) -> None:
+        self._sink = sink
+        self.size = size
+        self._free: queue.Queue[array.array] = queue.Queue()
+        for _ in range(depth):
+            self._free.put(array.array("B", bytes(size)))
+        self._full: queue.Queue[tuple[array.array, int, bool] | None] = queue.Queue()
+        self._error: BaseException | None = None
+        self._thread = threading.Thread(target=self._run, name="ptp-sink", daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        while True:
+            item = self._full.get()
+            if item is None:
+                return
+            buf, n, recycle = item
+            if self._error is None:
+                try:
+                    self._sink.write(memoryview(buf)[:n])
+                except BaseException as exc:
+                    self._error = exc
+            if recycle:
+                self._free.put(buf)
+
+    def _check(self) -> None:
+        if self._error is not None:
+            raise self._error
+
+    def buffer(self) -> array.array:
+        """A free buffer of :attr:`size` bytes (waits while all are being written)."""
+        self._check()
+        return self._free.get()
+
+    def submit(self, buf: array.array, n: int, *, recycle: bool = True) -> None:
+        """Hand ``buf[:n]`` to the sink; ``recycle`` returns the buffer to the pool."""
+        self._full.put((buf, n, recycle))
+
+    def release(self, buf: array.array) -> None:
+        """Return an unused buffer to the pool."""
+        self._free.put(buf)
+
+    def close(self, *, check: bool = True) -> None:
+        """Wait for every submitted chunk to be written; raise the sink's error if any."""
+        self._full.put(None)
+        self._thread.join()
+        if check:
+            self._check()
+
+
 # --------------------------------------------------------------------------- the seam
 
 
@@ -253,6 +316,7 @@ def trace(direction: str, what: str, data: bytes | memoryview) -> None:
 
 __all__ = [
     "BytesSink",
+    "ChunkPipeline",
     "DataSink",
     "Deadline",
     "DiscardSink",

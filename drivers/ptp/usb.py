@@ -44,6 +44,7 @@ from drivers.ptp.constants import (
 )
 from drivers.ptp.errors import PTPProtocolError
 from drivers.ptp.transport import (
+    ChunkPipeline,
     DataSink,
     Deadline,
     Event,
@@ -60,6 +61,8 @@ from rig.errors import DeviceInUse, DeviceNotFound
 PTP_INTERFACE = (6, 1, 1)
 #: bytes per bulk read of a data phase (rounded down to a multiple of wMaxPacketSize)
 DEFAULT_CHUNK = 1 << 20
+#: chunks in flight between the USB reads and the sink's worker thread
+PIPELINE_DEPTH = 3
 #: bmRequestType of class requests to the interface (host-to-device / device-to-host)
 _CLASS_OUT, _CLASS_IN = 0x21, 0xA1
 _EVENT_MAX = CONTAINER_HEADER_SIZE + 3 * 4
@@ -410,35 +413,47 @@ class UsbTransport:
                 field="container.length",
             )
         sink.write(self._view[CONTAINER_HEADER_SIZE:first])
+        if received >= total:
+            return
         last, asked = first, self.chunk_size
-        small: array.array | None = None
-        while received < total:
-            if last < asked:
-                # a short packet ended the transfer before the announced length
-                raise PTPProtocolError(
-                    f"camera {self.url}: {op} data container says {length} bytes, the "
-                    f"transfer ended after {received + CONTAINER_HEADER_SIZE}",
-                    field="container.length",
-                )
-            remaining = total - received
-            if remaining >= self.chunk_size:
-                buf, view = self._buf, self._view
-            else:
-                # ask for the rest rounded up to whole packets, so a well-behaved device's
-                # final short packet (or exact end) finishes the read without overflow
-                size = _round_up(remaining, self.max_packet)
-                if small is None or len(small) != size:
-                    small = array.array("B", bytes(size))
-                buf, view = small, memoryview(small)
-            asked = len(buf)
-            last = self._read_into(buf, deadline, f"reading {op} data")
-            if received + last > total:
-                raise PTPProtocolError(
-                    f"camera {self.url}: {op} data container says {length} bytes, more arrived",
-                    field="container.length",
-                )
-            received += last
-            sink.write(view[:last])
+        pipe = ChunkPipeline(sink, self.chunk_size, depth=PIPELINE_DEPTH)
+        ok = False
+        try:
+            while received < total:
+                if last < asked:
+                    # a short packet ended the transfer before the announced length
+                    raise PTPProtocolError(
+                        f"camera {self.url}: {op} data container says {length} bytes, the "
+                        f"transfer ended after {received + CONTAINER_HEADER_SIZE}",
+                        field="container.length",
+                    )
+                remaining = total - received
+                if remaining >= self.chunk_size:
+                    buf, recycle = pipe.buffer(), True
+                else:
+                    # the rest rounded up to whole packets, so a well-behaved device's final
+                    # short packet (or exact end) finishes the read without overflow
+                    buf, recycle = (
+                        array.array("B", bytes(_round_up(remaining, self.max_packet))),
+                        False,
+                    )
+                asked = len(buf)
+                try:
+                    last = self._read_into(buf, deadline, f"reading {op} data")
+                except BaseException:
+                    if recycle:
+                        pipe.release(buf)
+                    raise
+                if received + last > total:
+                    raise PTPProtocolError(
+                        f"camera {self.url}: {op} data container says {length} bytes, more arrived",
+                        field="container.length",
+                    )
+                received += last
+                pipe.submit(buf, last, recycle=recycle)
+            ok = True
+        finally:
+            pipe.close(check=ok)
 
     # ------------------------------------------------------------------ events
     def read_event(self, timeout: float) -> Event | None:
