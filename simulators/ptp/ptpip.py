@@ -35,6 +35,7 @@ import contextlib
 import select
 import socket
 import threading
+import time
 import uuid
 
 from drivers.ptp.constants import ResponseCode
@@ -64,9 +65,12 @@ from simulators.ptp.responder import Reply, SimulatedCamera
 DEFAULT_PORT = 15740
 #: payload bytes per Data packet of a data phase sent to the initiator
 DATA_CHUNK = 256 * 1024
+#: largest packet (and data phase) the camera accepts from an initiator
+MAX_PACKET = 64 * 1024 * 1024
 _POLL_S = 0.2
 _INIT_TIMEOUT_S = 10.0
 _FAIL_BUSY = 2
+_TAKEOVER_WAIT_S = 1.0
 
 
 class _Closed(Exception):
@@ -106,6 +110,11 @@ class _Connection:
     def read_packet(self, *, deadline_s: float | None = None) -> object:
         head = self.recv_exact(PACKET_HEADER_SIZE, deadline_s=deadline_s)
         length, ptype = read_header(head)
+        if length > MAX_PACKET:
+            raise PTPProtocolError(
+                f"PTP/IP packet claims {length} bytes; this camera takes at most {MAX_PACKET}",
+                field="ptpip.length",
+            )
         body = self.recv_exact(length - PACKET_HEADER_SIZE, deadline_s=deadline_s)
         return unpack_packet(ptype, body)
 
@@ -259,6 +268,15 @@ class PtpIpServer:
 
     # ------------------------------------------------------------------ command channel
     def _serve_commands(self, conn: _Connection) -> None:
+        # an initiator that just went away may still have unread bytes before its FIN:
+        # give its thread a moment to drain and notice before calling the camera busy
+        deadline = time.monotonic() + _TAKEOVER_WAIT_S
+        while time.monotonic() < deadline:
+            with self._lock:
+                old = self._command
+            if old is None or not old.alive():
+                break
+            time.sleep(0.02)
         with self._lock:
             if self._command is not None and self._command.alive():
                 busy = True
@@ -326,6 +344,10 @@ class PtpIpServer:
             if not isinstance(packet, Data) or packet.transaction_id != tid:
                 return None
             buf += packet.payload
+            if len(buf) > MAX_PACKET:
+                raise PTPProtocolError(
+                    f"data phase longer than {MAX_PACKET} bytes", field="ptpip.data"
+                )
             if isinstance(packet, EndData):
                 break
         if start.total_length not in (len(buf), 0xFFFFFFFFFFFFFFFF):
