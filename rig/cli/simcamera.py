@@ -30,11 +30,11 @@ def _frame_source(scene: str, width: int, height: int, seed: int) -> Any:
         return TestPatternSource(width, height)
     try:
         from simulators.camera_source import make_frame_source
-    except ImportError as exc:
+    except Exception as exc:  # ImportError, or a broken install failing at import
         raise ConfigError(
             f"scene {scene!r} needs the physically based camera source "
-            f"(simulators.camera_source), which cannot be imported here: {exc}; "
-            "use --scene pattern"
+            f"(simulators.camera_source), which cannot be imported here: "
+            f"{type(exc).__name__}: {exc}; use --scene pattern"
         ) from exc
     try:
         return make_frame_source(scene, width=width, height=height, seed=seed)
