@@ -245,6 +245,22 @@ class SimulatedCamera:
                 return self._now_string()
             return self._props[code].value
 
+    def turn_dial(self, code: int, value: object) -> None:
+        """Change a property on the camera body, as the photographer would.
+
+        The camera then posts DevicePropChanged(code), as ISO 15740 asks for changes the
+        initiator did not make. Raises ValueError for an unknown property or a value
+        outside its enumeration or range.
+        """
+        with self._lock:
+            prop = self._props.get(code)
+            if prop is None or code == PropertyCode.DATE_TIME:
+                raise ValueError(f"the simulated camera has no dial for property 0x{code:04X}")
+            if not prop.allows(value):
+                raise ValueError(f"{value!r} is not an allowed value of property 0x{code:04X}")
+            prop.value = value
+        self.post_event(EventCode.DEVICE_PROP_CHANGED, (code,))
+
     @property
     def settings(self) -> ExposureSettings:
         """The exposure the next shot will use (exact seconds of the ExposureTime code)."""

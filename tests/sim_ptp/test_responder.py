@@ -196,3 +196,13 @@ def test_busy_fault_is_counted_exactly_across_threads(cam):
         t.join()
     assert codes.count(BUSY) == 50 and codes.count(OK) == 50
     assert cam.execute(0x1002, 0, (1,)).code == OK  # other operations were never busy
+
+
+def test_a_dial_turned_on_the_body_posts_device_prop_changed(cam):
+    cam.turn_dial(0x500F, 800)
+    assert cam.settings.iso == 800
+    assert cam.next_event(1.0) == (0x4006, 0, (0x500F,))
+    with pytest.raises(ValueError, match="not an allowed value"):
+        cam.turn_dial(0x500F, 801)
+    with pytest.raises(ValueError, match="no dial"):
+        cam.turn_dial(0x5999, 1)
