@@ -8,6 +8,18 @@ Methods (``METHODS``, dispatched by ``method=``):
 ``"sh9"``
     Ramamoorthi & Hanrahan 2001 (:mod:`pipeline.panorama.ramamoorthi2001`): nine
     coefficients, exact for a constant map, about 1% mean error on typical skies.
+``"sh9-lights"``
+    SH9 of the map with its bright sources (sun, lamps, windows: pixels above
+    ``LIGHT_THRESHOLD`` times the solid-angle-weighted median luminance) clipped at that
+    level, plus the exact clamped-cosine irradiance of what was clipped, summed pixel by
+    pixel on the map reduced to 256 rows.
+    Nine coefficients cannot hold a sun: its truncated cosine lobe rings by about 6% of
+    the sun's irradiance onto the normals that face away from it (Ramamoorthi & Hanrahan
+    2001, sec. 3: the clamped cosine's l > 2 terms are not zero), which on a clear sky
+    is several times the sky's own irradiance there. Splitting the ambient part from
+    dominant lights is the usual cure (Sloan 2008, "Stupid spherical harmonics (SH)
+    tricks", GDC, on extracting directional lights); here the lights are the map's own
+    pixels, so their part is exact.
 ``"brute-force"``
     The reference: a direct sum over every source pixel with its exact solid angle,
     ``E(n_j) = sum_i L_i max(0, n_j . omega_i) Omega_i``. Cost ``O(N_out N_in)``: the
@@ -78,6 +90,66 @@ def brute_force_irradiance(
     return out.reshape(*np.shape(normals)[:-1], img.shape[2]).astype(np.float32)
 
 
+#: pixels brighter than this many times the map's solid-angle-weighted median luminance
+#: count as lights for ``sh9-lights``
+LIGHT_THRESHOLD = 5.0
+
+
+def split_lights(
+    image: np.ndarray, *, threshold: float = LIGHT_THRESHOLD, max_rows: int = 256
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Split a lat-long into an ambient map and light pixels ``(ambient, dirs, flux)``.
+
+    ``ambient`` is the map with every pixel's luminance clipped at ``threshold`` times the
+    weighted median (colour kept); ``flux (N, C)`` is what was clipped times each pixel's
+    solid angle, at directions ``dirs (N, 3)``, on the map area-reduced to ``max_rows``.
+    Energy is conserved: ``ambient + lights`` integrate to the input.
+    """
+    img = np.asarray(image, np.float32)
+    if img.ndim == 2:
+        img = img[..., None]
+    h, w = img.shape[:2]
+    small = img
+    if h > max_rows:
+        small = cv2.resize(img, (2 * max_rows, max_rows), interpolation=cv2.INTER_AREA)
+        small = small.reshape(max_rows, 2 * max_rows, -1)
+    sh, sw = small.shape[:2]
+    om = np.broadcast_to(cv.latlong_solid_angles(sw, sh)[:, None], (sh, sw))
+    lum = small.mean(-1)
+    order = np.argsort(lum, axis=None)
+    cum = np.cumsum(om.reshape(-1)[order])
+    median = float(lum.reshape(-1)[order][np.searchsorted(cum, cum[-1] / 2)])
+    cap = threshold * max(median, 1e-30)
+    scale = np.minimum(1.0, cap / np.maximum(lum, 1e-30))
+    excess = small * (1.0 - scale)[..., None]
+    hot = (scale < 1.0) & (lum > 0)
+    dirs = cv.latlong_directions(sw, sh, dtype=np.float64)[hot]
+    flux = excess[hot].astype(np.float64) * om[hot][:, None]
+    # clip at full resolution too, with the same cap
+    full_lum = img.mean(-1)
+    ambient = img * np.minimum(1.0, cap / np.maximum(full_lum, 1e-30))[..., None]
+    # what the full-resolution clip removed must equal the flux kept (it differs only by
+    # the reduction): rescale the flux so the split conserves energy exactly
+    om_full = cv.latlong_solid_angles(w, h)[:, None, None]
+    removed = ((img - ambient).astype(np.float64) * om_full).sum(axis=(0, 1))
+    kept = flux.sum(axis=0)
+    flux = flux * np.where(kept > 0, removed / np.where(kept > 0, kept, 1.0), 0.0)
+    return ambient.astype(np.float32), dirs, flux
+
+
+def _sh9_lights_map(
+    image: np.ndarray, kind: str, normals: np.ndarray, layout: str | None
+) -> np.ndarray:
+    ambient, dirs, flux = split_lights(_to_latlong(image, kind, layout))
+    out = rh.irradiance(rh.project_latlong(ambient), normals).astype(np.float64)
+    if len(dirs):
+        n = np.asarray(normals, np.float64).reshape(-1, 3)
+        flat = out.reshape(-1, out.shape[-1])
+        for i in range(0, n.shape[0], 4096):
+            flat[i : i + 4096] += np.maximum(n[i : i + 4096] @ dirs.T, 0.0) @ flux
+    return out.astype(np.float32)
+
+
 def _sh9_map(image: np.ndarray, kind: str, normals: np.ndarray, layout: str | None) -> np.ndarray:
     return rh.irradiance(sh9_coefficients(image, kind, layout=layout), normals)
 
@@ -88,6 +160,7 @@ def _brute_map(image: np.ndarray, kind: str, normals: np.ndarray, layout: str | 
 
 METHODS: dict[str, Callable[[np.ndarray, str, np.ndarray, str | None], np.ndarray]] = {
     "sh9": _sh9_map,
+    "sh9-lights": _sh9_lights_map,
     "brute-force": _brute_map,
 }
 
@@ -115,7 +188,7 @@ def irradiance_map(
         direction (irradiance, radiance x sr; a white environment of 1 gives pi).
     size : int or (width, height)
         Result size (irradiance is smooth: small maps lose nothing).
-    method : {"sh9", "brute-force"}
+    method : {"sh9", "sh9-lights", "brute-force"}
         See ``METHODS``.
     layout, out_layout : str
         Cube layouts of input and output.
@@ -133,9 +206,11 @@ def irradiance_map(
 
 
 __all__ = [
+    "LIGHT_THRESHOLD",
     "METHODS",
     "brute_force_irradiance",
     "irradiance_map",
     "map_solid_angles",
     "sh9_coefficients",
+    "split_lights",
 ]
