@@ -26,6 +26,11 @@ _SETTING_INDEX = {"X": 0, "Y": 1, "Z": 2}
 def simulator_settings(profile: RigProfile) -> tuple[dict[int, float], dict[str, str]]:
     """GRBL ``$`` settings and the axis map a simulated controller needs for ``profile``."""
     settings: dict[int, float] = {22: 1 if profile.homing_enabled else 0, 23: 7, 20: 0}
+    # GRBL's own soft limits ($20) need homing and cover [0, $13x] when homing toward
+    # the negative end ($23 bit set): enable them when the profile's ranges fit that
+    positive = all(a.minimum >= 0 for a in profile.axes.values())
+    if profile.homing_enabled and positive:
+        settings[20] = 1
     axis_map: dict[str, str] = {}
     for axis in profile.axes.values():
         i = _SETTING_INDEX.get(axis.controller_axis)
@@ -37,7 +42,7 @@ def simulator_settings(profile: RigProfile) -> tuple[dict[int, float], dict[str,
         settings[100 + i] = axis.steps_per_unit
         settings[110 + i] = axis.max_rate
         settings[120 + i] = axis.acceleration
-        settings[130 + i] = max(abs(axis.minimum), abs(axis.maximum))
+        settings[130 + i] = axis.maximum if positive else max(-axis.minimum, axis.maximum)
         axis_map[axis.controller_axis] = axis.name
     settings[25] = min(a.max_rate for a in profile.axes.values()) / 2  # homing seek
     return settings, axis_map

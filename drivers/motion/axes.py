@@ -10,14 +10,17 @@ once it has truly settled (see :meth:`drivers.motion.grbl.GrblController.move`).
 from __future__ import annotations
 
 import dataclasses
+import logging
 import math
 import warnings
 from collections.abc import Mapping, Sequence
 from typing import Any
 
 from drivers.motion.controller import ControllerInfo, MotionController, SettleReport
-from drivers.motion.errors import HomingRequired, MotionLocked
+from drivers.motion.errors import GrblError, HomingRequired, MotionLocked, PositionError
 from rig.errors import ConfigError, LimitError
+
+log = logging.getLogger(__name__)
 
 _SETTING_INDEX = {"X": 0, "Y": 1, "Z": 2, "A": 3, "B": 4, "C": 5}
 
@@ -83,6 +86,9 @@ class Motion:
         Refuse moves until :meth:`home` has run on this connection.
     homing_available : bool
         The rig has homing switches (``$H`` works).
+    retries : int
+        Times an absolute move is sent again after ``error:N`` or a wrong end position
+        (what a garbled line causes); 0 to fail at once.
     """
 
     def __init__(
@@ -93,6 +99,7 @@ class Motion:
         settle_time: float = 0.0,
         require_homing: bool = False,
         homing_available: bool = True,
+        retries: int = 1,
     ) -> None:
         if not axes:
             raise ConfigError("a rig needs at least one motion axis")
@@ -104,6 +111,7 @@ class Motion:
         self.settle_time = float(settle_time)
         self.require_homing = require_homing
         self.homing_available = homing_available
+        self.retries = int(retries)
         self.simulator: Any = None  # set by rig.motion_url for sim:// URLs
         self.info: ControllerInfo | None = None
         self._known: dict[str, float] = {}
@@ -208,9 +216,18 @@ class Motion:
             speeds = [self.axes[n].speed for n in targets]
             feed = min((s for s in speeds if s), default=None)
         tol = {self.axes[n].letter: self.axes[n].tolerance for n in targets}
-        report = self.controller.move(
-            letters, feed=feed, settle_time=self.settle_time, tolerance=tol
-        )
+        for attempt in range(self.retries + 1):
+            try:
+                report = self.controller.move(
+                    letters, feed=feed, settle_time=self.settle_time, tolerance=tol
+                )
+                break
+            except (GrblError, PositionError) as exc:
+                # a line garbled on the way in is refused (error:N) or lands elsewhere;
+                # an absolute move is safe to send again once
+                if attempt >= self.retries or self.controller.locked_reason:
+                    raise
+                log.warning("%s: %s; sending the move again", self.port, exc)
         return self._report(targets, report)
 
     def move_by(self, deltas: Mapping[str, float], *, feed: float | None = None) -> MoveReport:

@@ -55,7 +55,7 @@ from drivers.motion.grbl_lines import (
     parse_line,
 )
 from drivers.motion.link import SerialLink, Timebase, WallClock
-from rig.errors import DeviceTimeout, Disconnected, ProtocolError
+from rig.errors import DeviceNotFound, DeviceTimeout, Disconnected, ProtocolError
 
 log = logging.getLogger(__name__)
 
@@ -68,6 +68,9 @@ JOG_CANCEL = b"\x85"
 MSG_UNLOCK = "'$H'|'$X' to unlock"
 MSG_RESET_TO_CONTINUE = "Reset to continue"
 MSG_UNLOCKED = "Caution: Unlocked"
+
+#: hard and soft limit: GRBL's critical event, only a reset gets out (protocol.c)
+CRITICAL_ALARMS = frozenset({1, 2})
 
 _AXES_SETTINGS = {"X": 0, "Y": 1, "Z": 2, "A": 3, "B": 4, "C": 5}
 
@@ -115,8 +118,9 @@ class GrblController:
     sync_dwell : float
         The ``G4 P`` dwell used to sync the planner (seconds).
     motion_timeout_factor, motion_timeout_margin : float
-        A move that has not settled after ``factor * predicted + margin`` seconds is a
-        stall: the driver stops it (feed hold, soft reset) and raises SettleTimeout.
+        A move that has not settled after ``factor * predicted + margin`` seconds, and
+        has made no progress for ``margin`` seconds, is a stall: the driver stops it
+        (feed hold, soft reset) and raises SettleTimeout.
     max_garbage : int
         Consecutive unparseable lines tolerated before ProtocolError.
     """
@@ -217,6 +221,8 @@ class GrblController:
         elif isinstance(msg, Alarm):
             self.alarm = GrblAlarm(msg.code, self.port)
             self.locked_reason = f"ALARM:{msg.code} ({self.alarm.text})"
+            if msg.code in CRITICAL_ALARMS:
+                self.needs_reset = True  # GRBL waits for a reset before anything else
             if self.alarm.position_lost:
                 self._lose_position(f"ALARM:{msg.code} ({self.alarm.text.split(':')[0]})")
         elif isinstance(msg, Banner):
@@ -463,7 +469,7 @@ class GrblController:
         while time.monotonic() < end:
             try:
                 return self.connect()
-            except (Disconnected, DeviceTimeout, OSError) as exc:
+            except (Disconnected, DeviceTimeout, DeviceNotFound, OSError) as exc:
                 last = exc
                 self.link.close()
                 time.sleep(0.1)
@@ -599,15 +605,20 @@ class GrblController:
         synced_at = sent_at if synced else math.nan
         polls = 0
         idle_unsynced = 0
+        elsewhere: dict[str, float] | None = None
+        last_pos: dict[str, float] | None = None
         now = clk.now()
         deadline = now + self.motion_timeout_factor * predicted + self.motion_timeout_margin
         next_poll = now if self.first_poll == "now" else max(now, sent_at + predicted)
         next_poll = max(next_poll, self._last_poll + self.poll_interval)
         last_rx = time.monotonic()
+        # on a scaled clock an OS hiccup of the host is many simulated seconds: a stall
+        # also needs response_timeout of wall time without progress
+        wall_floor = last_rx + self.response_timeout
         waiting_status = False
         while True:
             now = clk.now()
-            if now >= deadline:
+            if now >= deadline and time.monotonic() >= wall_floor:
                 self._stop_stalled(target)
             if now >= next_poll:
                 self._send_rt(STATUS_QUERY)
@@ -644,14 +655,21 @@ class GrblController:
                 raise ControllerReset(self.port, during_motion=True)
             elif isinstance(msg, Status):
                 waiting_status = False
-                if msg.state == "Hold":
+                moved = last_pos is not None and any(
+                    abs(msg.wpos.get(ax, 0.0) - last_pos.get(ax, 0.0)) > tol[ax] for ax in target
+                )
+                last_pos = msg.wpos
+                if msg.state == "Hold" or (moved and msg.state in ("Run", "Jog")):
+                    # a stall is no progress; a held or still-moving axis is not stalled
                     deadline = max(deadline, clk.now() + self.motion_timeout_margin)
+                    wall_floor = time.monotonic() + self.response_timeout
                 if msg.state == "Alarm":
                     raise self.alarm or MotionLocked(
                         f"GRBL on {self.port} went into Alarm during a move"
                     )
                 if msg.state != "Idle":
                     idle_unsynced = 0
+                    elsewhere = None
                     continue
                 at = all(abs(msg.wpos.get(ax, math.inf) - v) <= tol[ax] for ax, v in target.items())
                 if synced and at:
@@ -664,8 +682,19 @@ class GrblController:
                         self._barrier()
                         synced, synced_at = True, clk.now()
                         next_poll = clk.now()
+                        # the barrier took link time, not motion time: a few more polls
+                        deadline = max(deadline, clk.now() + 3 * self.poll_interval)
                         continue
                     got = {ax: msg.wpos.get(ax, math.nan) for ax in target}
+                    agree = elsewhere is not None and all(
+                        abs(got[ax] - elsewhere[ax]) <= tol[ax] for ax in target
+                    )
+                    if not agree:
+                        # one report can lie (a dropped digit still parses): believe two
+                        # consecutive reports that agree with each other
+                        elsewhere = got
+                        next_poll = max(clk.now(), self._last_poll + self.poll_interval)
+                        continue
                     raise PositionError(
                         f"GRBL on {self.port} stopped at {_fmt_pos(got)}, not at the target "
                         f"{_fmt_pos(target)}; a garbled line or lost steps. Check the "

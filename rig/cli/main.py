@@ -31,7 +31,10 @@ _FAMILIES: list[str] = [
     "rig.cli.lightfield",
     "rig.cli.camera",
     "rig.cli.simcamera",
+    "rig.cli.motion",
+    "rig.cli.simmotion",
     "rig.cli.probe",
+    "rig.cli.capture",
 ]
 
 

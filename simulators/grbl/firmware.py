@@ -701,8 +701,8 @@ class GrblSim:
             after, self._after_dwell = self._after_dwell, None
             if after is not None:
                 target, feed = after
-                self._plan(target, feed, now, kind="run")
-                self.state = "Run"
+                if self._plan(target, feed, now, kind="run"):
+                    self.state = "Run"
             self._emit("ok")
             return True
         if kind == "home":
@@ -893,8 +893,8 @@ class GrblSim:
         target = self._quantise(target)
         if self.settings[20] and not self._travel_ok(target):
             return 15
-        self._plan(target, feed * k, now, kind="jog")
-        self.state = "Jog"
+        if self._plan(target, feed * k, now, kind="jog"):
+            self.state = "Jog"
         return 0
 
     def _work_target_base(self, distance: int) -> list[float]:
@@ -910,12 +910,13 @@ class GrblSim:
             out.append(round(p * steps) / steps if steps > 0 else p)
         return out
 
-    def _plan(self, target: list[float], feed: float | None, now: float, *, kind: str) -> None:
+    def _plan(self, target: list[float], feed: float | None, now: float, *, kind: str) -> bool:
+        """Queue a block; False when it is empty (GRBL's planner drops zero-length blocks)."""
         start = self._work_target_base(90)
         delta = [b - a for a, b in zip(start, target, strict=True)]
         length = math.sqrt(sum(d * d for d in delta))
         if length == 0:
-            return  # GRBL's planner drops zero-length blocks
+            return False
         vmax = math.inf if feed is None else feed / 60.0
         accel = math.inf
         for i, d in enumerate(delta):
@@ -929,6 +930,7 @@ class GrblSim:
         if self._active is None and self._hold is None:
             self._start_next(now)
         self._cond.notify_all()
+        return True
 
     # ------------------------------------------------------------------ G-code
     def _gcode(self, line: str, now: float) -> int | None:
@@ -1033,8 +1035,7 @@ class GrblSim:
             if len(self._blocks) >= PLANNER_BLOCKS:
                 self._blocks_waiting_line(line)
                 return None
-            self._plan(target, feed, now, kind="run")
-            if self._hold is None:
+            if self._plan(target, feed, now, kind="run") and self._hold is None:
                 self.state = "Run"
         return 0
 
