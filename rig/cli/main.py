@@ -34,7 +34,6 @@ _FAMILIES: list[str] = [
     "rig.cli.motion",
     "rig.cli.simmotion",
     "rig.cli.probe",
-    "rig.cli.capture",
 ]
 
 
