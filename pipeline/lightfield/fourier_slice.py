@@ -74,7 +74,6 @@ def fourier_slice_stack(
     weights: np.ndarray,
     alphas: np.ndarray,
     *,
-    block: int = 16,
     workers: int | None = None,
 ) -> np.ndarray:
     """Refocus a light field at every alpha through Fourier slices.
@@ -89,9 +88,6 @@ def fourier_slice_stack(
         Synthetic-aperture weights, summing to 1.
     alphas : ndarray, shape (D,)
         Refocus parameters, pixels of shift per unit of offset.
-    block : int
-        Horizontal frequencies per matrix-product batch (memory ``block x views x Hp x
-        depths`` complex64).
     workers : int, optional
         Threads for the FFTs (scipy.fft ``workers``).
 
@@ -114,38 +110,61 @@ def fourier_slice_stack(
     fx = np.arange(kx_n) / wp
     fade = _fade(hp, pad, height, inner)[:, None] * _fade(wp, pad, width, inner)[None, :]
     fade = fade.astype(np.float32)
-    # phase matrices: horizontal per (kx, group, view, depth), vertical per (group, ky, depth)
-    bx = np.exp(-2j * np.pi * fx[:, None, None, None] * np.moveaxis(plan.dx, 0, -1)[None])
-    bx = (bx * plan.weight[None, :, :, None]).astype(np.complex64)
-    by = np.exp(-2j * np.pi * fy[None, :, None] * plan.dy.T[:, None, :]).astype(np.complex64)
+    live = plan.weight > 0
+    # On a rectilinear grid every row group holds the same column offsets: one phase
+    # matrix per horizontal frequency serves all groups and the product is one GEMM of
+    # (groups * Hp) x views-per-row by views-per-row x depths.
+    shared = all(
+        np.allclose(plan.dx[:, live[:, k], k], plan.dx[:, live[:, k], k][:, :1], rtol=0, atol=1e-6)
+        for k in range(per)
+        if live[:, k].any()
+    )
+    if shared:
+        first = np.argmax(live, axis=0)  # a live group per column
+        dx = plan.dx[:, first, np.arange(per)]  # (D, K)
+        bx = np.exp(-2j * np.pi * fx[:, None, None] * dx[None]).astype(np.complex64)  # (Kx,D,K)
+    else:
+        bx = np.exp(-2j * np.pi * fx[:, None, None, None] * plan.dx.transpose(1, 0, 2)[None])
+        bx = bx.astype(np.complex64)  # (Kx, G, D, K)
+    # (G, D, Hp): vertical phase per row group
+    by = np.exp(-2j * np.pi * plan.dy.T[:, :, None] * fy[None, None, :]).astype(np.complex64)
     flat = views.reshape(rows * cols, height, width, channels)
     out = np.empty((depths, height, width, channels), dtype=np.float32)
-    spectra = np.empty((kx_n, groups, hp, per), dtype=np.complex64)
-    slab = np.empty((kx_n, hp, depths), dtype=np.complex64)
+    # Spectra stored (Kx, K, G, Hp) so that, per horizontal frequency, the views of a row
+    # form the contraction axis of one GEMM and every write below is row-contiguous.
+    # Aperture weights are folded in; weight-0 padding entries stay zero.
+    spectra = np.zeros((kx_n, per, groups, hp), dtype=np.complex64)
+    slab = np.empty((kx_n, depths, hp), dtype=np.complex64)
+    tmp = np.empty((depths, hp), dtype=np.complex64)
+    widths = ((pad, hp - height - pad), (pad, wp - width - pad))
     for ch in range(channels):
-        done: dict[int, tuple[int, int]] = {}
         for g in range(groups):
             for k in range(per):
-                vi = int(plan.index[g, k])
-                if vi in done:  # padding entry of a short group (weight 0): reuse
-                    spectra[:, g, :, k] = spectra[:, done[vi][0], :, done[vi][1]]
+                if not live[g, k]:
                     continue
-                done[vi] = (g, k)
-                img = flat[vi, :, :, ch]
-                widths = ((pad, hp - height - pad), (pad, wp - width - pad))
+                img = flat[int(plan.index[g, k]), :, :, ch]
                 padded = np.pad(img, widths, "symmetric")
                 mean = np.float32(img.mean())
                 padded -= mean
                 padded *= fade
                 padded += mean
-                spectra[:, g, :, k] = sfft.rfft2(padded, workers=workers).T
-        for k0 in range(0, kx_n, block):
-            k1 = min(k0 + block, kx_n)
-            t = np.matmul(spectra[k0:k1], bx[k0:k1])  # (b, G, Hp, D)
-            slab[k0:k1] = np.einsum("bgyd,gyd->byd", t, by)
+                # transform the transpose: the spectrum comes out as (Kx, Hp)
+                spec = sfft.rfft2(padded.T, axes=(1, 0), workers=workers)
+                spec *= np.float32(plan.weight[g, k])
+                spectra[:, k, g, :] = spec
+        for kx in range(kx_n):
+            if shared:
+                t = (bx[kx] @ spectra[kx].reshape(per, groups * hp)).reshape(depths, groups, hp)
+            else:
+                t = np.stack([bx[kx, g] @ spectra[kx, :, g, :] for g in range(groups)], axis=1)
+            acc = slab[kx]
+            np.multiply(t[:, 0], by[0], out=acc)
+            for g in range(1, groups):
+                np.multiply(t[:, g], by[g], out=tmp)
+                acc += tmp
         for d in range(depths):
-            img = sfft.irfft2(slab[:, :, d].T, s=(hp, wp), workers=workers)
-            out[d, :, :, ch] = img[pad : pad + height, pad : pad + width]
+            img = sfft.irfft2(slab[:, d, :], s=(hp, wp), axes=(1, 0), workers=workers)
+            out[d, :, :, ch] = img.T[pad : pad + height, pad : pad + width]
     return out
 
 

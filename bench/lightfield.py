@@ -1,0 +1,244 @@
+"""Light-field refocus: speed against error, 17 x 17 views, a focal stack of 32 depths.
+
+    python bench/lightfield.py            # 512 and 1024 px views (needs ~9 GB, minutes)
+    python bench/lightfield.py --quick    # small, for CI
+
+Data: a band-limited light field with an exact answer. Two additive textured layers
+with random 1/f spectra (|f| <= 0.4 cycles/px) at disparities ALPHA_LAYERS, each view
+sampled exactly from the continuous band-limited function (inverse FFT on a period
+larger than the image), so the exact refocus ``E_alpha(p) = sum_v w_v L_v(p - alpha d_v)``
+is known in closed form for every alpha and is computed in float64.
+
+Methods, same data, same 32 alphas:
+  naive loop      scipy.ndimage.shift (cubic spline, order 3, mirror) per view and per
+                  channel (per channel is 8x faster than shifting the H x W x 3 array),
+                  summed; at full size only a subset of depths runs and its time is
+                  scaled to 32 depths (the table says so)
+  shift-add       pipeline.lightfield.shift_add_stack, cubic and quintic B-splines
+  fourier-slice   pipeline.lightfield.fourier_slice_stack (Ng 2005, exact angular DFT)
+
+Error: PSNR (peak = max of the exact stack) over the image interior, excluding
+``ceil(max shift) + 16`` px at every border, where every method extrapolates. Time:
+median over repeats (1 run at full size). Memory: tracemalloc peak of numpy
+allocations during the call, beyond the input views.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import statistics
+import sys
+import time
+import tracemalloc
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from pipeline.lightfield import fourier_slice_stack, shift_add_stack
+
+ALPHA_LAYERS = (0.37, -0.61)  # disparity of the two texture layers, px per view step
+ALPHA_RANGE = (-1.0, 1.5)  # focal-stack range, px per view step
+FMAX = 0.4  # texture band limit, cycles per pixel
+
+
+def _fast(n: int) -> int:
+    from scipy.fft import next_fast_len
+
+    return next_fast_len(n, real=True)
+
+
+def layer_spectra(h: int, w: int, seed: int) -> tuple[np.ndarray, tuple[int, int]]:
+    """Random 1/f spectra of the texture layers, shape (layers, Ph, Pw//2+1, 3)."""
+    ph, pw = _fast(h + 160), _fast(w + 160)
+    rng = np.random.default_rng(seed)
+    fy = np.fft.fftfreq(ph)[:, None]
+    fx = np.fft.rfftfreq(pw)[None, :]
+    f = np.hypot(fy, fx)
+    amp = np.where((f <= FMAX) & (f > 0), 1.0 / (f + 0.02), 0.0)
+    out = np.empty((len(ALPHA_LAYERS), ph, pw // 2 + 1, 3), dtype=np.complex128)
+    for layer in range(len(ALPHA_LAYERS)):
+        base = rng.standard_normal((ph, pw // 2 + 1)) + 1j * rng.standard_normal((ph, pw // 2 + 1))
+        for ch in range(3):
+            tint = rng.standard_normal((ph, pw // 2 + 1)) + 1j * rng.standard_normal(
+                (ph, pw // 2 + 1)
+            )
+            out[layer, :, :, ch] = amp * (base + 0.3 * tint) * (0.5 if layer else 1.0)
+    # scale so the texture has unit RMS per pixel, plus a DC offset of 4 (positive radiance)
+    spatial = np.fft.irfft2(out[0, :, :, 0], s=(ph, pw))
+    out /= spatial.std() * 4
+    out[:, 0, 0, :] = 0.0
+    out[0, 0, 0, :] = 1.0 * ph * pw
+    return out, (ph, pw)
+
+
+def _phase_sum(fy, fx, offsets, weights, beta):
+    """sum_v w_v exp(2 pi i f . beta d_v) on the frequency grid (rectilinear grid of views).
+
+    ``u`` depends on the column and ``v`` on the row only, so the sum is the matrix
+    product ``Ey (Ph x R) @ W (R x C) @ Ex (C x Kx)``.
+    """
+    u = offsets[0, :, 0]
+    v = offsets[:, 0, 1]
+    ey = np.exp(2j * np.pi * beta * fy[:, None] * v[None, :])
+    ex = np.exp(2j * np.pi * beta * u[:, None] * fx[None, :])
+    return ey @ weights @ ex
+
+
+def make_lightfield(n_views: int, h: int, w: int, seed: int = 0):
+    """Views (R, C, H, W, 3) float32, offsets, spectra and period."""
+    spectra, (ph, pw) = layer_spectra(h, w, seed)
+    fy = np.fft.fftfreq(ph)[:, None, None]
+    fx = np.fft.rfftfreq(pw)[None, :, None]
+    half = (n_views - 1) / 2
+    views = np.empty((n_views, n_views, h, w, 3), dtype=np.float32)
+    offsets = np.zeros((n_views, n_views, 2))
+    for r in range(n_views):
+        for c in range(n_views):
+            u, v = c - half, r - half
+            offsets[r, c] = (u, v)
+            spec = np.zeros(spectra.shape[1:], dtype=np.complex128)
+            for layer, a in enumerate(ALPHA_LAYERS):
+                spec += spectra[layer] * np.exp(2j * np.pi * a * (fx * u + fy * v))
+            views[r, c] = np.fft.irfft2(spec, s=(ph, pw), axes=(0, 1))[:h, :w]
+    return views, offsets, spectra, (ph, pw)
+
+
+def exact_stack(spectra, period, offsets, weights, alphas, h, w):
+    """Closed-form refocus of the band-limited light field, float64 -> float32."""
+    ph, pw = period
+    fy = np.fft.fftfreq(ph)
+    fx = np.fft.rfftfreq(pw)
+    out = np.empty((len(alphas), h, w, 3), dtype=np.float32)
+    for d, alpha in enumerate(alphas):
+        spec = np.zeros(spectra.shape[1:], dtype=np.complex128)
+        for layer, a in enumerate(ALPHA_LAYERS):
+            spec += spectra[layer] * _phase_sum(fy, fx, offsets, weights, a - alpha)[..., None]
+        out[d] = np.fft.irfft2(spec, s=(ph, pw), axes=(0, 1))[:h, :w]
+    return out
+
+
+def naive_stack(views, offsets, weights, alphas):
+    """The loop a user writes first: ndimage.shift each view and channel, then sum."""
+    from scipy.ndimage import shift
+
+    rows, cols, h, w, ch = views.shape
+    out = np.zeros((len(alphas), h, w, ch), dtype=np.float32)
+    tmp = np.empty((h, w), dtype=np.float32)
+    for d, alpha in enumerate(alphas):
+        for r in range(rows):
+            for c in range(cols):
+                wt = np.float32(weights[r, c])
+                u, v = offsets[r, c]
+                for k in range(ch):
+                    shift(views[r, c, :, :, k], (alpha * v, alpha * u), tmp, order=3, mode="mirror")
+                    out[d, :, :, k] += wt * tmp
+    return out
+
+
+def psnr(test: np.ndarray, ref: np.ndarray, margin: int) -> float:
+    sl = (slice(None), slice(margin, -margin), slice(margin, -margin))
+    err = np.mean((test[sl].astype(np.float64) - ref[sl]) ** 2)
+    peak = float(np.abs(ref[sl]).max())
+    return float("inf") if err == 0 else 10 * math.log10(peak * peak / err)
+
+
+def measure(fn, args, kwargs, repeats: int):
+    times, peak, out = [], 0, None
+    for i in range(repeats):
+        out = None
+        tracemalloc.start()
+        t0 = time.perf_counter()
+        out = fn(*args, **kwargs)
+        times.append(time.perf_counter() - t0)
+        peak = max(peak, tracemalloc.get_traced_memory()[1])
+        tracemalloc.stop()
+        if i < repeats - 1:
+            del out
+    return statistics.median(times), peak / 2**20, out
+
+
+METHODS = (
+    ("shift-add cubic", shift_add_stack, {"order": 3}),
+    ("shift-add quintic", shift_add_stack, {"order": 5}),
+    ("fourier-slice", fourier_slice_stack, {}),
+)
+
+
+def bench_size(size, n_views, n_depths, naive_depths, repeats):
+    views, offsets, spectra, period = make_lightfield(n_views, size, size, seed=size)
+    weights = np.full((n_views, n_views), 1.0 / n_views**2)
+    alphas = np.linspace(*ALPHA_RANGE, n_depths)
+    max_shift = max(abs(a) for a in ALPHA_RANGE) * (n_views - 1) / 2
+    margin = math.ceil(max_shift) + 16
+    ref = exact_stack(spectra, period, offsets, weights, alphas, size, size)
+    label = f"{n_views}x{n_views}x{size}x{size}x3"
+    reps = repeats if size <= 256 else 1
+    if naive_depths >= n_depths:
+        sub = np.arange(n_depths)
+    else:
+        sub = np.linspace(0, n_depths - 1, naive_depths + 2)[1:-1].round().astype(int)
+    rows = []
+    t, mem, out = measure(naive_stack, (views, offsets, weights, alphas[sub]), {}, 1)
+    if len(sub) == n_depths:
+        note = ""
+    else:
+        picked = ", ".join(f"{a:.3g}" for a in alphas[sub])
+        note = f"ran alpha {picked} only; time x{n_depths / len(sub):g}"
+    p_sub = psnr(out, ref[sub], margin)
+    rows.append(
+        (label, "naive ndimage.shift loop", t * n_depths / len(sub), mem, p_sub, p_sub, note)
+    )
+    del out
+    for name, fn, kwargs in METHODS:
+        t, mem, out = measure(fn, (views, offsets, weights, alphas), kwargs, reps)
+        p_all, p_sub = psnr(out, ref, margin), psnr(out[sub], ref[sub], margin)
+        rows.append((label, name, t, mem, p_all, p_sub, ""))
+        del out
+    return rows
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--quick", action="store_true", help="small sizes (CI smoke run)")
+    parser.add_argument("--sizes", type=int, nargs="*", help="view sizes in px")
+    parser.add_argument("--naive-depths", type=int, help="depths the naive loop runs")
+    args = parser.parse_args(argv)
+    if args.quick:
+        sizes, n_views, n_depths, naive, repeats = [64], 5, 8, 8, 3
+    else:
+        sizes, n_views, n_depths, naive, repeats = [512, 1024], 17, 32, None, 1
+    sizes = args.sizes or sizes
+    naive = args.naive_depths or naive
+    rows = []
+    for size in sizes:
+        # the naive loop takes ~0.3 s per 1024 px channel shift: a subset of depths
+        n_naive = naive or (2 if size <= 512 else 1)
+        rows += bench_size(size, n_views, n_depths, n_naive, repeats)
+        print(f"... {size} px done", file=sys.stderr, flush=True)
+    depths = n_depths
+    base = {r[0]: r[2] for r in rows if r[1].startswith("naive")}
+    print(f"focal stack of {depths} depths, alpha {ALPHA_RANGE[0]}..{ALPHA_RANGE[1]} px/view")
+    head = (
+        f"{'size':<20} {'method':<26} {'time s':>9} {'speed-up':>9} {'peak MiB':>9} "
+        f"{'PSNR dB':>8} {'PSNR@naive':>10}  note"
+    )
+    print(head)
+    print("-" * len(head))
+    for label, name, t, mem, p, ps, note in rows:
+        p_txt = "" if name.startswith("naive") and note else f"{p:.2f}"
+        print(
+            f"{label:<20} {name:<26} {t:9.3f} {base[label] / t:8.1f}x {mem:9.0f} "
+            f"{p_txt:>8} {ps:10.2f}  {note}"
+        )
+    print(
+        "PSNR dB: all depths, interior; PSNR@naive: the depths the naive loop ran. "
+        "speed-up: naive time / time."
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
