@@ -428,14 +428,16 @@ class SimUsbBackend(usb.backend.IBackend):
     ) -> int:
         """Host-to-device bulk transfer on 0x02; a short packet ends the transfer."""
         n = len(data) * data.itemsize
-        self._spend(dev_handle, n)
-        self.camera.link.transfer(n)
         with self._cv:
             self._alive(dev_handle)
             if ep != EP_BULK_OUT:
                 raise _usb_error("invalid")
             if ep in self._halted:
                 raise _usb_error("pipe")
+        self._spend(dev_handle, n)
+        self.camera.link.transfer(n)
+        with self._cv:
+            self._alive(dev_handle)
             self.stats.bulk_out_bytes += n
             if n == 0:
                 self.stats.zlps_out += 1

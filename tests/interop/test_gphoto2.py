@@ -64,9 +64,8 @@ def test_summary_shows_device_info_storage_and_properties(gphoto2) -> None:
     assert "Model: SimCam 1" in out
     assert "Serial Number: SIM0001" in out
     assert "store_00010001" in out
-    assert "Exposure Time(0x500d)" in out
-    assert "Exposure Index (film speed ISO)(0x500f)" in out
-    assert "F-Number(0x5007)" in out
+    for code in ("0x500d", "0x500f", "0x5007", "0x5004"):  # property summary lines
+        assert f"({code}):(readwrite)" in out
 
 
 def test_list_config_has_the_exposure_properties(gphoto2) -> None:
