@@ -57,9 +57,10 @@ from drivers.ptp.constants import (
 )
 from drivers.ptp.constants import ResponseCode as Resp
 from drivers.ptp.errors import PTPProtocolError
+from simulators.ptp.responder import Reply
 
 if TYPE_CHECKING:
-    from simulators.ptp.responder import Reply, SimulatedCamera
+    from simulators.ptp.responder import SimulatedCamera
 
 VENDOR_ID = 0x1209  # pid.codes
 PRODUCT_ID = 0x0001  # pid.codes Test PID
@@ -465,7 +466,7 @@ class SimUsbBackend(usb.backend.IBackend):
                 try:
                     cmd = Container.unpack(raw)
                 except PTPProtocolError:
-                    self._queue_reply(code, tid, _reply(Resp.GENERAL_ERROR))
+                    self._queue_reply(code, tid, Reply(Resp.GENERAL_ERROR))
                     continue
                 if self.camera.expects_data_out(code):
                     self._pending = (code, tid, cmd.params)
@@ -691,12 +692,6 @@ class SimUsbBackend(usb.backend.IBackend):
         else:
             code = Resp.OK
         return struct.pack(f"<HH{len(halted)}I", 4 + 4 * len(halted), code, *halted)
-
-
-def _reply(code: int) -> Reply:
-    from simulators.ptp.responder import Reply
-
-    return Reply(code)
 
 
 __all__ = ["EP_BULK_IN", "EP_BULK_OUT", "EP_INTR_IN", "PRODUCT_ID", "VENDOR_ID", "SimUsbBackend"]
