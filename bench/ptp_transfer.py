@@ -8,8 +8,9 @@ real time: clock scale 1) and, for comparison in the same run on the same data, 
 smaller chunks, into memory the way ptpy does (``read`` of the whole object), and over
 PTP/IP on loopback. Columns:
 
-- throughput and its share of the modelled bandwidth (goal >= 95 % for the streamed
-  USB download);
+- time from the GetObject request to the last byte in the sink (median), and with the
+  fsync + rename that make the frame durable; throughput and its share of the
+  modelled bandwidth from the first (goal >= 95 % for the streamed USB download);
 - driver CPU seconds per 100 MB: process CPU time minus the CPU spent inside the
   simulator's backend (``bulk_read`` is timed with ``time.thread_time``); for PTP/IP the
   responder runs in other threads, so the driver thread's own CPU time is used;
@@ -32,18 +33,16 @@ import time
 import tracemalloc
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from drivers.ptp.camera import Camera  # noqa: E402
-from drivers.ptp.constants import ObjectFormat  # noqa: E402
-from drivers.ptp.ptpip import PtpIpTransport  # noqa: E402
-from drivers.ptp.session import Timeouts  # noqa: E402
-from drivers.ptp.transport import BytesSink  # noqa: E402
-from drivers.ptp.usb import UsbTransport  # noqa: E402
-from simulators.clock import Clock  # noqa: E402
-from simulators.frames import SimFile  # noqa: E402
-from simulators.ptp import SimulatedCamera  # noqa: E402
-from simulators.ptp.ptpip import PtpIpServer  # noqa: E402
+from drivers.ptp.camera import Camera
+from drivers.ptp.constants import ObjectFormat
+from drivers.ptp.ptpip import PtpIpTransport
+from drivers.ptp.session import Timeouts
+from drivers.ptp.transport import BytesSink
+from drivers.ptp.usb import UsbTransport
+from simulators.clock import Clock
+from simulators.frames import SimFile
+from simulators.ptp import SimulatedCamera
+from simulators.ptp.ptpip import PtpIpServer
 
 LINK = 35e6
 
@@ -93,16 +92,24 @@ def run_once(cam: Camera, sim: SimulatedCamera, out: Path, mode: str, timer) -> 
     sim_cpu0 = timer.cpu if timer else 0.0
     cpu0 = time.process_time() if timer else time.thread_time()
     t0 = time.perf_counter()
+    last_byte = [0.0]
+
+    def progress(done: int, total: int | None) -> None:
+        if done == total:
+            last_byte[0] = time.perf_counter()
+
     if mode == "memory":
         sink = BytesSink(limit=info.object_compressed_size + 1)
         cam.session.get_object(handle, sink, size=info.object_compressed_size)
+        last_byte[0] = time.perf_counter()
         digest = hashlib.sha256(sink.data).hexdigest()
         del sink
     else:
-        f = cam.download(handle, out, info=info)
+        f = cam.download(handle, out, info=info, progress=progress)
         digest = f.sha256
         f.path.unlink()
-    wall = time.perf_counter() - t0
+    done = time.perf_counter()
+    wall = last_byte[0] - t0
     cpu = (time.process_time() if timer else time.thread_time()) - cpu0
     if timer:
         cpu -= timer.cpu - sim_cpu0
@@ -112,6 +119,7 @@ def run_once(cam: Camera, sim: SimulatedCamera, out: Path, mode: str, timer) -> 
     size = info.object_compressed_size
     return {
         "wall": wall,
+        "total": done - t0,
         "cpu_per_100mb": cpu * 100e6 / size,
         "peak_mb": (peak - base) / 1e6,
         "rss_mb": rss_mb() - rss0,
@@ -124,6 +132,7 @@ def bench(size: int, runs: int) -> list[dict]:
     rows = []
     timeouts = Timeouts(capture=120.0)
     cases = [
+        ("hdrig USB, streamed to disk, 4 MiB reads", "usb", 4 << 20, "disk"),
         ("hdrig USB, streamed to disk, 1 MiB reads", "usb", 1 << 20, "disk"),
         ("hdrig USB, streamed to disk, 64 KiB reads", "usb", 64 << 10, "disk"),
         ("ptpy-style: whole object in memory", "usb", 1 << 20, "memory"),
@@ -161,6 +170,7 @@ def bench(size: int, runs: int) -> list[dict]:
                     "method": label,
                     "size_mb": size / 1e6,
                     "time": wall,
+                    "total": statistics.median(r["total"] for r in results),
                     "mbps": size / wall / 1e6,
                     "link_pct": 100 * size / wall / LINK,
                     "cpu": statistics.median(r["cpu_per_100mb"] for r in results),
@@ -174,15 +184,21 @@ def bench(size: int, runs: int) -> list[dict]:
 
 def print_table(rows: list[dict], runs: int) -> None:
     head = (
-        f"{'method':44} {'MB':>6} {'median s':>9} {'MB/s':>7} {'% link':>7} "
+        f"{'method':44} {'MB':>6} {'median s':>9} {'+fsync s':>9} {'MB/s':>7} {'% link':>7} "
         f"{'CPU s/100MB':>11} {'peak MB':>8} {'RSS MB':>7} {'sha256':>7}"
     )
-    print(f"PTP GetObject download, modelled link {LINK / 1e6:.0f} MB/s, {runs} run(s) each")
+    load = os.getloadavg()[0]
+    print(
+        f"PTP GetObject download, modelled link {LINK / 1e6:.0f} MB/s, {runs} run(s) each, "
+        f"{os.cpu_count()} CPUs, load average {load:.1f} (a loaded machine widens the gaps "
+        "between reads)"
+    )
     print(head)
     print("-" * len(head))
     for r in rows:
         print(
-            f"{r['method']:44} {r['size_mb']:6.0f} {r['time']:9.3f} {r['mbps']:7.1f} "
+            f"{r['method']:44} {r['size_mb']:6.0f} {r['time']:9.3f} {r['total']:9.3f} "
+            f"{r['mbps']:7.1f} "
             f"{r['link_pct']:6.1f}% {r['cpu']:11.3f} {r['peak']:8.2f} {r['rss']:7.1f} "
             f"{'ok' if r['ok'] else 'WRONG':>7}"
         )
