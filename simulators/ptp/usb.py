@@ -555,17 +555,18 @@ class SimUsbBackend(usb.backend.IBackend):
                 raise _usb_error("overflow")
             n = min(size, remaining)
         self._spend(dev_handle, n)
-        self.camera.link.transfer(n)
         with self._cv:
             self._alive(dev_handle)
             if not self._tx or self._tx[0] is not t:
-                raise _usb_error("pipe")  # cancelled or reset while the bytes were moving
+                raise _usb_error("pipe")  # cancelled or reset meanwhile
             t.copy_into(out, n)
             self.stats.bulk_in_bytes += n
             if t.pos == t.length and (not t.needs_zlp or size > n):
                 self._tx.popleft()  # short packet, or a ZLP the buffer had room to end on
                 if t.needs_zlp:
                     self.stats.zlps_in += 1
+        # pace last, so the simulator's own copying is not counted as the host's idle time
+        self.camera.link.transfer(n)
         return n
 
     def _spend(self, dev_handle: _Handle, n: int) -> None:
