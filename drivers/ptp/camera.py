@@ -634,7 +634,8 @@ class Camera:
         size = None if info.object_compressed_size == _UNKNOWN_SIZE else info.object_compressed_size
         sink = _FileSink(out, final_name, progress)
         try:
-            self.session.get_object(handle, sink, size=size or 0)
+            # an object of unknown (>= 4 GiB) size gets the timeout of a 4 GiB transfer
+            self.session.get_object(handle, sink, size=size if size is not None else 1 << 32)
             if size is not None and sink.count != size:
                 raise PTPProtocolError(
                     f"camera {self.session.device}: {info.filename!r} should be {size} bytes "

@@ -29,6 +29,7 @@ from drivers.ptp import ptpip_packets as pk
 from drivers.ptp.constants import name_of
 from drivers.ptp.errors import PTPProtocolError
 from drivers.ptp.transport import (
+    ChunkPipeline,
     DataSink,
     Deadline,
     Event,
@@ -42,6 +43,8 @@ from rig.errors import DeviceInUse, DeviceNotFound
 DEFAULT_PORT = 15740
 #: payload bytes per socket read of a data phase, and per Data packet we send
 CHUNK = 1 << 20
+#: chunks in flight between the socket reads and the sink's worker thread
+PIPELINE_DEPTH = 3
 _TID = struct.Struct("<I")
 
 
@@ -350,11 +353,27 @@ class PtpIpTransport:
         self._check_tid(_TID.unpack(tid)[0], transaction_id, op, "Data")
         remaining = length - pk.PACKET_HEADER_SIZE - _TID.size
         payload = remaining
-        while remaining:
-            n = min(remaining, CHUNK)
-            self._recv_into(self._cmd, self._view[:n], deadline)
-            sink.write(self._view[:n])
-            remaining -= n
+        if remaining <= CHUNK:
+            self._recv_into(self._cmd, self._view[:remaining], deadline)
+            sink.write(self._view[:remaining])
+            return payload
+        # a big packet: read the next chunk while a worker hashes and writes the last one
+        pipe = ChunkPipeline(sink, CHUNK, depth=PIPELINE_DEPTH)
+        ok = False
+        try:
+            while remaining:
+                n = min(remaining, CHUNK)
+                buf = pipe.buffer()
+                try:
+                    self._recv_into(self._cmd, memoryview(buf)[:n], deadline)
+                except BaseException:
+                    pipe.release(buf)
+                    raise
+                pipe.submit(buf, n)
+                remaining -= n
+            ok = True
+        finally:
+            pipe.close(check=ok)
         return payload
 
     # ------------------------------------------------------------------ events

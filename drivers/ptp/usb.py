@@ -66,6 +66,8 @@ PIPELINE_DEPTH = 3
 #: bmRequestType of class requests to the interface (host-to-device / device-to-host)
 _CLASS_OUT, _CLASS_IN = 0x21, 0xA1
 _EVENT_MAX = CONTAINER_HEADER_SIZE + 3 * 4
+#: container length of a data phase too long for the u32 field
+_UNKNOWN_LENGTH = 0xFFFFFFFF
 
 _CULPRITS = (
     "on Linux the GNOME volume monitor `gvfs-gphoto2-volume-monitor` (stop it, or unmount "
@@ -403,6 +405,9 @@ class UsbTransport:
     def _stream_data(
         self, length: int, first: int, sink: DataSink, deadline: Deadline, op: str
     ) -> None:
+        if length == _UNKNOWN_LENGTH:
+            self._stream_unknown_length(first, sink, deadline, op)
+            return
         total = length - CONTAINER_HEADER_SIZE
         sink.start(total)
         received = first - CONTAINER_HEADER_SIZE
@@ -451,6 +456,32 @@ class UsbTransport:
                     )
                 received += last
                 pipe.submit(buf, last, recycle=recycle)
+            ok = True
+        finally:
+            pipe.close(check=ok)
+
+    def _stream_unknown_length(
+        self, first: int, sink: DataSink, deadline: Deadline, op: str
+    ) -> None:
+        """A data container of 4 GiB or more says 0xFFFFFFFF: read to the short packet.
+
+        (MTP 1.1 D.2.1 / libgphoto2 ``ptp_usb_getdata``: the u32 length cannot hold it,
+        so the end of the transfer marks the end of the data.)
+        """
+        sink.start(None)
+        sink.write(self._view[CONTAINER_HEADER_SIZE:first])
+        last, asked = first, self.chunk_size
+        pipe = ChunkPipeline(sink, self.chunk_size, depth=PIPELINE_DEPTH)
+        ok = False
+        try:
+            while last == asked:
+                buf = pipe.buffer()
+                try:
+                    last = self._read_into(buf, deadline, f"reading {op} data")
+                except BaseException:
+                    pipe.release(buf)
+                    raise
+                pipe.submit(buf, last)
             ok = True
         finally:
             pipe.close(check=ok)

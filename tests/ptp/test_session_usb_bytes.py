@@ -305,3 +305,16 @@ def test_protocol_error_on_wrong_container_type() -> None:
     wire.reads += [bytes.fromhex("0c000000 0100 0110 01000000"), usb_error("timeout"), OK_TID0]
     with pytest.raises(PTPProtocolError, match="session was reset"):
         s.initiate_capture()
+
+
+def test_data_phase_of_unknown_length_is_read_to_the_short_packet() -> None:
+    wire, s = opened()
+    chunk = 1 << 20
+    payload = bytes(i % 249 for i in range(2 * chunk + 88))
+    whole = bytearray(data(Op.GET_OBJECT, 1, payload))
+    whole[0:4] = b"\xff\xff\xff\xff"  # >= 4 GiB objects: the u32 length cannot say
+    wire.reads += [bytes(whole[i : i + chunk]) for i in range(0, len(whole), chunk)]
+    wire.reads.append(response(RC.OK, 1))
+    sink = BytesSink(limit=8 << 20)
+    s.get_object(9, sink)
+    assert sink.data == payload and sink.total_length is None
