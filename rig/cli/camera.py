@@ -114,7 +114,7 @@ def _print_results(console: Any, results: list[Any], cam: Any) -> None:
         table.add_column(col)
     for r in results:
         spec = cam.vendor.properties[r.name]
-        note = "exact" if r.exact else f"nearest allowed ({r.stops_off:.2f} stop off)"
+        note = "exact" if r.exact else f"nearest allowed ({r.stops_off:.2g} stop off)"
         table.add_row(spec.label, spec.format(r.requested), spec.format(r.applied), note)
     console.print(table)
 
@@ -181,6 +181,10 @@ def shoot_command(
                 bar.remove_task(task)
                 for f in files:
                     rows.append((k, result, f))
+                    # one line per file as soon as it is safe on disk, in case a later
+                    # shot fails
+                    applied = spec.format(result.applied) if spec else str(result.applied)
+                    console.print(f"saved {f.path} ({f.size:,} bytes) at {applied}")
     table = Table(title=f"{len(exposure_times)} shots, {len(rows)} files in {output}")
     for col in ("#", "requested", "applied", "file", "bytes", "sha256"):
         table.add_column(col)

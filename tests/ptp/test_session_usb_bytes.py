@@ -318,3 +318,12 @@ def test_data_phase_of_unknown_length_is_read_to_the_short_packet() -> None:
     sink = BytesSink(limit=8 << 20)
     s.get_object(9, sink)
     assert sink.data == payload and sink.total_length is None
+
+
+def test_real_libusb_from_libusb_package_loads_and_enumerates() -> None:
+    from drivers.ptp.usb import default_backend, find_cameras
+
+    backend = default_backend()
+    assert type(backend).__module__ == "usb.backend.libusb1"
+    cameras = find_cameras(backend=backend)  # none on a build machine, but no error
+    assert all(hasattr(c, "idVendor") for c in cameras)
