@@ -17,9 +17,11 @@ time and the processing time have passed on the clock the camera writes the file
 posts one ObjectAdded per file, then CaptureComplete, all carrying the InitiateCapture
 transaction id. A second InitiateCapture while one is in progress gets DeviceBusy.
 
-Image format: CompressionSetting 0x5004 (u8) uses Nikon's codes, which libgphoto2
-knows: 2 JPEG fine, 4 RAW (DNG here), 7 RAW+JPEG. InitiateCapture's ObjectFormat
-parameter 0 means "as CompressionSetting says"; 0x3801 or 0x3811 asks for that one file.
+Image format: CompressionSetting 0x5004 (u8) uses Nikon's codes: 2 JPEG fine, 4 RAW
+(DNG here), 7 RAW+JPEG (libgphoto2 names them only for Nikon bodies; for this camera,
+vendor extension 0, gphoto2 lists them as "Unknown value 0002" and so on).
+InitiateCapture's ObjectFormat parameter 0 means "as CompressionSetting says"; 0x3801
+or 0x3811 asks for that one file.
 """
 
 from __future__ import annotations

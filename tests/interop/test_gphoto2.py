@@ -18,7 +18,7 @@ from pathlib import Path
 import pytest
 
 from simulators.clock import Clock
-from simulators.ptp import PtpIpServer, SimulatedCamera
+from simulators.ptp import PtpIpServer, SimulatedCamera, TestPatternSource
 from simulators.ptp.exposure import shutter_code
 from simulators.world import World
 from tests.support import require_tool
@@ -29,7 +29,8 @@ pytestmark = pytest.mark.interop
 @pytest.fixture
 def gphoto2(tmp_path: Path):
     exe = require_tool("gphoto2", install="apt-get install gphoto2")
-    cam = SimulatedCamera(World(clock=Clock(0.01)))
+    # 640x480: the DNG (600 kB) takes several PTP/IP Data packets
+    cam = SimulatedCamera(World(clock=Clock(0.01)), frame_source=TestPatternSource(640, 480))
     home = tmp_path / "home"
     home.mkdir()
     env = {**os.environ, "HOME": str(home), "LANG": "C", "LC_ALL": "C"}
@@ -102,3 +103,19 @@ def test_capture_image_and_download_is_byte_exact(gphoto2) -> None:
     assert record.settings.exposure_time_s == 0.0167  # the 1/60 code (167) exactly
     assert hashlib.sha256(shot.read_bytes()).hexdigest() == record.sha256
     assert shot.stat().st_size == record.size
+
+
+def test_raw_plus_jpeg_then_get_all_files_is_byte_exact(gphoto2) -> None:
+    gphoto2("--set-config-index", "imagequality=2")  # CompressionSetting 7: RAW+JPEG
+    assert gphoto2.cam.property_value(0x5004) == 7
+    # a generic PTP capture hands back one file (the last ObjectAdded, the JPEG) ...
+    out = gphoto2("--capture-image-and-download", "--filename", "pair.%C")
+    assert "IMG_0001.JPG" in out
+    # ... and the DNG stays on the card, where --get-all-files finds it in DCIM/100HDRIG
+    gphoto2("--get-all-files", "--filename", "card_%f.%C")
+    records = {r.filename.rsplit(".", 1)[1]: r for r in gphoto2.cam.captured}
+    assert set(records) == {"DNG", "JPG"}
+    assert records["DNG"].size > 2 * 256 * 1024  # more than two PTP/IP Data packets
+    files = {"JPG": gphoto2.home / "pair.JPG", "DNG": gphoto2.home / "card_IMG_0001.DNG"}
+    for suffix, record in records.items():
+        assert hashlib.sha256(files[suffix].read_bytes()).hexdigest() == record.sha256
