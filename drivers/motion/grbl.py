@@ -108,9 +108,10 @@ class GrblController:
         simulator's scaled clock in tests).
     poll_interval : float
         Seconds between status queries (0.2 s = 5 Hz, GRBL's advice for real hardware).
-    first_poll : {"now", "predicted"}
-        Poll from the start of a move, or first at its predicted end (from ``$110..``
-        and ``$120..``), which costs fewer polls.
+    first_poll : {"predicted", "now"}
+        First poll just after the move's predicted end (from ``$110..`` and ``$120..``;
+        fewer polls and a shorter latency, see bench/motion_settle.py), or poll from
+        the start of the move.
     response_timeout : float
         Wall seconds to wait for the answer to one line or status query.
     banner_timeout : float
@@ -133,7 +134,7 @@ class GrblController:
         *,
         clock: Timebase | None = None,
         poll_interval: float = 0.2,
-        first_poll: str = "now",
+        first_poll: str = "predicted",
         response_timeout: float = 2.0,
         banner_timeout: float = 2.5,
         sync_dwell: float = 0.01,
@@ -609,7 +610,10 @@ class GrblController:
         last_pos: dict[str, float] | None = None
         now = clk.now()
         deadline = now + self.motion_timeout_factor * predicted + self.motion_timeout_margin
-        next_poll = now if self.first_poll == "now" else max(now, sent_at + predicted)
+        if self.first_poll == "now":
+            next_poll = now
+        else:  # just after the dwell's ok should have come: usually one poll settles it
+            next_poll = sent_at + predicted + self.sync_dwell + 0.25 * self.poll_interval
         next_poll = max(next_poll, self._last_poll + self.poll_interval)
         last_rx = time.monotonic()
         # on a scaled clock an OS hiccup of the host is many simulated seconds: a stall

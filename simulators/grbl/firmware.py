@@ -120,11 +120,12 @@ class SimConfig:
 
 @dataclasses.dataclass(frozen=True)
 class Stop:
-    """One true stop: the simulated time motion came to rest, and where (MPos)."""
+    """One true stop: when motion came to rest (simulated s), where (MPos), and when it began."""
 
     time: float
     position: tuple[float, ...]
     kind: str
+    started: float = math.nan
 
 
 @dataclasses.dataclass
@@ -209,6 +210,7 @@ class GrblSim:
         self._pending_alarm: tuple[float, int] | None = None
         self._pending_reset: float | None = None
         self._arm: dict[str, tuple[float, int]] = {}
+        self._run_started: float | None = None
         self._pins = ""
         self._reports_wco = 0
         self._reports_ovr = 0
@@ -444,9 +446,12 @@ class GrblSim:
         self._update_world()
 
     def _stops_append(self, t: float, kind: str) -> None:
-        self.stops.append(Stop(t, tuple(round(p, 6) for p in self._mpos), kind))
+        started, self._run_started = self._run_started, None
+        self.stops.append(Stop(t, tuple(round(p, 6) for p in self._mpos), kind, started or t))
 
     def _start_next(self, t0: float) -> None:
+        if self._run_started is None:
+            self._run_started = t0
         blk = self._blocks.popleft()
         blk.begin(self._mpos, t0)
         self._active = blk

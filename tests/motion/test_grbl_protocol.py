@@ -37,6 +37,7 @@ def controller(script, greeting=BANNER, **kw) -> tuple[GrblController, ScriptedP
     link = SerialLink("/dev/ttyFAKE0", open_port=port.opener(), traffic=TrafficLog())
     kw.setdefault("banner_timeout", 0.05)
     kw.setdefault("response_timeout", 0.2)
+    kw.setdefault("first_poll", "now")
     ctl = GrblController(link, clock=Clock(0), poll_interval=0.2, **kw)
     return ctl, port
 
