@@ -261,6 +261,26 @@ def to_srgb8(display: np.ndarray, *, encoded: bool = True) -> np.ndarray:
     return np.rint(x * 255.0).astype(np.uint8)
 
 
+_SRGB8_LUT_BITS = 16
+_SRGB8_LUT: np.ndarray | None = None
+
+
+def linear_to_srgb8(linear: np.ndarray) -> np.ndarray:
+    """Display-linear values straight to 8-bit sRGB codes through a 65536-entry table.
+
+    Equals ``to_srgb8(x, encoded=False)`` within one code (only where a value falls within
+    1/65535 of a rounding boundary), at a fraction of the cost: no power per sample.
+    Input must be finite (NaN maps to 0); values are clipped to [0, 1].
+    """
+    global _SRGB8_LUT  # built once, on first use
+    n = (1 << _SRGB8_LUT_BITS) - 1
+    if _SRGB8_LUT is None:
+        _SRGB8_LUT = to_srgb8(np.arange(n + 1, dtype=np.float64) / n, encoded=False)
+    x = np.clip(np.asarray(linear, dtype=np.float32), 0.0, 1.0)
+    idx = (x * np.float32(n) + np.float32(0.5)).astype(np.uint16)
+    return _SRGB8_LUT[idx]
+
+
 def check_positive(name: str, value: float) -> float:
     """Return ``float(value)`` or raise :class:`TonemapParameterError` unless finite > 0."""
     v = float(value)

@@ -131,34 +131,31 @@ def bilateral_grid(
     weight = np.bincount(flat, minlength=size).astype(np.float64)
     data = gaussian_filter(data.reshape(gh, gw, gd), float(oversample), mode="constant")
     weight = gaussian_filter(weight.reshape(gh, gw, gd), float(oversample), mode="constant")
-    data = data.astype(np.float32).reshape(-1)
-    weight = weight.astype(np.float32).reshape(-1)
+    # value and weight side by side as one complex number: one gather fetches both
+    grid = (data + 1j * weight).astype(np.complex64).reshape(-1)
     # slice: trilinear interpolation at each pixel's (y, x, z), in chunks of rows
     out = np.empty((h, w), dtype=np.float32)
     rows = max(1, _GRID_CHUNK // max(w, 1))
-    y0 = np.floor(yy).astype(np.int64)
-    x0 = np.floor(xx).astype(np.int64)
+    y0 = np.floor(yy).astype(np.int32)
+    x0 = np.floor(xx).astype(np.int32)
     fy = yy - y0
     fx = xx - x0
     for r in range(0, h, rows):
         sl = slice(r, min(h, r + rows))
         z = zz[sl]
-        z0 = np.floor(z).astype(np.int64)
+        z0 = np.floor(z).astype(np.int32)
         fz = z - z0
-        num = np.zeros(z.shape, dtype=np.float32)
-        den = np.zeros(z.shape, dtype=np.float32)
+        acc = np.zeros(z.shape, dtype=np.complex64)
         for dy in (0, 1):
             wy = fy[sl] if dy else 1 - fy[sl]
             for dx in (0, 1):
                 wxy = wy * (fx if dx else 1 - fx)
-                cell = ((y0[sl] + dy) * gw + (x0 + dx)) * gd
-                for dz in (0, 1):
-                    wt = wxy * (fz if dz else 1 - fz)
-                    idx = cell + z0 + dz
-                    num += wt * data[idx]
-                    den += wt * weight[idx]
-        # every pixel splatted weight next to its own cell, so den > 0
-        out[sl] = num / np.maximum(den, np.float32(1e-12))
+                idx = ((y0[sl] + dy) * gw + (x0 + dx)) * gd + z0
+                lower = grid[idx]
+                upper = grid[idx + 1]
+                acc += wxy * (lower + fz * (upper - lower))
+        # every pixel splatted weight next to its own cell, so the weight is > 0
+        out[sl] = acc.real / np.maximum(acc.imag, np.float32(1e-12))
     return out
 
 

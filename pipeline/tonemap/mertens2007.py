@@ -37,20 +37,23 @@ from pipeline.tonemap.common import (
     TonemapParameterError,
     check_positive,
     check_range,
+    linear_to_srgb8,
     luminance,
     reference_white,
     relative,
     robust_percentile,
     sanitize,
-    to_srgb8,
 )
 
 _WEIGHT_EPS = 1e-12
+_UNIT_LUT = np.arange(256, dtype=np.float32) / np.float32(255)
 
 
 def as_unit_frame(frame: np.ndarray) -> np.ndarray:
     """An LDR frame as float32 ``H x W x 3`` in [0, 1] (uint8/uint16 by code range)."""
     arr = np.asarray(frame)
+    if arr.dtype == np.uint8 and arr.ndim == 3 and arr.shape[2] == 3:
+        return _UNIT_LUT[arr]  # codes are always finite: no sanitising pass needed
     if arr.dtype.kind in "ui":
         arr = arr.astype(np.float32) / np.float32(np.iinfo(arr.dtype).max)
     out = sanitize(arr)
@@ -68,12 +71,13 @@ def frame_weight(
     """``W = C^w_C S^w_S E^w_E`` of one frame in [0, 1] (section 3.1), ``H x W`` float32."""
     import cv2
 
-    grey = np.ascontiguousarray(frame.mean(axis=2, dtype=np.float32))
+    r, g, b = cv2.split(np.ascontiguousarray(frame, dtype=np.float32))
+    grey = (r + g + b) * np.float32(1 / 3)
     contrast = np.abs(cv2.Laplacian(grey, cv2.CV_32F, ksize=1, borderType=cv2.BORDER_REFLECT))
-    saturation = frame.std(axis=2, dtype=np.float32)
-    exposure = np.exp(
-        -np.sum((frame - 0.5) ** 2, axis=2, dtype=np.float32) / np.float32(2 * sigma * sigma)
-    )
+    # population standard deviation of the three channels
+    saturation = np.sqrt(((r - grey) ** 2 + (g - grey) ** 2 + (b - grey) ** 2) * np.float32(1 / 3))
+    spread = (r - 0.5) ** 2 + (g - 0.5) ** 2 + (b - 0.5) ** 2
+    exposure = np.exp(spread * np.float32(-1 / (2 * sigma * sigma)))
     w = np.ones(grey.shape, dtype=np.float32)
     for term, power in (
         (contrast, contrast_weight),
@@ -178,11 +182,17 @@ def fuse(
     n = pyramid_levels(*shape, levels)
     blended: list[np.ndarray] | None = None
     for f, w in zip(frames, weights, strict=True):
-        w_norm = (w + np.float32(_WEIGHT_EPS)) / total
-        gw = gaussian_pyramid(w_norm, n)
+        np.add(w, np.float32(_WEIGHT_EPS), out=w)
+        np.divide(w, total, out=w)
+        gw = gaussian_pyramid(w, n)
         lp = laplacian_pyramid(as_unit_frame(f), n)
-        terms = [g[..., None] * band for g, band in zip(gw, lp, strict=True)]
-        blended = terms if blended is None else [b + t for b, t in zip(blended, terms, strict=True)]
+        for g, band in zip(gw, lp, strict=True):
+            np.multiply(band, g[..., None], out=band)
+        if blended is None:
+            blended = lp
+        else:
+            for acc, band in zip(blended, lp, strict=True):
+                np.add(acc, band, out=acc)
     assert blended is not None
     return np.clip(collapse(blended), 0.0, 1.0).astype(np.float32)
 
@@ -210,8 +220,7 @@ def virtual_bracket(
     step = span / (count - 1) if count > 1 else 0.0
     rel = relative(rgb, white)
     return [
-        to_srgb8(np.minimum(rel * np.float32(2.0 ** (k * step - headroom_ev)), 1.0), encoded=False)
-        for k in range(count)
+        linear_to_srgb8(rel * np.float32(2.0 ** (k * step - headroom_ev))) for k in range(count)
     ]
 
 

@@ -18,13 +18,16 @@ _TRUE = {"1", "true", "yes", "on"}
 _FALSE = {"0", "false", "no", "off"}
 
 
-def parse_value(name: str, text: str, default: Any) -> Any:
+def parse_value(name: str, text: str, default: Any, *, optional: bool = False) -> Any:
     """Convert ``text`` to the type of the parameter's ``default``.
 
     Booleans accept true/false/yes/no/1/0; tuples take comma-separated numbers; a
-    parameter whose default is None takes ``none``, a number, or a word.
+    parameter whose default is None takes ``none``, a number, or a word; ``optional``
+    parameters (typed ``X | None``) also take ``none``.
     """
     t = text.strip()
+    if optional and t.lower() == "none":
+        return None
     try:
         if isinstance(default, bool):
             if t.lower() in _TRUE:
@@ -53,9 +56,12 @@ def parse_value(name: str, text: str, default: Any) -> Any:
 
 def parse_params(method: str, items: list[str]) -> dict[str, Any]:
     """Parse ``key=value`` items against the parameters of operator ``method``."""
-    from pipeline.tonemap import operator_parameters
+    import inspect
+
+    from pipeline.tonemap import METHODS, operator_parameters
 
     known = operator_parameters(method)
+    signature = inspect.signature(METHODS[method]).parameters
     params: dict[str, Any] = {}
     for item in items:
         key, sep, value = item.partition("=")
@@ -66,7 +72,8 @@ def parse_params(method: str, items: list[str]) -> dict[str, Any]:
             raise ConfigError(
                 f"--param {key}: operator {method!r} takes {', '.join(known) or 'no parameters'}"
             )
-        params[key] = parse_value(key, value, known[key])
+        optional = "None" in str(signature[key].annotation)
+        params[key] = parse_value(key, value, known[key], optional=optional)
     return params
 
 
