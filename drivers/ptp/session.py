@@ -643,7 +643,10 @@ class Session:
 def _after_recovery(exc: BaseException, code: int, *, repeated: bool) -> BaseException:
     """Same error type, with a message saying the session works again."""
     what = "failed again after a retry" if repeated else "was not repeated"
-    note = f"{exc}; the session was reset and works again, {name_of(code)} {what}"
+    note = (
+        f"{exc}; the session was reset and works again, {name_of(code)} {what}. Run it "
+        "again; if this keeps happening check the cable or network link"
+    )
     if isinstance(exc, PTPProtocolError):
         return PTPProtocolError(note, field=exc.field)
     try:
