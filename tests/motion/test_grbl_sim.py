@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 import random
 import threading
+import time
 
 import pytest
 import serial
@@ -188,14 +189,30 @@ def recover(rig: Rig) -> None:
         rig.motion.home()
 
 
+def when(condition, action) -> threading.Thread:
+    """Run ``action`` from another thread as soon as ``condition()`` holds."""
+
+    def watch() -> None:
+        for _ in range(20000):
+            if condition():
+                action()
+                return
+            time.sleep(0.0005)
+
+    t = threading.Thread(target=watch, daemon=True)
+    t.start()
+    return t
+
+
 def test_unplug_mid_move_reconnect_then_home(rig: Rig) -> None:
     rig.motion.home()
     rig.motion.move_to({"x": 20, "y": 20})
-    timer = threading.Timer(0.01, rig.pty.unplug)  # USB-powered: the board loses power
-    timer.start()
+    # USB-powered: the board loses power once the axes are under way
+    t = when(lambda: rig.sim.position[0] > 30, rig.pty.unplug)
     with pytest.raises(Disconnected, match="reconnect"):
-        rig.motion.move_to({"x": 180, "y": 180})
-    timer.join()
+        rig.motion.move_to({"x": 180, "y": 180}, feed=1200)  # 20 mm/s: ~11 simulated s
+    t.join()
+    assert 30 < rig.sim.physical_position[0] < 180
     with pytest.raises(Disconnected):  # still unplugged: a clear error, no hang
         rig.motion.reconnect(timeout=0.3)
     rig.pty.replug()  # a new /dev/pts/N behind the same symlink
@@ -229,14 +246,18 @@ def test_unplug_adapter_only_keeps_position(make_rig) -> None:
 def test_feed_hold_and_resume_mid_move(rig: Rig) -> None:
     rig.motion.home()
     c = rig.motion.controller
-    hold = threading.Timer(0.004, c.hold)
-    resume = threading.Timer(0.03, c.resume)
-    hold.start()
-    resume.start()
     before = len(rig.sim.stops)
-    r = rig.motion.move_to({"x": 190, "y": 0})
-    hold.join()
-    resume.join()
+
+    def hold_then_resume() -> None:
+        c.hold()
+        while rig.sim.stops[-1].kind != "hold":
+            time.sleep(0.0005)
+        time.sleep(0.01)  # a simulated second at rest
+        c.resume()
+
+    t = when(lambda: rig.sim.position[0] > 50, hold_then_resume)
+    r = rig.motion.move_to({"x": 190, "y": 0}, feed=1200)
+    t.join()
     kinds = [s.kind for s in rig.sim.stops[before:]]
     assert kinds == ["hold", "run"]
     assert r.position["x"] == pytest.approx(190, abs=0.02)

@@ -218,3 +218,23 @@ def test_noise_knob_changes_bytes(host: Host) -> None:
     assert host.status().startswith("<Idle")
     with pytest.raises(ValueError):
         host.sim.set_noise(direction="sideways")
+
+
+@pytest.mark.parametrize(
+    ("length", "vmax", "accel", "v0"),
+    [(100, 50, 200, 0), (1, 50, 200, 0), (0.5, 10, 1000, 0), (6.25, 50, 200, 50), (3, 50, 200, 20)],
+)
+def test_trapezoid_profile_is_continuous_and_bounded(length, vmax, accel, v0) -> None:
+    import numpy as np
+
+    p = Trapezoid(length, vmax, accel, v0)
+    ts = np.linspace(0, p.duration, 2001)
+    pos = np.array([p.at(t)[0] for t in ts])
+    vel = np.array([p.at(t)[1] for t in ts])
+    assert pos[0] == pytest.approx(0) and pos[-1] == pytest.approx(length, abs=1e-9)
+    assert np.all(np.diff(pos) >= -1e-12)  # never backwards
+    assert vel.max() <= max(vmax, v0) + 1e-9 and vel[-1] == pytest.approx(0, abs=1e-6)
+    dt = ts[1] - ts[0]
+    assert np.all(np.abs(np.diff(vel)) <= accel * dt + 1e-6)  # |a| <= accel
+    # position is the integral of velocity (trapezoid rule)
+    assert np.trapezoid(vel, ts) == pytest.approx(length, rel=1e-3, abs=1e-6)
