@@ -8,8 +8,11 @@ Raw path (per pixel, channel ``c`` chosen by the Bayer CFA):
    :attr:`SensorModel.electrons_per_unit` (pixel area x quantum efficiency / photon
    energy, lumped; the default puts a sunlit 18 % grey card at ISO 100, f/16, 1/100 s
    near 15 % of full well: the "sunny 16" rule);
-3. shot noise ``e ~ Poisson(mu)``; a pixel whose well is full (``e >= full_well``)
-   reads exactly ``white`` (the ADC range ends below the well's noise);
+3. shot noise ``e ~ Poisson(mu)`` (exact below ``poisson_exact_below_e`` = 1000
+   electrons; above, its Gaussian limit ``Normal(mu, mu)``, whose skewness
+   ``1/sqrt(mu) < 3 %`` no test can see, drawn together with the read noise);
+   a pixel whose well is full (``e >= full_well``) reads exactly ``white`` (the ADC
+   range ends below the well's noise);
 4. read noise ``n ~ Normal(0, sigma_read)`` electrons;
 5. ``DN = round(g (e + n) + black)`` with gain ``g = (white - black) / full_well x
    ISO / base_ISO`` DN per electron, clipped to ``[0, white]`` (14-bit by default).
@@ -63,6 +66,15 @@ CFA_PATTERNS = {
 }
 
 
+#: OpenCV names Bayer patterns by the second row: our RGGB is its BayerBG (tested)
+_OPENCV_BAYER = {
+    "RGGB": "COLOR_BayerBG2RGB",
+    "BGGR": "COLOR_BayerRG2RGB",
+    "GRBG": "COLOR_BayerGB2RGB",
+    "GBRG": "COLOR_BayerGR2RGB",
+}
+
+
 class SensorError(ConfigError):
     """Impossible sensor parameters or exposure settings."""
 
@@ -90,6 +102,9 @@ class SensorModel:
         aperture factor ``pi / (4 N^2)``.
     base_iso : int
         ISO at which the full well maps onto the white level.
+    poisson_exact_below_e : float
+        Mean signal (electrons) under which shot noise is drawn exactly from Poisson;
+        above it the Gaussian limit is used (``inf`` = always exact, slower).
     make, model : str
         Written to EXIF and DNG.
     """
@@ -103,6 +118,7 @@ class SensorModel:
     as_shot_neutral: tuple[float, float, float] | None = None
     electrons_per_unit: float = 25600.0
     base_iso: int = 100
+    poisson_exact_below_e: float = 1000.0
     make: str = "hdrig"
     model: str = "Simulated DSLR"
 
@@ -199,6 +215,19 @@ def apply_response(linear: np.ndarray, name: str) -> np.ndarray:
     if fn is None:
         raise SensorError(f"unknown response {name!r}; expected one of {sorted(RESPONSES)}")
     return fn(np.clip(linear, 0.0, 1.0))
+
+
+_LUTS: dict[str, np.ndarray] = {}
+
+
+def _code_lut(name: str) -> np.ndarray:
+    """(65536, 3) uint8: 8-bit code of each 16-bit linear value through curve ``name``."""
+    lut = _LUTS.get(name)
+    if lut is None:
+        x = np.repeat((np.arange(65536) / 65535.0)[:, None], 3, axis=1)
+        lut = np.clip(np.rint(apply_response(x, name) * 255.0), 0, 255).astype(np.uint8)
+        _LUTS[name] = lut
+    return lut
 
 
 def response_curve(name: str) -> np.ndarray:
@@ -298,11 +327,17 @@ class Sensor:
         mean_e = self.mosaic(img).ravel()
         out = np.empty(mean_e.shape, np.uint16)
         cap = 4.0 * m.full_well_e  # anything above clips anyway; bounds Poisson cost
+        thr = m.poisson_exact_below_e
+        read2 = m.read_noise_e**2
         for i0 in range(0, mean_e.size, self.BLOCK):
             mu = np.clip(mean_e[i0 : i0 + self.BLOCK].astype(np.float64) * scale, 0.0, cap)
-            e = rng.poisson(mu).astype(np.float64)
+            z = rng.standard_normal(mu.size)
+            # bright pixels: Gaussian limit of Poisson + read noise, one draw, same moments
+            e = mu + np.sqrt(mu + read2) * z
+            small = np.flatnonzero(mu < thr)
+            if small.size:
+                e[small] = rng.poisson(mu[small]) + m.read_noise_e * z[small]
             full = e >= m.full_well_e
-            e += rng.standard_normal(mu.size) * m.read_noise_e
             dn = np.rint(e * g + m.black_level)
             dn[full] = m.white_level  # a full well reads as the clip level, noise-free
             out[i0 : i0 + self.BLOCK] = np.clip(dn, 0, m.white_level).astype(np.uint16)
@@ -310,45 +345,50 @@ class Sensor:
 
     # ----------------------------------------------------------------------- develop
     def demosaic(self, raw: np.ndarray) -> np.ndarray:
-        """Bilinear demosaic of a raw mosaic into linear camera RGB in [0, 1+] (H, W, 3).
+        """Bilinear demosaic of a raw mosaic into linear camera RGB (H, W, 3) float32.
 
-        Black subtracted, divided by ``white - black``; each channel's missing samples
-        are the mean of their nearest same-colour neighbours (3x3 bilinear kernels,
-        mirrored borders).
+        OpenCV's bilinear Bayer interpolation on the 16-bit mosaic (each missing sample
+        the mean of its nearest same-colour neighbours), then black subtracted and
+        divided by ``white - black`` (exact: both steps are linear).
         """
         import cv2
 
         m = self.model
-        lin = (np.asarray(raw, np.float32) - m.black_level) / (m.white_level - m.black_level)
-        pat = m.cfa_pattern
-        h, w = lin.shape
-        out = np.empty((h, w, 3), np.float32)
-        k_rb = np.array([[0.25, 0.5, 0.25], [0.5, 1.0, 0.5], [0.25, 0.5, 0.25]], np.float32)
-        k_g = np.array([[0, 0.25, 0], [0.25, 1.0, 0.25], [0, 0.25, 0]], np.float32)
-        for c in range(3):
-            mask = np.zeros((h, w), np.float32)
-            for dy in range(2):
-                for dx in range(2):
-                    if pat[dy, dx] == c:
-                        mask[dy::2, dx::2] = 1.0
-            k = k_g if c == 1 else k_rb
-            num = cv2.filter2D(lin * mask, -1, k, borderType=cv2.BORDER_REFLECT_101)
-            den = cv2.filter2D(mask, -1, k, borderType=cv2.BORDER_REFLECT_101)
-            out[..., c] = num / np.maximum(den, 1e-6)
-        return out
+        mosaic = np.ascontiguousarray(raw, np.uint16)
+        if min(mosaic.shape) < 2:
+            raise SensorError(f"raw mosaic too small to demosaic: {mosaic.shape}")
+        rgb = cv2.cvtColor(mosaic, getattr(cv2, _OPENCV_BAYER[m.cfa]))
+        lin = rgb.astype(np.float32)
+        lin -= np.float32(m.black_level)
+        lin *= np.float32(1.0 / (m.white_level - m.black_level))
+        return lin
 
     def develop_linear(self, raw: np.ndarray) -> np.ndarray:
         """Raw -> linear sRGB (H, W, 3) float32, 1.0 at the raw clip, before the curve."""
         m = self.model
         cam = self.demosaic(raw)
-        wb = np.clip(cam / m.neutral.astype(np.float32), 0.0, 1.0)
+        cam *= (1.0 / m.neutral).astype(np.float32)
+        np.maximum(cam, 0.0, out=cam)
+        np.minimum(cam, 1.0, out=cam)  # clip after white balance: highlights go white
         srgb_from_wb = np.linalg.inv(m.camera_from_scene) @ np.diag(m.neutral)
-        return np.clip(wb @ srgb_from_wb.astype(np.float32).T, 0.0, 1.0)
+        out = cam @ srgb_from_wb.astype(np.float32).T
+        np.maximum(out, 0.0, out=out)
+        np.minimum(out, 1.0, out=out)
+        return out
 
     def develop(self, raw: np.ndarray, response: str = "srgb") -> np.ndarray:
-        """In-camera develop: raw mosaic -> 8-bit RGB (H, W, 3) uint8 through ``response``."""
-        coded = apply_response(self.develop_linear(raw), response)
-        return np.clip(np.rint(coded * 255.0), 0, 255).astype(np.uint8)
+        """In-camera develop: raw mosaic -> 8-bit RGB (H, W, 3) uint8 through ``response``.
+
+        The curve is applied as a camera does, by a lookup table on the linear value
+        quantised to 16 bits: ``code = round(255 f(round(65535 x) / 65535))``.
+        """
+        lut = _code_lut(response)
+        lin = self.develop_linear(raw)
+        idx = np.rint(lin * 65535.0).astype(np.uint16)
+        out = np.empty(lin.shape, np.uint8)
+        for c in range(3):
+            out[..., c] = lut[idx[..., c], c]
+        return out
 
     def develop16(self, raw: np.ndarray, response: str = "srgb") -> np.ndarray:
         """Like :meth:`develop` but 16-bit (the TIFF the simulated camera writes)."""

@@ -33,10 +33,72 @@ def latlong_directions(width: int, height: int) -> np.ndarray:
     return np.stack([x, y, z], axis=-1)
 
 
+class LatLongTexture:
+    """A lat-long image sampled bilinearly at world directions (OpenCV ``remap``).
+
+    ``u`` wraps around (one wrapped column is padded on each side), ``v`` clamps at the
+    poles. A direction at a pixel centre returns that pixel; between centres OpenCV's
+    bilinear weights are quantised to 1/32 texel (``INTER_TAB_SIZE``).
+
+    Parameters
+    ----------
+    image : ndarray, (H, W, C) float32, C <= 4
+        Lat-long image in the DESIGN.md convention.
+    """
+
+    #: map width for remap (maps are reshaped to rows of this many samples)
+    ROW = 2048
+
+    def __init__(self, image: np.ndarray) -> None:
+        img = np.ascontiguousarray(image, np.float32)
+        self.height, self.width = img.shape[:2]
+        self.padded = np.ascontiguousarray(np.concatenate([img[:, -1:], img, img[:, :1]], axis=1))
+
+    def sample(self, dirs: np.ndarray) -> np.ndarray:
+        """Values at unit ``dirs`` (..., 3) -> (..., C) float32."""
+        import cv2
+
+        d = np.asarray(dirs, np.float32)
+        shape = d.shape[:-1]
+        flat = d.reshape(-1, 3)
+        n = flat.shape[0]
+        h, w = self.height, self.width
+        x = np.arctan2(flat[:, 0], -flat[:, 2])
+        x *= np.float32(w / (2 * np.pi))
+        x += np.float32(w / 2 + 0.5)  # + 1 for the padded column, - 0.5 for centres
+        y = np.arccos(np.clip(flat[:, 1], -1, 1))
+        y *= np.float32(h / np.pi)
+        y -= np.float32(0.5)
+        rows = -(-n // self.ROW)
+        mx = np.zeros(rows * self.ROW, np.float32)
+        my = np.zeros(rows * self.ROW, np.float32)
+        mx[:n] = x
+        my[:n] = y
+        out = cv2.remap(
+            self.padded,
+            mx.reshape(rows, self.ROW),
+            my.reshape(rows, self.ROW),
+            cv2.INTER_LINEAR,
+            borderMode=cv2.BORDER_REPLICATE,
+        )
+        channels = self.padded.shape[2] if self.padded.ndim == 3 else 1
+        return out.reshape(rows * self.ROW, channels)[:n].reshape(*shape, channels)
+
+
+def sample_latlong(image: np.ndarray, dirs: np.ndarray) -> np.ndarray:
+    """Bilinear lookup of a lat-long image (H, W, C) at unit ``dirs`` (..., 3)."""
+    return LatLongTexture(image).sample(dirs)
+
+
 def direction_from_angles(azimuth_deg: float, elevation_deg: float) -> np.ndarray:
     """Unit vector at ``azimuth`` (from -Z toward +X) and ``elevation`` above the horizon."""
     az, el = math.radians(azimuth_deg), math.radians(elevation_deg)
     return np.array([math.sin(az) * math.cos(el), math.sin(el), -math.cos(az) * math.cos(el)])
+
+
+#: sky tables shared between equal SkyEnvironments (small LRU, insertion order)
+_TABLES: dict[tuple, np.ndarray] = {}
+_TEXTURES: dict[tuple, LatLongTexture] = {}
 
 
 class Environment(Scene):
@@ -120,6 +182,9 @@ class SkyEnvironment(Environment):
         0 (clear) .. 1 (strong cloud modulation).
     zenith_radiance : float
         Sky radiance at the zenith, ~cd/m^2.
+    table_width : int
+        Width of the lat-long table that defines the smooth sky and ground (0.18 degree
+        per texel at 2048); built once per parameter set, on first use, and shared.
     """
 
     def __init__(
@@ -132,6 +197,7 @@ class SkyEnvironment(Environment):
         sun_radius_deg: float = 0.266,
         cloud_cover: float = 0.5,
         zenith_radiance: float = 3000.0,
+        table_width: int = 1024,
     ) -> None:
         if not -5 <= sun_elevation_deg <= 90:
             raise SceneError(f"sun elevation must be in [-5, 90] degrees, got {sun_elevation_deg}")
@@ -147,8 +213,8 @@ class SkyEnvironment(Environment):
         self.cloud_cover = float(np.clip(cloud_cover, 0, 1))
         self.zenith_radiance = float(zenith_radiance)
         self.sun_direction = direction_from_angles(sun_azimuth_deg, sun_elevation_deg)
-        self._clouds = WaveTexture(seed * 2 + 1, dims=3, waves=20, min_period=0.08, max_period=1.5)
-        self._ground = WaveTexture(seed * 2 + 2, dims=3, waves=24, min_period=0.05, max_period=1.0)
+        self._clouds = WaveTexture(seed * 2 + 1, dims=3, waves=12, min_period=0.08, max_period=1.5)
+        self._ground = WaveTexture(seed * 2 + 2, dims=3, waves=16, min_period=0.05, max_period=1.0)
         self.blue = np.array([0.55, 0.75, 1.0])
         sin_sun = max(0.0, math.sin(math.radians(sun_elevation_deg)))
         # ground illuminance: sun (clear-sky ~1e5 lux at zenith scaled to our units) + sky
@@ -157,9 +223,12 @@ class SkyEnvironment(Environment):
         self.min_radiance = self.albedo_range[0] * self.ground_illuminance / math.pi
         self.sun_radiance = self.dynamic_range * self.min_radiance
         self.sun_color = np.array([1.0, 0.96, 0.9])
+        self._cos_sun = math.cos(math.radians(self.sun_radius_deg))
+        self.table_width = max(64, int(table_width) // 2 * 2)
+        self._table: np.ndarray | None = None
 
-    def radiance(self, dirs: np.ndarray) -> np.ndarray:
-        """Scene-linear RGB radiance (..., 3) float32 from unit ``dirs`` (..., 3)."""
+    def smooth_radiance(self, dirs: np.ndarray) -> np.ndarray:
+        """Sky and ground without the sun disk, evaluated analytically (..., 3) float64."""
         d = np.asarray(dirs, np.float64)
         y = d[..., 1]
         cos_g = np.clip(d @ self.sun_direction, -1.0, 1.0)
@@ -175,15 +244,68 @@ class SkyEnvironment(Environment):
         ground = (albedo * self.ground_illuminance / math.pi)[..., None] * np.array(
             [1.0, 0.93, 0.8]
         )
-        out = np.where((y >= 0)[..., None], sky, ground)
-        # sun disk with limb darkening
-        r = math.radians(self.sun_radius_deg)
-        inside = gamma < r
+        return np.where((y >= 0)[..., None], sky, ground)
+
+    @property
+    def _texture(self) -> LatLongTexture:
+        tex = _TEXTURES.get(self._key())
+        if tex is None:
+            tex = LatLongTexture(self.table)
+            _TEXTURES[self._key()] = tex
+            while len(_TEXTURES) > 8:
+                _TEXTURES.pop(next(iter(_TEXTURES)))
+        return tex
+
+    @property
+    def table(self) -> np.ndarray:
+        """The sky and ground tabulated in lat-long, (table_width / 2, table_width, 3)."""
+        if self._table is None:
+            key = self._key()
+            cached = _TABLES.get(key)
+            if cached is not None:
+                self._table = cached
+                return cached
+            w = self.table_width
+            h = w // 2
+            tab = np.empty((h, w, 3), np.float32)
+            rows = max(1, (1 << 18) // w)
+            for r0 in range(0, h, rows):
+                r1 = min(h, r0 + rows)
+                tab[r0:r1] = self.smooth_radiance(latlong_directions(w, h)[r0:r1])
+            tab.setflags(write=False)
+            self._table = tab
+            _TABLES[key] = tab
+            while len(_TABLES) > 8:
+                _TABLES.pop(next(iter(_TABLES)))
+        return self._table
+
+    def _key(self) -> tuple:
+        return (
+            self.sun_elevation_deg,
+            self.sun_azimuth_deg,
+            self.dynamic_range,
+            self.seed,
+            self.cloud_cover,
+            self.zenith_radiance,
+            self.table_width,
+        )
+
+    def radiance(self, dirs: np.ndarray) -> np.ndarray:
+        """Scene-linear RGB radiance (..., 3) float32 from unit ``dirs`` (..., 3).
+
+        The smooth sky and ground are the bilinear interpolation of :attr:`table`
+        (which *defines* them: the truth and every render read the same table); the
+        sun disk is analytic, so it stays sharp at any resolution.
+        """
+        d = np.asarray(dirs)
+        out = self._texture.sample(d)
+        cos_g = d @ self.sun_direction
+        inside = cos_g > self._cos_sun
         if np.any(inside):
-            mu = np.sqrt(np.clip(1 - (gamma / r) ** 2, 0, 1))
-            sun = (self.sun_radiance * (1 - 0.6 * (1 - mu)))[..., None] * self.sun_color
-            out = np.where(inside[..., None], sun, out)
-        return out.astype(np.float32)
+            gamma = np.arccos(np.clip(cos_g[inside], -1.0, 1.0))
+            mu = np.sqrt(np.clip(1 - (gamma / math.radians(self.sun_radius_deg)) ** 2, 0, 1))
+            out[inside] = (self.sun_radiance * (1 - 0.6 * (1 - mu)))[:, None] * self.sun_color
+        return out
 
     def scene_truth(self, camera: PinholeCamera, pose: RigPose, frame_index: int) -> dict:
         """Sun position and the radiance range."""
@@ -224,6 +346,7 @@ class EnvironmentMap(Environment):
             raise SceneFileError(f"environment {name!r} holds NaN or Inf pixels")
         self.image = np.ascontiguousarray(np.maximum(img, 0))
         self.name = name
+        self._texture = LatLongTexture(self.image)
 
     @classmethod
     def from_file(cls, path: str | Path) -> EnvironmentMap:
@@ -251,24 +374,14 @@ class EnvironmentMap(Environment):
 
     def radiance(self, dirs: np.ndarray) -> np.ndarray:
         """Bilinear lookup at unit ``dirs`` (..., 3) -> (..., 3) float32."""
-        d = np.asarray(dirs, np.float64)
-        h, w = self.image.shape[:2]
-        u = 0.5 + np.arctan2(d[..., 0], -d[..., 2]) / (2 * np.pi)
-        v = np.arccos(np.clip(d[..., 1], -1, 1)) / np.pi
-        x = u * w - 0.5
-        y = np.clip(v * h - 0.5, 0, h - 1)
-        x0 = np.floor(x)
-        y0 = np.minimum(np.floor(y), h - 2)
-        fx = (x - x0)[..., None].astype(np.float32)
-        fy = (y - y0)[..., None].astype(np.float32)
-        xi0 = x0.astype(np.int64) % w
-        xi1 = (xi0 + 1) % w
-        yi0 = y0.astype(np.int64)
-        yi1 = yi0 + 1
-        im = self.image
-        top = im[yi0, xi0] * (1 - fx) + im[yi0, xi1] * fx
-        bot = im[yi1, xi0] * (1 - fx) + im[yi1, xi1] * fx
-        return (top * (1 - fy) + bot * fy).astype(np.float32)
+        return self._texture.sample(dirs)
+
+    def latlong(self, width: int, height: int | None = None) -> np.ndarray:
+        """The map itself at its own size, else resampled (see :meth:`Environment.latlong`)."""
+        height = height or width // 2
+        if (height, width) == self.image.shape[:2]:
+            return self.image.copy()
+        return super().latlong(width, height)
 
     def scene_truth(self, camera: PinholeCamera, pose: RigPose, frame_index: int) -> dict:
         """Source and range of the map."""

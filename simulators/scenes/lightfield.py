@@ -83,7 +83,7 @@ class LightFieldScene(Scene):
         self.lamps = int(lamps)
         self.lamp_radiance = float(lamp_radiance)
         self._tex = [
-            WaveTexture(p.texture_seed, dims=2, waves=16, min_period=4.0, max_period=120.0)
+            WaveTexture(p.texture_seed, dims=2, waves=10, min_period=4.0, max_period=120.0)
             for p in self.planes
         ]
 
@@ -144,8 +144,9 @@ class LightFieldScene(Scene):
         base_pose = RigPose(azimuth_deg=pose.azimuth_deg)
         basis = camera.basis(base_pose)
         c0 = camera.position(base_pose)
-        ro = (origins - c0) @ basis.T  # gantry-frame coordinates: x right, y up, z forward
-        rd = dirs @ basis.T
+        # gantry-frame coordinates (x right, y up, z forward); float32 is ample for mm
+        ro = ((origins - c0) @ basis.T).astype(np.float32)
+        rd = (dirs @ basis.T).astype(np.float32)
         shape = dirs.shape[:-1]
         best = np.full(shape, np.inf)
         radiance = np.zeros((*shape, 3), np.float32)

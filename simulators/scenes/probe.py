@@ -44,6 +44,29 @@ def conductor_fresnel(cos_i: np.ndarray, eta: np.ndarray = CHROME_ETA) -> np.nda
     return (0.5 * (rs + rp)).astype(np.float32)
 
 
+_FRESNEL_LUT_N = 4097
+
+
+def _fresnel_lut(eta: np.ndarray) -> np.ndarray:
+    """Reflectance tabulated on a uniform cos(i) grid (4097 x 3): fast per-pixel lookup."""
+    return conductor_fresnel(np.linspace(0.0, 1.0, _FRESNEL_LUT_N), eta)
+
+
+def _lookup(lut: np.ndarray, cos_i: np.ndarray) -> np.ndarray:
+    x = np.clip(cos_i, 0.0, 1.0) * (lut.shape[0] - 1)
+    i0 = np.minimum(x.astype(np.int64), lut.shape[0] - 2)
+    f = (x - i0)[:, None]
+    return lut[i0] * (1 - f) + lut[i0 + 1] * f
+
+
+def _ray_near(ro, rd, centre, radius):
+    """Rays (origins ro, unit rd) passing within ``radius`` of ``centre`` ahead of them."""
+    oc = centre - ro
+    tca = np.einsum("...i,...i->...", oc, rd)
+    d2 = np.einsum("...i,...i->...", oc, oc) - tca * tca
+    return (d2 <= radius * radius) & (tca > -radius)
+
+
 def _capsule_hit(ro, rd, pa, pb, radius):
     """Ray-capsule distance (Quilez), inf where missed; ro (...,3) rd (...,3) unit."""
     ba = pb - pa
@@ -142,6 +165,7 @@ class ProbeStudio(Scene):
         self._scratch_centre = q / np.linalg.norm(q, axis=1, keepdims=True)
         self._scratch_cos_len = np.cos(rng.uniform(0.05, 0.5, n))
         self._scratch_width = rng.uniform(0.002, 0.006, n)
+        self._fresnel = _fresnel_lut(CHROME_ETA).astype(np.float64)
 
     def default_camera(self, width: int, height: int) -> PinholeCamera:
         """A 200 mm lens at 1 m (ball about 56 % of the width for the default radius)."""
@@ -170,20 +194,35 @@ class ProbeStudio(Scene):
         return parts, basis, origin
 
     def _trace_rig(self, p, r, camera, pose):
-        """First rig hit along rays p + t r: (t, radiance) with t = inf where none."""
+        """First rig hit along rays p + t r: (t, radiance) with t = inf where none.
+
+        Each part is first tested against its bounding sphere so only the few rays
+        heading back toward the rig pay for the exact intersection.
+        """
         parts, basis, origin = self._rig_parts(camera, pose)
         best = np.full(p.shape[:-1], np.inf)
         rad = np.zeros((*p.shape[:-1], 3), np.float64)
         for kind, geom, albedo in parts:
             if kind == "capsule":
-                t = _capsule_hit(p, r, *geom)
+                pa, pb, radius = geom
+                centre = 0.5 * (pa + pb)
+                bound = 0.5 * float(np.linalg.norm(pb - pa)) + radius
             else:
-                ro = (p - origin) @ basis.T
-                rd = r @ basis.T
-                t = _box_hit(ro, rd, np.asarray(geom[0], float), np.asarray(geom[1], float))
-            closer = t < best
-            best = np.where(closer, t, best)
-            rad = np.where(closer[..., None], albedo * self.ambient, rad)
+                lo, hi = np.asarray(geom[0], float), np.asarray(geom[1], float)
+                centre = origin + 0.5 * (lo + hi) @ basis
+                bound = 0.5 * float(np.linalg.norm(hi - lo))
+            near = np.flatnonzero(_ray_near(p, r, centre, bound))
+            if near.size == 0:
+                continue
+            pn, rn = p[near], r[near]
+            if kind == "capsule":
+                t = _capsule_hit(pn, rn, *geom)
+            else:
+                t = _box_hit((pn - origin) @ basis.T, rn @ basis.T, lo, hi)
+            closer = t < best[near]
+            idx = near[closer]
+            best[idx] = t[closer]
+            rad[idx] = albedo * self.ambient
         return best, rad
 
     # ------------------------------------------------------------------ shading
@@ -219,10 +258,7 @@ class ProbeStudio(Scene):
             cos_i = -np.einsum("...i,...i->...", dh, n)
             r = dh + 2.0 * cos_i[:, None] * n
             r /= np.linalg.norm(r, axis=-1, keepdims=True)
-            if self.fresnel:
-                f = conductor_fresnel(cos_i).astype(np.float64)
-            else:
-                f = np.ones((th.size, 3))
+            f = _lookup(self._fresnel, cos_i) if self.fresnel else np.ones((th.size, 3))
             diffuse = np.zeros((th.size, 3))
             for m, q, cl, wd in zip(
                 self._scratch_normal,

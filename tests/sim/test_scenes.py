@@ -168,7 +168,7 @@ def test_environment_map_round_trip_through_file(tmp_path):
     out.write_image(img)
     out.close()
     env = EnvironmentMap.from_file(path)
-    np.testing.assert_allclose(env.latlong(32, 16), img, rtol=1e-6)
+    np.testing.assert_allclose(env.latlong(32, 16), img, rtol=1e-4)
     with pytest.raises(SceneFileError):
         EnvironmentMap.from_file(tmp_path / "missing.hdr")
     bad = tmp_path / "bad.exr"

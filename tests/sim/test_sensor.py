@@ -210,3 +210,17 @@ def test_jpeg_linear_value_follows_truth_for_neutral():
     x /= sensor.model.white_level - sensor.model.black_level
     expect = apply_response(np.array([[x, x, x]]), "film")[0] * 255
     np.testing.assert_allclose(rgb8[8:-8, 8:-8].mean(axis=(0, 1)), expect, atol=1.0)
+
+
+@pytest.mark.parametrize("cfa", ["RGGB", "BGGR", "GRBG", "GBRG"])
+def test_demosaic_recovers_flat_colour_for_every_cfa(cfa):
+    sensor = Sensor(SensorModel(cfa=cfa, read_noise_e=0.0))
+    m = sensor.model
+    cam = np.ones((16, 16, 3), np.float32) * np.array([0.2, 0.5, 0.8], np.float32)
+    raw = np.empty((16, 16), np.uint16)
+    pat = m.cfa_pattern
+    clip = m.white_level - m.black_level
+    for dy in range(2):
+        for dx in range(2):
+            raw[dy::2, dx::2] = np.rint(cam[dy::2, dx::2, pat[dy, dx]] * clip + m.black_level)
+    np.testing.assert_allclose(sensor.demosaic(raw), cam, atol=1e-4)
