@@ -381,7 +381,10 @@ class GrblController:
         """
         self.link.open()
         self._pending.clear()
+        # what the controller says now replaces what we knew before (banner, [MSG:], status)
         self.needs_reset = False
+        self.locked_reason = None
+        self.alarm = None
         self.garbage_lines = 0
         try:
             info = self._handshake()

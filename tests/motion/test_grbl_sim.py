@@ -335,6 +335,30 @@ def test_sim_scheme_through_serial_for_url() -> None:
         m.simulator.close()
 
 
+def test_sim_scheme_unplug_and_replug() -> None:
+    from simulators.grbl import lookup
+
+    profile = gantry_profile(homing=False)
+    m = open_motion("sim://grbl?scale=0.01", profile, banner_timeout=0.5)
+    try:
+        m.move_to({"x": 20})
+        link = lookup(m.port.split("name=")[1])
+        link.unplug()  # USB-powered board: power lost too
+        with pytest.raises(Disconnected):
+            m.status()
+        with pytest.raises(Disconnected, match="did not come back"):
+            m.reconnect(timeout=0.2)
+        link.replug()
+        assert m.reconnect(timeout=2).reset_on_open
+        with pytest.raises(HomingRequired, match="cannot home"):
+            m.move_to({"x": 10})
+        m.unlock(accept_position=True)  # the operator put it back at zero by hand
+        assert m.move_to({"x": 10}).position["x"] == pytest.approx(10, abs=0.02)
+    finally:
+        m.close()
+        m.simulator.close()
+
+
 def test_not_grbl_and_silent_ports_name_the_port(tmp_path) -> None:
     import os
     import tty
