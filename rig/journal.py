@@ -234,9 +234,7 @@ class CaptureDir:
         except ValueError as exc:
             raise DataError(f"{self.session_file} is not valid JSON: {exc}") from None
         if data.get("format") != FORMAT:
-            raise DataError(
-                f"{self.session_file}: format {data.get('format')!r} is not {FORMAT!r}"
-            )
+            raise DataError(f"{self.session_file}: format {data.get('format')!r} is not {FORMAT!r}")
         return data
 
     def frame_path(self, position: str, index: int, ext: str) -> Path:

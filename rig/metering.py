@@ -7,6 +7,11 @@ Test shots walk in 5-stop steps: shorter until the brightest pixels stop clippin
 longer until the darkest pixels rise above the JPEG's quantisation floor. Highlight
 radiance comes from the shortest shot, shadow radiance from the longest, both in
 full-scale units per second (signal fraction of the clip level divided by time).
+
+The highlight statistic is the second-brightest pixel, not a percentile: a light
+probe's sun is a handful of pixels, and a percentile would let it clip in every frame;
+taking the second pixel still ignores a single hot pixel. Meter from full-size JPEGs
+where the camera writes them: a thumbnail averages a small sun away.
 """
 
 from __future__ import annotations
@@ -56,7 +61,7 @@ def meter_scene(
     allowed: Sequence[Fraction],
     *,
     start: Fraction = Fraction(1, 60),
-    highlight_percentile: float = 99.95,
+    highlight_rank: int = 2,
     shadow_percentile: float = 1.0,
     max_shots: int = 8,
 ) -> tuple[Metering, list[TestShot]]:
@@ -70,8 +75,10 @@ def meter_scene(
         The camera's allowed exposure times.
     start : Fraction
         First test time (snapped to an allowed value).
-    highlight_percentile, shadow_percentile : float
-        Which pixels define the scene's highlight and shadow levels.
+    highlight_rank : int
+        The highlight level is the ``highlight_rank``-th brightest pixel.
+    shadow_percentile : float
+        The shadow level is this percentile of the longest shot's unclipped pixels.
     max_shots : int
         Cap on test shots.
 
@@ -89,9 +96,15 @@ def meter_scene(
 
     first = take(nearest(start, times))
     short = long = first
+
     # shorter until the highlights stop clipping
+    def brightest(luma: np.ndarray) -> float:
+        flat = luma.ravel()
+        k = min(highlight_rank, flat.size)
+        return float(np.partition(flat, flat.size - k)[flat.size - k])
+
     while (
-        np.percentile(short.luma, highlight_percentile) >= CLIP_CODE
+        brightest(short.luma) >= CLIP_CODE
         and short.exposure_time > times[0]
         and len(shots) < max_shots
     ):
@@ -104,7 +117,7 @@ def meter_scene(
     ):
         long = take(nearest(long.exposure_time * 32, times))
 
-    hi_code = float(np.percentile(short.luma, highlight_percentile))
+    hi_code = brightest(short.luma)
     clipped = hi_code >= CLIP_CODE
     hi = max(float(srgb_to_linear(hi_code / 255.0)), FLOOR) / float(short.exposure_time)
     # shadows: the dark percentile of the longest shot, among pixels it did not clip

@@ -182,8 +182,10 @@ def position_for_azimuth(az: float) -> str:
     return ("azm" if a < 0 else "az") + text
 
 
-def grid_positions(nx: int, ny: int, spacing_mm: float) -> list[tuple[str, dict[str, float]]]:
-    """Serpentine order of an ``nx`` x ``ny`` grid centred on the origin."""
+def grid_positions(
+    nx: int, ny: int, spacing_mm: float, centre: tuple[float, float] = (0.0, 0.0)
+) -> list[tuple[str, dict[str, float]]]:
+    """Serpentine order of an ``nx`` x ``ny`` grid centred on ``centre`` (x, y in mm)."""
     if nx < 1 or ny < 1 or not (spacing_mm > 0 and math.isfinite(spacing_mm)):
         raise ConfigError(
             f"a light-field grid needs nx, ny >= 1 and spacing > 0; got {nx}x{ny} "
@@ -193,17 +195,24 @@ def grid_positions(nx: int, ny: int, spacing_mm: float) -> list[tuple[str, dict[
     for row in range(ny):
         cols = range(nx) if row % 2 == 0 else range(nx - 1, -1, -1)
         for col in cols:
-            x = (col - (nx - 1) / 2) * spacing_mm
-            y = ((ny - 1) / 2 - row) * spacing_mm
+            x = centre[0] + (col - (nx - 1) / 2) * spacing_mm
+            y = centre[1] + ((ny - 1) / 2 - row) * spacing_mm
             out.append((f"r{row:02d}c{col:02d}", {"x": x, "y": y}))
     return out
 
 
 def lightfield(
-    nx: int, ny: int, spacing_mm: float, policy: BracketPolicy, *, f_number=None, iso=None
+    nx: int,
+    ny: int,
+    spacing_mm: float,
+    policy: BracketPolicy,
+    *,
+    centre: tuple[float, float] = (0.0, 0.0),
+    f_number=None,
+    iso=None,
 ) -> Plan:
     """A light-field grid, serpentine, one bracket (or one exposure) per position."""
-    for pos, target in grid_positions(nx, ny, spacing_mm):
+    for pos, target in grid_positions(nx, ny, spacing_mm, centre):
         yield Move(pos, target)
         yield Settle(pos)
         yield from bracket_at(pos, policy, f_number=f_number, iso=iso)

@@ -72,6 +72,10 @@ class Camera(Protocol):
         """A small JPEG of the object, if the camera makes one."""
         ...
 
+    def preview(self, obj: CapturedObject) -> bytes | None:
+        """The object's bytes if it is a JPEG (for metering), else None."""
+        ...
+
     def delete(self, obj: CapturedObject) -> None:
         """Remove the object from the card."""
         ...
@@ -89,6 +93,14 @@ class Rig(Protocol):
 
     def describe(self) -> dict[str, Any]:
         """Controller identity and profile for session.json."""
+        ...
+
+    def check(self, target: Mapping[str, float]) -> None:
+        """Refuse (LimitError) a target the rig cannot reach; sends nothing."""
+        ...
+
+    def centre(self) -> dict[str, float]:
+        """Middle of each axis's travel (where a grid goes by default)."""
         ...
 
     def move_to(self, target: Mapping[str, float]) -> dict[str, float]:

@@ -132,8 +132,14 @@ class Runner:
                 self._done[key] = _Done(files, Exposure.from_json(rec["exposure"]))
                 vouched.update((self.dir.root / f["file"]).resolve() for f in files)
             else:
-                self.emit({"event": "reshoot", "position": key[0], "index": key[1],
-                           "why": "file missing or its hash does not match the journal"})
+                self.emit(
+                    {
+                        "event": "reshoot",
+                        "position": key[0],
+                        "index": key[1],
+                        "why": "file missing or its hash does not match the journal",
+                    }
+                )
                 self._done.pop(key, None)
         for rec in self.journal.of_kind("metered"):
             self._metered[rec["position"]] = [Exposure.from_json(e) for e in rec["exposures"]]
@@ -141,8 +147,13 @@ class Runner:
             self.position = rec["position"]
         removed, orphaned = self.dir.sweep(vouched)
         for p in orphaned:
-            self.emit({"event": "orphan", "path": str(p),
-                       "why": "on disk but not in the journal: kept aside, shot again"})
+            self.emit(
+                {
+                    "event": "orphan",
+                    "path": str(p),
+                    "why": "on disk but not in the journal: kept aside, shot again",
+                }
+            )
         if removed:
             self.emit({"event": "cleaned", "count": len(removed)})
         return orphaned
@@ -243,8 +254,15 @@ class Runner:
             files=files,
         )
         self._done[(step.position, step.index)] = _Done(files, applied)
-        self.emit({"event": "saved", "position": step.position, "index": step.index,
-                   "files": [f["file"] for f in files], "exposure": applied.describe()})
+        self.emit(
+            {
+                "event": "saved",
+                "position": step.position,
+                "index": step.index,
+                "files": [f["file"] for f in files],
+                "exposure": applied.describe(),
+            }
+        )
         if self.delete_from_card:
             for obj in objects:
                 with contextlib.suppress(RigError):
@@ -284,8 +302,14 @@ class Runner:
             exposures=[e.as_json() for e in snapped],
             reason=reason,
         )
-        self.emit({"event": "metered", "position": step.position,
-                   "times": [format_time(e.exposure_time) for e in snapped], "reason": reason})
+        self.emit(
+            {
+                "event": "metered",
+                "position": step.position,
+                "times": [format_time(e.exposure_time) for e in snapped],
+                "reason": reason,
+            }
+        )
         self._metered[step.position] = snapped
         return snapped
 
@@ -295,7 +319,11 @@ class Runner:
             objects = self.camera.trigger()
             try:
                 jpeg = None
-                for obj in objects:
+                for obj in objects:  # a full-size JPEG first: thumbnails lose a small sun
+                    jpeg = self.camera.preview(obj)
+                    if jpeg:
+                        break
+                for obj in objects if not jpeg else ():
                     jpeg = self.camera.thumbnail(obj)
                     if jpeg:
                         break
@@ -357,8 +385,14 @@ class Runner:
                     self._ensure_at(step.position)
                     self._wait_downloads()
                     applied = self.camera.apply(step.exposure)
-                    self.emit({"event": "expose", "position": step.position,
-                               "index": step.index, "exposure": applied.describe()})
+                    self.emit(
+                        {
+                            "event": "expose",
+                            "position": step.position,
+                            "index": step.index,
+                            "exposure": applied.describe(),
+                        }
+                    )
                     objects = self.camera.trigger()
                     self._downloads.put((step, applied, objects))
                     result.shot += 1
@@ -377,8 +411,9 @@ class Runner:
         except RigError as exc:
             self._drain_quietly()
             with contextlib.suppress(RigError):
-                self._log("fault", error=type(exc).__name__, message=str(exc),
-                          frames=len(self._done))
+                self._log(
+                    "fault", error=type(exc).__name__, message=str(exc), frames=len(self._done)
+                )
             raise
         finally:
             self._downloads.put(None)

@@ -89,8 +89,14 @@ def build_plan(spec: Mapping[str, Any]) -> Plan:
     if name == "probe":
         return probe(policy, azimuths=tuple(spec.get("azimuths", (0.0, 90.0))), **opts)
     if name == "lightfield":
+        centre = spec.get("centre") or (0.0, 0.0)
         return lightfield(
-            int(spec["nx"]), int(spec["ny"]), float(spec["spacing_mm"]), policy, **opts
+            int(spec["nx"]),
+            int(spec["ny"]),
+            float(spec["spacing_mm"]),
+            policy,
+            centre=(float(centre[0]), float(centre[1])),
+            **opts,
         )
     raise ConfigError(f"unknown plan {name!r}: expected bracket, probe, lightfield or python")
 

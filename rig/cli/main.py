@@ -34,6 +34,7 @@ _FAMILIES: list[str] = [
     "rig.cli.motion",
     "rig.cli.simmotion",
     "rig.cli.probe",
+    "rig.cli.capture",
 ]
 
 

@@ -1,0 +1,472 @@
+"""``rig capture bracket|probe|lightfield`` and ``rig resume``: the field operator's job."""
+
+from __future__ import annotations
+
+import json
+import signal
+import sys
+from collections.abc import Iterator, Mapping
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+import typer
+from rich.console import Console
+from rich.progress import (
+    BarColumn,
+    MofNCompleteColumn,
+    Progress,
+    TextColumn,
+    TimeElapsedColumn,
+    TimeRemainingColumn,
+)
+
+from rig.errors import ConfigError, RigError
+
+capture_app = typer.Typer(
+    help="Shoot a bracket, a light probe or a light-field grid into a session directory.",
+    no_args_is_help=True,
+)
+
+_console = Console(stderr=True)
+
+
+def register(app: typer.Typer, sim: typer.Typer) -> None:
+    """Add ``rig capture ...`` and ``rig resume``."""
+    app.add_typer(capture_app, name="capture")
+    app.command("resume")(resume_command)
+
+
+# ---------------------------------------------------------------------------- options
+
+
+def policy_spec(bracket: str | None, times: str | None) -> dict[str, Any]:
+    """Bracket policy JSON from ``--bracket auto|EVS`` or ``--times``."""
+    from rig.exposure import parse_evs, parse_times
+
+    if times and bracket and bracket != "auto":
+        raise ConfigError("give either --bracket or --times, not both")
+    if times:
+        return {"times": [str(t) for t in parse_times(times)]}
+    if bracket is None or bracket == "auto":
+        return {"auto": {"target_snr": 10.0, "max_shots": 9}}
+    return {"evs": parse_evs(bracket), "base": None}
+
+
+def parse_size(text: str) -> tuple[int, int]:
+    """``480x320`` -> ``(480, 320)``."""
+    try:
+        w, h = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise ConfigError(f"--sim-size {text!r}: write it like 480x320") from None
+    if w < 16 or h < 16:
+        raise ConfigError(f"--sim-size {text!r}: at least 16x16")
+    return w, h
+
+
+def parse_centre(text: str | None) -> list[float] | None:
+    """``x=150,y=150`` -> ``[150.0, 150.0]``."""
+    if not text:
+        return None
+    values: dict[str, float] = {}
+    for part in text.split(","):
+        key, _, value = part.partition("=")
+        try:
+            values[key.strip()] = float(value)
+        except ValueError:
+            raise ConfigError(f"--centre {text!r}: write it like x=150,y=150") from None
+    if set(values) - {"x", "y"}:
+        raise ConfigError(f"--centre {text!r}: only x and y")
+    return [values.get("x", 0.0), values.get("y", 0.0)]
+
+
+class _Display:
+    """Turns runner events into rich progress bars, or JSON lines with ``--json``."""
+
+    def __init__(self, *, as_json: bool, total_positions: int, shots_hint: int) -> None:
+        self.as_json = as_json
+        self.progress: Progress | None = None
+        self.total_positions = total_positions
+        self.shots_hint = shots_hint
+        self.saved = 0
+        self.positions: set[str] = set()
+
+    def __enter__(self) -> _Display:
+        if not self.as_json:
+            self.progress = Progress(
+                TextColumn("{task.description:<10}"),
+                BarColumn(),
+                MofNCompleteColumn(),
+                TimeElapsedColumn(),
+                TimeRemainingColumn(),
+                TextColumn("{task.fields[note]}"),
+                console=_console,
+                transient=False,
+            )
+            self.progress.__enter__()
+            self.t_frames = self.progress.add_task("frames", total=self.shots_hint, note="")
+            self.t_pos = self.progress.add_task("positions", total=self.total_positions, note="")
+            self.t_dl = self.progress.add_task("download", total=1, note="")
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        if self.progress is not None:
+            self.progress.update(self.t_frames, total=max(self.saved, 1), completed=self.saved)
+            self.progress.__exit__(None, None, None)
+
+    def __call__(self, event: dict[str, Any]) -> None:
+        if self.as_json:
+            sys.stdout.write(json.dumps(event, default=str) + "\n")
+            sys.stdout.flush()
+            return
+        p = self.progress
+        if p is None:
+            return
+        kind = event["event"]
+        if kind == "metered":
+            p.console.print(
+                f"[cyan]{event['position']}[/]: {', '.join(event['times'])}  ({event['reason']})",
+                highlight=False,
+            )
+        elif kind == "move":
+            p.update(self.t_pos, note=f"-> {event['position']} {event['target']}")
+        elif kind == "settled":
+            self.positions.add(event["position"])
+            p.update(self.t_pos, completed=len(self.positions), note=event["position"])
+        elif kind == "expose":
+            p.update(
+                self.t_frames, note=f"{event['position']}/{event['index']} {event['exposure']}"
+            )
+        elif kind == "download":
+            p.update(
+                self.t_dl,
+                total=max(event["total"], 1),
+                completed=event["done"],
+                note=event["frame"],
+            )
+        elif kind == "saved":
+            self.saved += 1
+            total = max(self.shots_hint, self.saved)
+            p.update(self.t_frames, completed=self.saved, total=total)
+        elif kind in ("orphan", "reshoot"):
+            p.console.print(f"[yellow]{kind}[/]: {event.get('path', '')} {event['why']}")
+
+
+@contextmanager
+def _ctrl_c(runner_ref: list[Any]) -> Iterator[None]:
+    """First Ctrl-C: finish the current frame and stop resumable. Second: abort now."""
+    previous = signal.getsignal(signal.SIGINT)
+    presses = {"n": 0}
+
+    def handler(signum: int, frame: Any) -> None:
+        presses["n"] += 1
+        if presses["n"] == 1 and runner_ref:
+            _console.print(
+                "\n[yellow]stopping after the current frame[/] (Ctrl-C again to abort now)"
+            )
+            runner_ref[0].request_stop()
+            return
+        signal.signal(signal.SIGINT, previous)
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGINT, handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
+def run_session(
+    out: Path,
+    spec: Mapping[str, Any] | None,
+    *,
+    camera_url: str | None,
+    motion_url: str | None,
+    profile: Path | None,
+    dry_run: bool = False,
+    as_json: bool = False,
+    time_scale: float | None = None,
+    sim_size: str | None = None,
+) -> int:
+    """Start (``spec`` given) or resume (``spec`` None) a session; print the summary."""
+    from rig import devices
+    from rig.journal import CaptureDir
+    from rig.plans import Exposure, summarize
+    from rig.runner import Interrupted, Runner
+    from rig.session import build_plan
+
+    d = CaptureDir(out)
+    resuming = spec is None
+    if resuming:
+        info = d.read_session()
+        spec = info["plan"]
+        recorded = info.get("devices", {})
+        camera_url = camera_url or recorded.get("camera_url")
+        motion_url = motion_url or recorded.get("motion_url")
+        profile = profile or (Path(recorded["profile"]) if recorded.get("profile") else None)
+        sim_size = sim_size or recorded.get("sim_size")
+        if time_scale is None:
+            time_scale = recorded.get("time_scale")
+    if not camera_url:
+        raise ConfigError("no camera: pass --camera URL (usb:, ptpip://HOST, sim:)")
+    needs_motion = spec["name"] in ("probe", "lightfield")
+    if needs_motion and not (motion_url and profile):
+        raise ConfigError(f"a {spec['name']} needs --motion URL and --profile FILE")
+
+    size = parse_size(sim_size) if sim_size else (480, 320)
+    with devices.connect(
+        camera_url,
+        motion_url,
+        profile,
+        time_scale=time_scale,
+        scene_hint=spec["name"],
+        sim_size=size,
+    ) as (camera, rig):
+        if spec["name"] == "lightfield" and not spec.get("centre") and rig is not None:
+            c = rig.centre()
+            spec = {**spec, "centre": [c.get("x", 0.0), c.get("y", 0.0)]}
+        allowed = sorted(camera.allowed_exposure_times())
+        worst = [Exposure(t) for t in allowed[:: max(1, len(allowed) // 7)]][:7]
+        summary = summarize(
+            build_plan(spec),
+            assume_bracket=worst,
+            move_seconds=(rig.estimate_seconds if rig is not None else None),
+            bytes_per_frame=devices.bytes_per_shot(camera),
+            link_bytes_per_s=devices.link_bytes_per_s(camera),
+        )
+        if rig is not None:
+            for move in summary.moves:  # an impossible plan fails before anything moves
+                rig.check(move.target)
+        if dry_run:
+            _print_dry_run(summary, spec)
+            return 0
+        runner_ref: list[Any] = []
+        display = _Display(
+            as_json=as_json,
+            total_positions=max(1, len(summary.positions)),
+            shots_hint=len(summary.shots),
+        )
+        devices_info = {
+            "camera_url": camera_url,
+            "motion_url": motion_url,
+            "profile": str(profile.resolve()) if profile else None,
+            "sim_size": sim_size,
+            "time_scale": time_scale,
+        }
+        try:
+            with display, _ctrl_c(runner_ref):
+                if not resuming:
+                    from rig.session import _software
+
+                    d.create(
+                        {
+                            "plan": dict(spec),
+                            "devices": {
+                                **devices_info,
+                                "camera": camera.describe(),
+                                "rig": rig.describe() if rig else None,
+                            },
+                            "software": _software(),
+                        }
+                    )
+                runner = Runner(d, camera, rig, on_event=display)
+                runner_ref.append(runner)
+                result = runner.run(build_plan(spec), estimate_bytes=summary.disk_bytes)
+        except Interrupted:
+            _console.print(f"[yellow]stopped[/]; resume with: rig resume {out}")
+            return 130
+        except RigError as exc:
+            _console.print(f"[bold red]error:[/] {exc}", highlight=False)
+            _console.print(f"the session is consistent; after fixing it run: rig resume {out}")
+            return 2
+    _console.print(
+        f"[green]done[/]: {result.shot} shot, {result.skipped} already there, "
+        f"{result.wall_s:.1f} s -> {out}"
+    )
+    if as_json:
+        sys.stdout.write(json.dumps({"event": "complete", "dir": str(out)}) + "\n")
+    return 0
+
+
+def _print_dry_run(summary: Any, spec: Mapping[str, Any]) -> None:
+    from rig.exposure import format_time
+
+    c = Console()
+    c.print(f"[bold]plan[/]: {spec['name']}  positions: {len(summary.positions)}")
+    if summary.metered:
+        c.print(
+            "brackets are metered at each position; the estimate assumes up to "
+            f"{len(summary.shots) // max(1, len(summary.positions))} shots each"
+        )
+    by_pos: dict[str, list[str]] = {}
+    for s in summary.shots:
+        by_pos.setdefault(s.position, []).append(format_time(s.exposure.exposure_time))
+    for pos, times in by_pos.items():
+        c.print(f"  {pos}: {', '.join(times)}")
+    c.print(
+        f"shots: {len(summary.shots)}  time: ~{summary.total_s:.0f} s (exposure "
+        f"{summary.exposure_s:.1f} s, motion {summary.motion_s:.1f} s, transfer "
+        f"{summary.transfer_s:.1f} s)  disk: ~{summary.disk_bytes / 1e6:.0f} MB"
+    )
+
+
+# ---------------------------------------------------------------------------- commands
+
+_CAMERA = typer.Option(..., "--camera", help="Camera URL: usb:, usb:VID:PID, ptpip://HOST, sim:")
+_MOTION = typer.Option(None, "--motion", help="Motion URL: /dev/ttyACM0, socket://, sim://grbl")
+_PROFILE = typer.Option(None, "--profile", help="Rig profile (TOML).")
+_BRACKET = typer.Option("auto", "--bracket", help="auto, or EV steps like -4,-2,0,2,4.")
+_TIMES = typer.Option(None, "--times", help="Explicit times like 1/1000,1/60,1/4.")
+_DRY = typer.Option(False, "--dry-run", help="Print shots, time and disk; move nothing.")
+_JSON = typer.Option(False, "--json", help="Print progress events as JSON lines.")
+_SCALE = typer.Option(None, "--time-scale", help="Simulated devices only: time scale.")
+_SIMSIZE = typer.Option(None, "--sim-size", help="Simulated camera only: frame size WxH.")
+
+
+@capture_app.command("bracket")
+def capture_bracket(
+    out: Path = typer.Argument(..., help="New session directory."),
+    camera: str = _CAMERA,
+    bracket: str = _BRACKET,
+    times: str | None = _TIMES,
+    f_number: float | None = typer.Option(None, "--f-number"),
+    iso: int | None = typer.Option(None, "--iso"),
+    dry_run: bool = _DRY,
+    as_json: bool = _JSON,
+    time_scale: float | None = _SCALE,
+    sim_size: str | None = _SIMSIZE,
+) -> None:
+    """One bracket where the camera is now."""
+    spec = {
+        "name": "bracket",
+        "policy": policy_spec(bracket, times),
+        "f_number": f_number,
+        "iso": iso,
+    }
+    raise typer.Exit(
+        run_session(
+            out,
+            spec,
+            camera_url=camera,
+            motion_url=None,
+            profile=None,
+            dry_run=dry_run,
+            as_json=as_json,
+            time_scale=time_scale,
+            sim_size=sim_size,
+        )
+    )
+
+
+@capture_app.command("probe")
+def capture_probe(
+    out: Path = typer.Argument(..., help="New session directory."),
+    camera: str = _CAMERA,
+    motion: str | None = _MOTION,
+    profile: Path | None = _PROFILE,
+    azimuths: str = typer.Option("0,90", "--azimuths", help="Views in degrees."),
+    bracket: str = _BRACKET,
+    times: str | None = _TIMES,
+    f_number: float | None = typer.Option(None, "--f-number"),
+    iso: int | None = typer.Option(None, "--iso"),
+    dry_run: bool = _DRY,
+    as_json: bool = _JSON,
+    time_scale: float | None = _SCALE,
+    sim_size: str | None = _SIMSIZE,
+) -> None:
+    """A light probe: a bracket of the mirror ball at each azimuth (0 and 90 by default)."""
+    try:
+        az = [float(a) for a in azimuths.split(",") if a.strip()]
+    except ValueError:
+        raise ConfigError(f"--azimuths {azimuths!r} is not a list of degrees") from None
+    spec = {
+        "name": "probe",
+        "policy": policy_spec(bracket, times),
+        "azimuths": az,
+        "f_number": f_number,
+        "iso": iso,
+    }
+    raise typer.Exit(
+        run_session(
+            out,
+            spec,
+            camera_url=camera,
+            motion_url=motion,
+            profile=profile,
+            dry_run=dry_run,
+            as_json=as_json,
+            time_scale=time_scale,
+            sim_size=sim_size,
+        )
+    )
+
+
+@capture_app.command("lightfield")
+def capture_lightfield(
+    out: Path = typer.Argument(..., help="New session directory."),
+    camera: str = _CAMERA,
+    motion: str | None = _MOTION,
+    profile: Path | None = _PROFILE,
+    nx: int = typer.Option(5, "--nx", help="Grid columns."),
+    ny: int = typer.Option(5, "--ny", help="Grid rows."),
+    spacing: float = typer.Option(10.0, "--spacing", help="Grid spacing, mm."),
+    centre: str | None = typer.Option(
+        None, "--centre", help="Grid centre like x=150,y=150 (default: middle of travel)."
+    ),
+    bracket: str = _BRACKET,
+    times: str | None = _TIMES,
+    f_number: float | None = typer.Option(None, "--f-number"),
+    iso: int | None = typer.Option(None, "--iso"),
+    dry_run: bool = _DRY,
+    as_json: bool = _JSON,
+    time_scale: float | None = _SCALE,
+    sim_size: str | None = _SIMSIZE,
+) -> None:
+    """A light-field grid (serpentine), one bracket or one exposure per position."""
+    spec = {
+        "name": "lightfield",
+        "policy": policy_spec(bracket, times),
+        "nx": nx,
+        "ny": ny,
+        "spacing_mm": spacing,
+        "centre": parse_centre(centre),
+        "f_number": f_number,
+        "iso": iso,
+    }
+    raise typer.Exit(
+        run_session(
+            out,
+            spec,
+            camera_url=camera,
+            motion_url=motion,
+            profile=profile,
+            dry_run=dry_run,
+            as_json=as_json,
+            time_scale=time_scale,
+            sim_size=sim_size,
+        )
+    )
+
+
+def resume_command(
+    out: Path = typer.Argument(..., help="Session directory to finish."),
+    camera: str | None = typer.Option(None, "--camera", help="Override the recorded camera."),
+    motion: str | None = typer.Option(None, "--motion", help="Override the recorded motion."),
+    profile: Path | None = typer.Option(None, "--profile", help="Override the profile."),
+    as_json: bool = _JSON,
+    time_scale: float | None = _SCALE,
+    sim_size: str | None = _SIMSIZE,
+) -> None:
+    """Re-verify what a session holds and shoot only what is missing."""
+    raise typer.Exit(
+        run_session(
+            out,
+            None,
+            camera_url=camera,
+            motion_url=motion,
+            profile=profile,
+            as_json=as_json,
+            time_scale=time_scale,
+            sim_size=sim_size,
+        )
+    )
