@@ -15,7 +15,9 @@ PTP/IP on loopback. Columns:
   simulator's backend (``bulk_read`` is timed with ``time.thread_time``); for PTP/IP the
   responder runs in other threads, so the driver thread's own CPU time is used;
 - peak memory growth during the download (tracemalloc peak over the baseline, and
-  ru_maxrss growth; goal < 32 MB while streaming 100 MB);
+  ru_maxrss growth; goal < 32 MB while streaming 100 MB). ru_maxrss is a high-water
+  mark the simulator's own copy of the object has already raised, so it shows only
+  growth beyond that (the in-memory download does);
 - error against ground truth: the file's SHA-256 equals the simulator's record.
 """
 

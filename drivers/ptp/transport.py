@@ -180,7 +180,7 @@ class ChunkPipeline:
         self.size = size
         self._free: queue.Queue[array.array] = queue.Queue()
         for _ in range(depth):
-            self._free.put(array.array("B", bytes(size)))
+            self._free.put(array.array("B", b"\0") * size)
         self._full: queue.Queue[tuple[array.array, int, bool] | None] = queue.Queue()
         self._error: BaseException | None = None
         self._thread = threading.Thread(target=self._run, name="ptp-sink", daemon=True)

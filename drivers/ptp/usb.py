@@ -293,7 +293,7 @@ class UsbTransport:
         self.chunk_size = max(
             self.max_packet, self._chunk_request // self.max_packet * self.max_packet
         )
-        self._buf = array.array("B", bytes(self.chunk_size))
+        self._buf = array.array("B", b"\0") * self.chunk_size
         self._view = memoryview(self._buf)
 
     # ------------------------------------------------------------------ errors
@@ -439,7 +439,7 @@ class UsbTransport:
                     # the rest rounded up to whole packets, so a well-behaved device's final
                     # short packet (or exact end) finishes the read without overflow
                     buf, recycle = (
-                        array.array("B", bytes(_round_up(remaining, self.max_packet))),
+                        array.array("B", b"\0") * _round_up(remaining, self.max_packet),
                         False,
                     )
                 asked = len(buf)
