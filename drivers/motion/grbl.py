@@ -339,9 +339,12 @@ class GrblController:
     def _await_banner(self, timeout: float) -> Banner | None:
         """Read until a welcome banner arrives (None after ``timeout`` wall seconds)."""
         end = time.monotonic() + timeout
+        instant = self.clock.to_wall(1.0) == 0
         while (remaining := end - time.monotonic()) > 0:
-            line = self.link.read_line(remaining)
+            line = self.link.read_line(min(remaining, 0.002) if instant else remaining)
             if line is None:
+                if instant:  # an instant clock: waiting is letting simulated time pass
+                    self.clock.sleep(0.05)
                 continue
             try:
                 msg = parse_line(line, self._wco)

@@ -335,6 +335,26 @@ def test_sim_scheme_through_serial_for_url() -> None:
         m.simulator.close()
 
 
+def test_instant_clock_moves_never_settle_early() -> None:
+    from simulators.clock import Clock
+    from simulators.world import World
+
+    world = World(clock=Clock(0))  # what `rig demo`-style runs use: no waiting at all
+    m = open_motion("sim://grbl", gantry_profile(homing=False), world=world, clock=world.clock)
+    try:
+        rng = random.Random(5)
+        for _ in range(20):
+            target = {"x": round(rng.uniform(0, 200), 2), "y": round(rng.uniform(0, 200), 2)}
+            before = len(m.simulator.stops)
+            r = m.move_to(target)
+            assert r.position == pytest.approx(target, abs=0.02)
+            assert all(r.settle.idle_at >= s.time for s in m.simulator.stops[before:])
+            assert world.pose.x_mm == pytest.approx(target["x"], abs=0.02)
+    finally:
+        m.close()
+        m.simulator.close()
+
+
 def test_sim_scheme_unplug_and_replug() -> None:
     from simulators.grbl import lookup
 
