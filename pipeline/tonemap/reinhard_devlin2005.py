@@ -17,9 +17,11 @@ adaptation (their eqs. 6-9):
 
 with ``L_av`` the log-average luminance and ``c`` chromatic adaptation. ``L_max`` and
 ``L_min`` are the 99th and 1st luminance percentiles here (the paper's extrema let one hot
-pixel change the whole image). The paper finally stretches V to the display range; that
-is optional here (``normalize=True`` divides by the 99.9th percentile of V), and off
-by default so V keeps its meaning.
+pixel change the whole image). The paper finally stretches V linearly from its minimum
+and maximum to the display range; here (``normalize=True``, the default) from its 0.1th
+and 99.9th percentiles, clipping. Without that step a bright scene in absolute units
+(``sigma`` grows only as ``I_a^m``, m < 1) sits near V = 1 and shows white. With
+``normalize=False`` V is shown as is (the golden values of the S-curve).
 
 Monotone in each channel for a global adaptation (``a = 0``) or a fixed ``sigma``.
 """
@@ -95,7 +97,7 @@ def tonemap_photoreceptor(
     m: float | None = None,
     a: float = 0.0,
     c: float = 0.0,
-    normalize: bool = False,
+    normalize: bool = True,
     gamma: float | None = None,
 ) -> np.ndarray:
     """Photoreceptor response per channel.
@@ -117,7 +119,8 @@ def tonemap_photoreceptor(
     c : float
         Chromatic adaptation in [0, 1]: 0 adapts to luminance, 1 to each channel.
     normalize : bool
-        Stretch V so its 99.9th percentile reaches 1 (the paper's final step).
+        Stretch V from its 0.1th and 99.9th percentiles to [0, 1] (the paper's final
+        step, with percentiles for the extrema).
     gamma : float, optional
         Output transfer (None: the sRGB curve; 1: V as is).
 
@@ -140,7 +143,7 @@ def tonemap_photoreceptor(
         s = adaptation_sigma(rgb, f=f, m=m, a=a, c=c)
     v = naka_rushton(rgb, s, n)
     if normalize:
-        hi = float(robust_percentile(v, 99.9))
-        if hi > 0:
-            v = v / np.float32(hi)
+        lo, hi = (float(x) for x in robust_percentile(v, (0.1, 99.9)))
+        if hi - lo > 1e-6:
+            v = (v - np.float32(lo)) / np.float32(hi - lo)
     return encode(v, gamma)

@@ -14,10 +14,34 @@ from rig.cli.tonemap import parse_params
 def hdr_file(tmp_path):
     rng = np.random.default_rng(0)
     img = np.exp(rng.normal(0, 3, (48, 80, 3))).astype(np.float32)
-    img[3, 3] = np.nan  # survives the file and must not reach the PNG
     path = tmp_path / "in.exr"
-    write_image(path, np.nan_to_num(img, nan=1.0))
+    write_image(path, img)
     return path, img
+
+
+@pytest.fixture
+def nan_exr(tmp_path):
+    """An EXR holding NaN and Inf samples (our writer refuses them; other tools do not)."""
+    import OpenImageIO as oiio  # noqa: N813 (the name OpenImageIO documents)
+
+    img = np.full((16, 24, 3), 0.5, np.float32)
+    img[3, 3] = np.nan
+    img[4, 4, 1] = np.inf
+    path = tmp_path / "bad.exr"
+    out = oiio.ImageOutput.create(str(path))
+    out.open(str(path), oiio.ImageSpec(24, 16, 3, "float"))
+    out.write_image(img)
+    out.close()
+    return path
+
+
+def test_nan_and_inf_in_the_file_do_not_reach_the_png(nan_exr, tmp_path):
+    out = tmp_path / "out.png"
+    assert main(["tonemap", str(nan_exr), "-o", str(out), "--op", "reinhard-local"]) == 0
+    codes, _ = read_codes(out)
+    assert codes[3, 3].max() == 0  # NaN shows black
+    assert codes[4, 4, 1] == 255  # +Inf shows white
+    assert codes[8, 12].min() > 0
 
 
 def test_tonemap_writes_an_8bit_png(hdr_file, tmp_path, capsys):

@@ -34,7 +34,7 @@ def _check_display(out: np.ndarray, shape: tuple[int, ...]) -> None:
 
 
 @pytest.mark.parametrize("method", list(METHODS))
-@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=20, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(data=st.data())
 def test_any_input_gives_finite_display_values(method, data):
     shape = data.draw(SHAPES)

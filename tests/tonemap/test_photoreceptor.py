@@ -26,7 +26,7 @@ def _grey(values) -> np.ndarray:
 def test_s_curve_golden_values(n, expected):
     sigma = 2.0
     img = _grey([0.5, 1.0, 2.0, 4.0, 8.0])  # sigma/4 .. 4 sigma
-    out = tonemap(img, "photoreceptor", sigma=sigma, n=n, gamma=1.0)
+    out = tonemap(img, "photoreceptor", sigma=sigma, n=n, gamma=1.0, normalize=False)
     np.testing.assert_allclose(out[0, :, 0], expected, atol=1e-6)
     np.testing.assert_array_equal(out[..., 0], out[..., 2])
 
@@ -44,19 +44,19 @@ def test_s_curve_ends():
 def test_adaptation_to_the_log_average():
     # log-average of {1, 4, 2, 2} is 2: with f'=0, m=1 the pixel at 2 sits at V = 1/2
     img = _grey([1.0, 4.0, 2.0, 2.0])
-    out = tonemap(img, "photoreceptor", f=0.0, m=1.0, gamma=1.0)
+    out = tonemap(img, "photoreceptor", f=0.0, m=1.0, gamma=1.0, normalize=False)
     np.testing.assert_allclose(out[0, :, 1], [1 / 3, 2 / 3, 0.5, 0.5], atol=1e-5)
     # m = 1/2: sigma = sqrt(2)
-    out = tonemap(img, "photoreceptor", f=0.0, m=0.5, gamma=1.0)
+    out = tonemap(img, "photoreceptor", f=0.0, m=0.5, gamma=1.0, normalize=False)
     np.testing.assert_allclose(out[0, 2, 1], 2 / (2 + np.sqrt(2)), atol=1e-5)
     # f' = ln 2 halves f, so sigma = 1 and the pixel at 1 is at 1/2
-    out = tonemap(img, "photoreceptor", f=float(np.log(2.0)), m=1.0, gamma=1.0)
+    out = tonemap(img, "photoreceptor", f=float(np.log(2.0)), m=1.0, gamma=1.0, normalize=False)
     np.testing.assert_allclose(out[0, 0, 1], 0.5, atol=1e-5)
 
 
 def test_light_adaptation_a1_adapts_each_pixel_to_itself():
     img = _grey(np.geomspace(1e-3, 1e3, 16))
-    out = tonemap(img, "photoreceptor", a=1.0, m=1.0, gamma=1.0)
+    out = tonemap(img, "photoreceptor", a=1.0, m=1.0, gamma=1.0, normalize=False)
     np.testing.assert_allclose(out, 0.5, atol=1e-5)
 
 
@@ -74,6 +74,6 @@ def test_matches_colour_hdri_reinhard2004():
     rng = np.random.default_rng(4)
     img = np.exp(rng.normal(0, 2, (9, 11, 3))).astype(np.float32)
     for f, m in ((0.0, 0.6), (-2.0, 0.8), (3.0, 0.4)):
-        ours = tonemap(img, "photoreceptor", f=f, m=m, gamma=1.0)
+        ours = tonemap(img, "photoreceptor", f=f, m=m, gamma=1.0, normalize=False)
         theirs = colour_hdri.tonemapping_operator_Reinhard2004(img.astype(np.float64), f, m)
         np.testing.assert_allclose(ours, theirs, rtol=2e-4, atol=1e-6)
