@@ -327,3 +327,18 @@ def test_kernel_driver_is_detached_and_selectors_find_the_device() -> None:
     cam = Camera.open(UsbTransport.open(bus_addr, backend=backend), timeouts=FAST)
     assert cam.url == url
     cam.close()
+
+
+def test_camera_urls_open_the_same_simulated_camera() -> None:
+    from rig.camera_url import open_camera
+
+    sim = SimulatedCamera(clock=Clock(0.0))
+    with open_camera("sim:", simulator=sim, timeouts=FAST) as cam:
+        assert cam.info.serial_number == sim.serial and cam.url.startswith("usb:")
+    with open_camera("usb:1209:0001", backend=sim.usb_backend(), timeouts=FAST) as cam:
+        assert cam.info.serial_number == sim.serial
+    with PtpIpServer(sim, host="127.0.0.1", port=0) as srv:
+        host, port = srv.address
+        with open_camera(f"ptpip://{host}:{port}", timeouts=FAST) as cam:
+            assert cam.info.serial_number == sim.serial
+            assert cam.url == f"ptpip://{host}:{port}"

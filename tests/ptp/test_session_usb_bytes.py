@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
+import contextlib
 import struct
 import time
 
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from drivers.ptp.constants import OperationCode as Op
 from drivers.ptp.constants import ResponseCode as RC  # noqa: N817
@@ -327,3 +330,28 @@ def test_real_libusb_from_libusb_package_loads_and_enumerates() -> None:
     assert type(backend).__module__ == "usb.backend.libusb1"
     cameras = find_cameras(backend=backend)  # none on a build machine, but no error
     assert all(hasattr(c, "idVendor") for c in cameras)
+
+
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(
+    replies=st.lists(
+        st.one_of(
+            st.binary(min_size=0, max_size=80),
+            st.builds(
+                lambda t, c, tid, body: struct.pack("<IHHI", 12 + len(body), t, c, tid) + body,
+                st.integers(1, 4),
+                st.sampled_from([0x1014, 0x2001, 0x2019, 0x201E, 0x4002]),
+                st.integers(0, 3),
+                st.binary(max_size=40),
+            ),
+        ),
+        max_size=6,
+    )
+)
+def test_random_bytes_from_the_device_only_raise_rig_errors(replies: list[bytes]) -> None:
+    wire, s = opened()
+    s.transport.reconnect_wait = 0.0
+    wire.reads += replies
+    # typed errors only (protocol error, timeout, disconnected): never IndexError/struct.error
+    with contextlib.suppress(RigError):
+        s.get_prop_desc(0x500F)
