@@ -39,7 +39,8 @@ from rig.errors import ConfigError, DeviceTimeout, LimitError, StorageError
 
 log = logging.getLogger("drivers.ptp.camera")
 
-#: progress callback: (bytes received so far, total bytes or None)
+#: progress callback: (bytes received so far, total bytes or None). During a large
+#: download it runs on the transport's sink thread, next to the disk writes.
 Progress = Callable[[int, int | None], None]
 
 _UNKNOWN_SIZE = 0xFFFFFFFF

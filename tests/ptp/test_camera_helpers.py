@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from fractions import Fraction
 
 import pytest
@@ -11,7 +12,14 @@ from drivers.ptp.codec import DeviceInfo
 from drivers.ptp.errors import PTPProtocolError
 from drivers.ptp.session import EventQueue
 from drivers.ptp.transport import BytesSink, Event
-from drivers.ptp.vendors import MODULES, GenericVendor, register, vendor_for, vendor_name
+from drivers.ptp.vendors import (
+    MODULES,
+    GenericVendor,
+    effective_vendor_id,
+    register,
+    vendor_for,
+    vendor_name,
+)
 from drivers.ptp.vendors.generic import (
     format_exposure_time,
     parse_exposure_time,
@@ -120,6 +128,9 @@ def test_vendor_dispatch_by_vendor_extension_id() -> None:
         assert v.name == "example vendor"
     finally:
         MODULES.pop(0x7777)
+    mtp_nikon = dataclasses.replace(_info(0x06), manufacturer="Nikon Corporation")
+    assert effective_vendor_id(mtp_nikon) == 0x0A
+    assert effective_vendor_id(_info(0x06)) == 0x06
 
 
 def test_event_queue_returns_everything_queued_once_a_match_arrives() -> None:

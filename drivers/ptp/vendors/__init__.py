@@ -58,9 +58,25 @@ def register(vendor_extension_id: int, module: str) -> None:
     MODULES[vendor_extension_id] = module
 
 
+#: bodies in MTP mode report Microsoft (6); the manufacturer names the real extension
+#: (libgphoto2 ``camera_init`` applies the same fix-up)
+_MTP_MANUFACTURERS = {"nikon": 0x0A, "canon": 0x0B, "sony": 0x11, "fujifilm": 0x0E}
+
+
+def effective_vendor_id(info: DeviceInfo) -> int:
+    """VendorExtensionID, with an MTP-mode body mapped to its maker's extension."""
+    vid = info.vendor_extension_id
+    if vid == 0x06:
+        maker = info.manufacturer.strip().lower()
+        for name, real in _MTP_MANUFACTURERS.items():
+            if maker.startswith(name):
+                return real
+    return vid
+
+
 def vendor_for(info: DeviceInfo) -> Vendor:
     """The vendor extension for a camera, from its DeviceInfo."""
-    module = MODULES.get(info.vendor_extension_id)
+    module = MODULES.get(effective_vendor_id(info))
     if module is None:
         return GenericVendor(info)
     return importlib.import_module(module).make(info)
@@ -72,6 +88,7 @@ __all__ = [
     "GenericVendor",
     "PropertySpec",
     "Vendor",
+    "effective_vendor_id",
     "register",
     "vendor_for",
     "vendor_name",
