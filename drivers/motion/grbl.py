@@ -250,9 +250,12 @@ class GrblController:
         """Wait for the ok/error of the oldest pending line; return it and what came before."""
         seen: list[Message] = []
         end = time.monotonic() + timeout
+        instant = self.clock.to_wall(1.0) == 0
         while (remaining := end - time.monotonic()) > 0:
-            msg = self._read(remaining)
+            msg = self._read(min(remaining, 0.002) if instant else remaining)
             if msg is None:
+                if instant:  # an instant clock: waiting is letting simulated time pass
+                    self.clock.sleep(0.05)
                 continue
             if isinstance(msg, Ok | Error):
                 if not self._pending:

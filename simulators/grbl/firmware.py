@@ -410,9 +410,9 @@ class GrblSim:
             self._booting_until = None
             self._boot_banner()
         if self._pending_reset is not None and now >= self._pending_reset:
-            self._pending_reset = None
-            self._advance_motion(now)
-            self._hardware_reset()
+            t, self._pending_reset = self._pending_reset, None
+            self._advance_motion(t)
+            self._hardware_reset(at=t)
             return
         if self._pending_alarm is not None and now >= self._pending_alarm[0]:
             t, code = self._pending_alarm
@@ -485,14 +485,14 @@ class GrblSim:
                 self.world.set_axis(name, pos[i] + self._phys_offset[i])
 
     # ------------------------------------------------------------------ resets and alarms
-    def _stop_all(self, kind: str) -> None:
-        """Stop at once where the axes are now (reset, alarm, power loss)."""
-        now = self.clock.now()
+    def _stop_all(self, kind: str, at: float | None = None) -> None:
+        """Stop at once where the axes are at time ``at`` (reset, alarm, power loss)."""
+        t = self.clock.now() if at is None else at
         if self._active is not None:
-            pos, _ = self._current()
+            pos = list(self._mpos) if self._hold == "held" else self._active.at(t)[0]
             self._mpos = pos
             self._active = None
-            self._stops_append(now, kind)
+            self._stops_append(t, kind)
         self._blocks.clear()
         self._hold = None
         self._wait = None
@@ -500,15 +500,15 @@ class GrblSim:
         self._pending_reset = None
         self._update_world()
 
-    def _hardware_reset(self) -> None:
+    def _hardware_reset(self, at: float | None = None) -> None:
         """Power-on / DTR reset: the position counter restarts at zero."""
-        self._stop_all("reset")
+        self._stop_all("reset", at)
         for i in range(len(AXES)):
             self._phys_offset[i] += self._mpos[i]
         self._mpos = [0.0] * len(AXES)
         self._set_initial_state()
         self._pins = ""
-        self._booting_until = self.clock.now() + self.config.boot_delay
+        self._booting_until = (self.clock.now() if at is None else at) + self.config.boot_delay
         self._alarm_on_boot = bool(self.settings[22])
 
     def _banner(self) -> str:
@@ -536,7 +536,7 @@ class GrblSim:
             self._emit(MSG_UNLOCK)
 
     def _raise_alarm(self, code: int, *, at: float) -> None:
-        self._stop_all("alarm")
+        self._stop_all("alarm", at)
         self.state = "Alarm"
         if code == 1:
             moving = [i for i in range(len(AXES)) if AXES[i] in self.config.axis_map]

@@ -350,6 +350,12 @@ def test_instant_clock_moves_never_settle_early() -> None:
             assert r.position == pytest.approx(target, abs=0.02)
             assert all(r.settle.idle_at >= s.time for s in m.simulator.stops[before:])
             assert world.pose.x_mm == pytest.approx(target["x"], abs=0.02)
+        # time jumps past an armed fault: it still fires where it was due, mid-move
+        m.move_to({"x": 200, "y": 0})
+        m.simulator.arm_reset_mid_move(at=0.5)
+        with pytest.raises(ControllerReset):
+            m.move_to({"x": 0, "y": 0})
+        assert m.simulator.physical_position[0] == pytest.approx(100, abs=0.1)
     finally:
         m.close()
         m.simulator.close()
