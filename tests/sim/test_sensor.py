@@ -224,3 +224,24 @@ def test_demosaic_recovers_flat_colour_for_every_cfa(cfa):
         for dx in range(2):
             raw[dy::2, dx::2] = np.rint(cam[dy::2, dx::2, pat[dy, dx]] * clip + m.black_level)
     np.testing.assert_allclose(sensor.demosaic(raw), cam, atol=1e-4)
+
+
+def test_in_camera_develop_agrees_with_libraw_develop_of_the_same_dng(bracket):
+    """Our JPEG path (WB, matrix, sRGB curve) matches LibRaw's develop of our DNG."""
+    import rawpy
+
+    frame = bracket.frames[1]
+    ours = bracket.sensor.develop(frame.raw, "srgb").astype(float)
+    with rawpy.imread(io.BytesIO(frame.dng)) as rp:
+        peer = rp.postprocess(
+            use_camera_wb=True,
+            no_auto_bright=True,
+            output_bps=8,
+            gamma=(2.4, 12.92),
+            demosaic_algorithm=rawpy.DemosaicAlgorithm.LINEAR,
+            user_flip=0,
+            highlight_mode=rawpy.HighlightMode.Clip,
+            adjust_maximum_thr=0.0,  # LibRaw would take the data maximum as white
+        ).astype(float)
+    assert peer.shape == ours.shape
+    assert np.abs(peer - ours)[2:-2, 2:-2].mean() < 1.0
