@@ -20,6 +20,8 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from rig.errors import ConfigError
 from simulators.frames import OBJECT_FORMAT, ExposureSettings, SimFile
 from simulators.optics import PinholeCamera
@@ -166,7 +168,9 @@ class WorldFrameSource:
         }
         if self.truth_dir is not None:
             truth["files"]["truth"] = self._write_truth(stem, cam_rgb, render, truth)
-        thumb = make_thumb(rgb8) if (self.thumbnail and rgb8 is not None) else None
+        thumb = None
+        if self.thumbnail:
+            thumb = make_thumb(rgb8) if rgb8 is not None else self._preview(render, settings)
         out = []
         for fmt in ("dng", "jpeg", "tiff"):
             if fmt in files:
@@ -176,10 +180,27 @@ class WorldFrameSource:
                         files[fmt],
                         OBJECT_FORMAT[fmt],
                         truth=truth,
-                        thumbnail=thumb if fmt != "dng" or "jpeg" not in files else None,
+                        thumbnail=thumb,
                     )
                 )
         return out
+
+    def _preview(self, render: Render, settings: ExposureSettings) -> bytes:
+        """A 160-pixel JPEG of the noiseless exposure (DNG-only shots still get a thumb)."""
+        import cv2
+
+        from simulators.jpeg import thumbnail as make_thumb
+        from simulators.sensor import apply_response
+
+        h, w = render.radiance.shape[:2]
+        tw = max(1, min(160, w))
+        th = max(1, round(h * tw / w))
+        small = cv2.resize(render.radiance, (tw, th), interpolation=cv2.INTER_AREA)
+        m = self.sensor.model
+        gain = self.sensor.dn_per_radiance_second(settings.f_number, settings.iso)
+        lin = small * (settings.exposure_time_s * gain / (m.white_level - m.black_level))
+        rgb8 = np.rint(apply_response(lin, self.response) * 255).astype(np.uint8)
+        return make_thumb(rgb8)
 
     def _write_truth(self, stem: str, cam_rgb, render: Render, record: dict) -> dict[str, str]:
         from simulators.sensor import response_curve

@@ -6,7 +6,7 @@ CFAPattern (e.g. 0 1 1 2 for RGGB), CFAPlaneColor 0 1 2, CFALayout 1, DNGVersion
 1.4, UniqueCameraModel, BlackLevelRepeatDim (1, 1), BlackLevel, WhiteLevel,
 ColorMatrix1 (XYZ -> camera, SRATIONAL x 9), CalibrationIlluminant1 21 (D65),
 AsShotNeutral, plus the TIFF/EP exposure tags ExposureTime 33434, FNumber 33437 and
-ISOSpeedRatings 34855 in the same IFD and again in an Exif IFD (tag 34665), so
+ISOSpeedRatings 34855 in the same IFD (TIFF/EP and DNG allow EXIF tags in IFD0), so
 LibRaw, OpenImageIO and exifread all report the exposure.
 """
 
@@ -18,7 +18,7 @@ import numpy as np
 
 from simulators.frames import ExposureSettings
 from simulators.jpeg import rational
-from simulators.sensor import SensorModel
+from simulators.sensor import SensorError, SensorModel
 
 DNG_VERSION = (1, 4, 0, 0)
 _D65 = 21
@@ -31,8 +31,7 @@ def _srational(v: float) -> tuple[int, int]:
 def dng_tags(model: SensorModel, settings: ExposureSettings) -> list[tuple]:
     """The tifffile ``extratags`` of a simulator DNG (code, dtype, count, value, once)."""
     pat = model.cfa_pattern.ravel().tolist()
-    cm = [x for row in model.color_matrix for x in _srational(float(0)) * 0 or []]
-    cm = []
+    cm: list[int] = []
     for row in model.color_matrix:
         for v in row:
             cm.extend(_srational(float(v)))
@@ -80,7 +79,7 @@ def encode_dng(raw: np.ndarray, model: SensorModel, settings: ExposureSettings) 
 
     mosaic = np.ascontiguousarray(raw, dtype=np.uint16)
     if mosaic.ndim != 2:
-        raise ValueError(f"raw mosaic must be 2-D, got shape {mosaic.shape}")
+        raise SensorError(f"raw mosaic must be 2-D, got shape {mosaic.shape}")
     buf = io.BytesIO()
     with tifffile.TiffWriter(buf, bigtiff=False) as tif:
         tif.write(
