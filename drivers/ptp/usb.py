@@ -185,12 +185,21 @@ class UsbTransport:
         Bytes per bulk read of a data phase; rounded to a multiple of wMaxPacketSize.
     reconnect_wait : float
         Seconds :meth:`reconnect` waits for the device to come back on the bus.
+    status_wait : float
+        Seconds :meth:`reset` polls GetDeviceStatus for OK (a body finishing a long
+        exposure answers DeviceBusy until it is done).
     """
 
     def __init__(
-        self, device: Any, *, chunk_size: int = DEFAULT_CHUNK, reconnect_wait: float = 5.0
+        self,
+        device: Any,
+        *,
+        chunk_size: int = DEFAULT_CHUNK,
+        reconnect_wait: float = 5.0,
+        status_wait: float = 35.0,
     ) -> None:
         self.reconnect_wait = reconnect_wait
+        self.status_wait = status_wait
         self.device = device
         self.url = device_url(device)
         self._backend = device.backend
@@ -538,7 +547,7 @@ class UsbTransport:
             )
         except usb.core.USBError as exc:
             raise self._map_io(exc, "sending DeviceReset") from exc
-        self._wait_status_ok(Deadline(5.0))
+        self._wait_status_ok(Deadline(self.status_wait))
         self._drain()
 
     def device_status(self) -> tuple[int, tuple[int, ...]]:
