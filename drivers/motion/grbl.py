@@ -242,6 +242,15 @@ class GrblController:
                     self.locked_reason = None
                     self.alarm = None
 
+    def _raise_alarm(self) -> None:
+        """Raise the alarm just read, after reading what GRBL sends right behind it."""
+        alarm = self.alarm
+        assert alarm is not None
+        self._pending.clear()
+        # after ALARM:3 come the banner and [MSG:...]; after ALARM:1/2 "Reset to continue"
+        self._drain(0.05)
+        raise alarm
+
     def _lose_position(self, why: str) -> None:
         self.position_lost = True
         self.lost_reason = why
@@ -263,9 +272,7 @@ class GrblController:
                     continue
                 return msg, seen
             if isinstance(msg, Alarm):
-                assert self.alarm is not None
-                self._pending.clear()
-                raise self.alarm
+                self._raise_alarm()
             if isinstance(msg, Banner):
                 raise ControllerReset(self.port, during_motion=False)
             seen.append(msg)
@@ -318,9 +325,7 @@ class GrblController:
                         self._pending.clear()
                         raise GrblError(msg.code, line, self.port)
                 elif isinstance(msg, Alarm):
-                    assert self.alarm is not None
-                    self._pending.clear()
-                    raise self.alarm
+                    self._raise_alarm()
                 elif isinstance(msg, Banner):
                     raise ControllerReset(self.port, during_motion=False)
                 else:
@@ -660,9 +665,7 @@ class GrblController:
                 # confirm with the next allowed poll (never faster than poll_interval)
                 next_poll = max(clk.now(), self._last_poll + self.poll_interval)
             elif isinstance(msg, Alarm):
-                assert self.alarm is not None
-                self._pending.clear()
-                raise self.alarm
+                self._raise_alarm()
             elif isinstance(msg, Banner):
                 self._lose_position("the controller reset during a move")
                 raise ControllerReset(self.port, during_motion=True)

@@ -415,3 +415,20 @@ def test_not_grbl_and_silent_ports_name_the_port(tmp_path) -> None:
     finally:
         os.close(slave)
         os.close(master)
+
+
+def test_soft_reset_mid_move_is_alarm_3_then_home(rig: Rig) -> None:
+    rig.motion.home()
+    c = rig.motion.controller
+    t = when(lambda: rig.sim.position[0] > 20, lambda: c.link.write(b"\x18"))
+    with pytest.raises(GrblAlarm) as info:
+        rig.motion.move_to({"x": 150}, feed=1200)
+    t.join()
+    assert info.value.code == 3 and "Reset while in motion" in info.value.text
+    assert c.position_lost
+    mark = rig.traffic.mark()
+    with pytest.raises(MotionLocked):
+        rig.motion.move_to({"x": 10})
+    assert rig.traffic.sent_since(mark) == b""
+    rig.motion.home()
+    assert rig.motion.move_to({"x": 10}).position["x"] == pytest.approx(10, abs=0.02)
