@@ -13,7 +13,9 @@ sensor model (:mod:`simulators.sensor`) turns it into camera RGB and electrons.
 from __future__ import annotations
 
 import abc
+import concurrent.futures
 import dataclasses
+import os
 from typing import Any
 
 import numpy as np
@@ -137,9 +139,11 @@ class Scene(abc.ABC):
         rows = max(1, BLOCK_RAYS // (w * s * s))
         origin = cam.position(pose)
         centre = (s // 2, s // 2)
-        for r0 in range(0, h, rows):
+
+        def block(r0: int) -> tuple[int, np.ndarray, Shading]:
             r1 = min(h, r0 + rows)
             acc = np.zeros((r1 - r0, w, 3), np.float64)
+            keep: Shading | None = None
             for sy in range(s):
                 for sx in range(s):
                     dirs = cam.ray_directions(pose, r0, r1, sub=(sy, sx))
@@ -152,15 +156,35 @@ class Scene(abc.ABC):
                     )
                     acc += out.radiance
                     if (sy, sx) == centre:
-                        if out.depth is not None:
-                            if depth is None:
-                                depth = np.zeros((h, w), np.float32)
-                            depth[r0:r1] = out.depth
-                        for name, layer in out.layers.items():
-                            if name not in layers:
-                                layers[name] = np.zeros((h, w, *layer.shape[2:]), layer.dtype)
-                            layers[name][r0:r1] = layer
-            radiance[r0:r1] = acc / (s * s)
+                        keep = out
+            assert keep is not None
+            return r0, (acc / (s * s)).astype(np.float32), keep
+
+        def store(r0: int, rad: np.ndarray, out: Shading) -> None:
+            nonlocal depth
+            r1 = r0 + rad.shape[0]
+            radiance[r0:r1] = rad
+            if out.depth is not None:
+                if depth is None:
+                    depth = np.zeros((h, w), np.float32)
+                depth[r0:r1] = out.depth
+            for name, layer in out.layers.items():
+                if name not in layers:
+                    layers[name] = np.zeros((h, w, *layer.shape[2:]), layer.dtype)
+                layers[name][r0:r1] = layer
+
+        starts = list(range(0, h, rows))
+        threads = render_threads() if len(starts) > 1 else 1
+        if threads > 1:
+            # numpy releases the GIL in its kernels: blocks shade in parallel, no RNG
+            # is involved, so the result is identical to the serial loop
+            with concurrent.futures.ThreadPoolExecutor(threads) as pool:
+                results = pool.map(block, starts)
+                for r0, rad, out in results:
+                    store(r0, rad, out)
+        else:
+            for r0 in starts:
+                store(*block(r0))
         truth = {
             **self.scene_truth(cam, pose, frame_index),
             "camera": cam.describe(),
@@ -168,6 +192,14 @@ class Scene(abc.ABC):
             "frame_index": int(frame_index),
         }
         return Render(radiance=radiance, depth=depth, truth=truth, layers=layers)
+
+
+def render_threads() -> int:
+    """Worker threads for rendering: ``HDRIG_SIM_THREADS`` or min(2, CPU count)."""
+    env = os.environ.get("HDRIG_SIM_THREADS")
+    if env and env.isdigit() and int(env) > 0:
+        return int(env)
+    return max(1, min(2, os.cpu_count() or 1))
 
 
 class WaveTexture:

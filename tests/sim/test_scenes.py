@@ -255,3 +255,19 @@ def test_moving_object_and_shake_follow_their_truth():
         truth_c = np.array(rk.truth["sphere_centre_px"]) - ref.truth["sphere_centre_px"]
         assert truth_c == pytest.approx([dx, dy], abs=1e-9)
     assert shake.shift_px(4) == Shake(sky, sigma_px=0.6, seed=9).shift_px(4)
+
+
+def test_threaded_render_is_identical_to_serial(monkeypatch):
+    import simulators.scenes.base as base
+
+    monkeypatch.setattr(base, "BLOCK_RAYS", 512)  # many blocks even for a small frame
+    studio = ProbeStudio(SkyEnvironment(seed=3), 50.0, scratches=0.5)
+    cam = studio.default_camera(64, 48)
+    monkeypatch.setenv("HDRIG_SIM_THREADS", "1")
+    serial = studio.render(cam)
+    monkeypatch.setenv("HDRIG_SIM_THREADS", "2")
+    threaded = studio.render(cam)
+    assert np.array_equal(serial.radiance, threaded.radiance)
+    assert np.array_equal(serial.depth, threaded.depth)
+    for name, layer in serial.layers.items():
+        assert np.array_equal(layer, threaded.layers[name]), name

@@ -55,6 +55,18 @@ def test_rawpy_decodes_exact_mosaic_and_metadata(bracket):
             np.testing.assert_allclose(
                 np.asarray(raw.color_matrix)[:3, :3], np.linalg.inv(cam_rgb), atol=2e-3
             )
+        # and the tags themselves, as a TIFF reader sees them
+        import tifffile
+
+        with tifffile.TiffFile(io.BytesIO(frame.dng)) as tif:
+            tags = tif.pages[0].tags
+            cm = np.array(tags[50721].value, float).reshape(9, 2)
+            np.testing.assert_allclose(
+                (cm[:, 0] / cm[:, 1]).reshape(3, 3), m.color_matrix, atol=1e-4
+            )
+            neutral = np.array(tags[50728].value, float).reshape(3, 2)
+            np.testing.assert_allclose(neutral[:, 0] / neutral[:, 1], m.neutral, rtol=1e-4)
+            assert tags[50778].value == 21  # D65
 
 
 def _exif_expect(s: ExposureSettings):
