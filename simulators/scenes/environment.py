@@ -20,10 +20,14 @@ from simulators.scenes.base import Scene, SceneError, SceneFileError, Shading, W
 from simulators.world import RigPose
 
 
-def latlong_directions(width: int, height: int) -> np.ndarray:
-    """Unit world directions (H, W, 3) float64 at the pixel centres of a lat-long map."""
+def latlong_directions(width: int, height: int, rows: tuple[int, int] | None = None) -> np.ndarray:
+    """Unit world directions (H, W, 3) float64 at the pixel centres of a lat-long map.
+
+    ``rows = (r0, r1)`` returns only those rows.
+    """
+    r0, r1 = rows if rows is not None else (0, height)
     u = (np.arange(width) + 0.5) / width
-    v = (np.arange(height) + 0.5) / height
+    v = (np.arange(r0, r1) + 0.5) / height
     phi = (u - 0.5) * 2 * np.pi  # atan2(x, -z)
     theta = v * np.pi  # acos(y)
     st = np.sin(theta)[:, None]
@@ -119,8 +123,7 @@ class Environment(Scene):
         step = max(1, (1 << 20) // width)
         for r0 in range(0, height, step):
             r1 = min(height, r0 + step)
-            d = latlong_directions(width, height)[r0:r1]
-            out[r0:r1] = self.radiance(d)
+            out[r0:r1] = self.radiance(latlong_directions(width, height, (r0, r1)))
         return out
 
     def shade(
@@ -271,7 +274,7 @@ class SkyEnvironment(Environment):
             rows = max(1, (1 << 18) // w)
             for r0 in range(0, h, rows):
                 r1 = min(h, r0 + rows)
-                tab[r0:r1] = self.smooth_radiance(latlong_directions(w, h)[r0:r1])
+                tab[r0:r1] = self.smooth_radiance(latlong_directions(w, h, (r0, r1)))
             tab.setflags(write=False)
             self._table = tab
             _TABLES[key] = tab
