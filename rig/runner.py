@@ -276,6 +276,7 @@ class Runner:
         allowed = self._allowed_times()
         static = resolve_static(step, self.camera.current_exposure_time())
         reason = "given by the plan"
+        found: dict[str, Any] = {}
         if static is None:
             if not isinstance(step.policy, Auto):
                 raise ConfigError(f"cannot resolve the bracket policy {step.policy!r}")
@@ -290,6 +291,17 @@ class Runner:
             )
             static = [Exposure(t, step.f_number, step.iso) for t in choice.times]
             reason = f"{choice.reason}; metered with {len(shots)} test shot(s)"
+            found = {
+                "metering": {
+                    "highlight": metering.highlight,
+                    "shadow": metering.shadow,
+                    "stops": metering.stops,
+                    "clipped_highlights": metering.clipped_highlights,
+                    "covered_shadow": choice.covered_shadow,
+                    "fixed_2ev_count": choice.fixed_2ev_count,
+                    "test_shots": [str(s.exposure_time) for s in shots],
+                }
+            }
         snapped: list[Exposure] = []
         for e in static:
             t = nearest(e.exposure_time, allowed)
@@ -301,6 +313,7 @@ class Runner:
             position=step.position,
             exposures=[e.as_json() for e in snapped],
             reason=reason,
+            **found,
         )
         self.emit(
             {
