@@ -194,6 +194,21 @@ class Scene(abc.ABC):
         return Render(radiance=radiance, depth=depth, truth=truth, layers=layers)
 
 
+def plane_hit(ro: np.ndarray, rd: np.ndarray, depth: float) -> tuple[np.ndarray, ...]:
+    """Rays (gantry frame: z forward) against the plane ``z = depth``.
+
+    Returns ``t`` (ray distance, -1 where the ray does not go toward the plane) and the
+    hit coordinates ``x``, ``y`` (finite everywhere, meaningless where ``t < 0``).
+    """
+    rz = rd[..., 2]
+    ahead = rz > 1e-12
+    t = np.where(ahead, (depth - ro[..., 2]) / np.where(ahead, rz, 1), -1)
+    t = np.where(t > 0, t, -1)
+    x = ro[..., 0] + np.maximum(t, 0) * rd[..., 0]
+    y = ro[..., 1] + np.maximum(t, 0) * rd[..., 1]
+    return t, x, y
+
+
 def render_threads() -> int:
     """Worker threads for rendering: ``HDRIG_SIM_THREADS`` or min(2, CPU count)."""
     env = os.environ.get("HDRIG_SIM_THREADS")

@@ -20,7 +20,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from simulators.optics import PinholeCamera
-from simulators.scenes.base import Scene, SceneError, Shading, WaveTexture
+from simulators.scenes.base import Scene, SceneError, Shading, WaveTexture, plane_hit
 from simulators.world import RigPose
 
 
@@ -153,10 +153,7 @@ class LightFieldScene(Scene):
         plane_id = np.full(shape, -1, np.int16)
         lay = self.layout(camera)
         for k, (p, tex) in enumerate(zip(lay, self._tex, strict=True)):
-            with np.errstate(divide="ignore", invalid="ignore"):
-                t = (p["depth_mm"] - ro[..., 2]) / rd[..., 2]
-            x = ro[..., 0] + t * rd[..., 0]
-            y = ro[..., 1] + t * rd[..., 1]
+            t, x, y = plane_hit(ro, rd, p["depth_mm"])
             cx, cy = p["centre_mm"]
             hx, hy = p["half_size_mm"]
             inside = (t > 0) & (np.abs(x - cx) <= hx) & (np.abs(y - cy) <= hy) & (t < best)

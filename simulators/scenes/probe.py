@@ -104,8 +104,10 @@ def _box_hit(ro, rd, lo, hi):
         inv = 1.0 / rd
         t1 = (lo - ro) * inv
         t2 = (hi - ro) * inv
-    tn = np.nanmax(np.minimum(t1, t2), axis=-1)
-    tf = np.nanmin(np.maximum(t1, t2), axis=-1)
+    near, far = np.minimum(t1, t2), np.maximum(t1, t2)
+    # fmax/fmin skip the NaN of a ray lying in a slab face (0 * inf), without warnings
+    tn = np.fmax(np.fmax(near[..., 0], near[..., 1]), near[..., 2])
+    tf = np.fmin(np.fmin(far[..., 0], far[..., 1]), far[..., 2])
     hit = (tn <= tf) & (tn > 0)
     return np.where(hit, tn, np.inf)
 

@@ -15,7 +15,7 @@ import dataclasses
 import numpy as np
 
 from simulators.optics import PinholeCamera
-from simulators.scenes.base import Scene, SceneError, Shading, WaveTexture
+from simulators.scenes.base import Scene, SceneError, Shading, WaveTexture, plane_hit
 from simulators.world import RigPose
 
 
@@ -100,10 +100,9 @@ class Moving(Scene):
         ro = (origins - c0) @ basis.T
         rd = dirs @ basis.T
         x0, y0, r, depth = self.disc(camera, frame_index)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            t = (depth - ro[..., 2]) / rd[..., 2]
-        x = ro[..., 0] + t * rd[..., 0] - x0
-        y = ro[..., 1] + t * rd[..., 1] - y0
+        t, x, y = plane_hit(ro, rd, depth)
+        x = x - x0
+        y = y - y0
         on = (t > 0) & (x * x + y * y <= r * r)
         if inner.depth is not None:
             on &= (inner.depth <= 0) | (inner.depth > depth - ro[..., 2])

@@ -14,7 +14,7 @@ import math
 import numpy as np
 
 from simulators.optics import PinholeCamera
-from simulators.scenes.base import Scene, SceneError, Shading
+from simulators.scenes.base import Scene, SceneError, Shading, plane_hit
 from simulators.world import RigPose
 
 
@@ -86,10 +86,7 @@ class Wedge(Scene):
         ro = (origins - c0) @ basis.T
         rd = dirs @ basis.T
         depth_plane = camera.distance_mm
-        with np.errstate(divide="ignore", invalid="ignore"):
-            t = (depth_plane - ro[..., 2]) / rd[..., 2]
-        x = ro[..., 0] + t * rd[..., 0]
-        y = ro[..., 1] + t * rd[..., 1]
+        t, x, y = plane_hit(ro, rd, depth_plane)
         rows, cols, hw, hh = self.grid(camera)
         cw, ch = 2 * hw / cols, 2 * hh / rows
         col = np.floor((x + hw) / cw)
