@@ -27,6 +27,7 @@ from simulators.frames import OBJECT_FORMAT, ExposureSettings, SimFile
 from simulators.optics import PinholeCamera
 from simulators.scenes.base import Render, Scene
 from simulators.sensor import Sensor, SensorModel, check_settings, frame_rng
+from simulators.truth import to_jsonable
 from simulators.world import RigPose, World
 
 #: scene names make_frame_source understands (or a path to a lat-long .hdr/.exr)
@@ -166,6 +167,7 @@ class WorldFrameSource:
             },
             "files": {"frame": {f: f"{stem}.{_EXT[f]}" for f in files}, "truth": {}},
         }
+        truth = to_jsonable(truth)  # plain JSON types: the journal can store it as is
         if self.truth_dir is not None:
             truth["files"]["truth"] = self._write_truth(stem, cam_rgb, render, truth)
         thumb = None

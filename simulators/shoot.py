@@ -27,6 +27,7 @@ from simulators.frames import ExposureSettings
 from simulators.optics import PinholeCamera
 from simulators.scenes.base import Render, Scene
 from simulators.sensor import Sensor, SensorModel, check_settings, frame_rng
+from simulators.truth import to_jsonable
 from simulators.world import RigPose
 
 FORMATS = ("dng", "jpeg", "tiff")
@@ -304,6 +305,7 @@ def shoot_bracket(
             "jpeg": {"response": response, "linear_scale": gain / clip_dn},
             "files": {"frame": {}, "truth": {}},
         }
+        record = to_jsonable(record)
         if folder is not None:
             from simulators.truth import write_array, write_bytes, write_json
 

@@ -57,6 +57,7 @@ def test_frame_source_is_deterministic_and_follows_the_pose():
     b = src.capture(s, World(seed=1), frame_index=3, formats=("dng",))
     c = src.capture(s, World(seed=1), frame_index=4, formats=("dng",))
     assert a[0].data == b[0].data and a[0].data != c[0].data
+    assert json.loads(json.dumps(a[0].truth)) == a[0].truth  # plain JSON, journal-ready
     assert a[0].thumbnail[:2] == b"\xff\xd8"  # DNG-only shots still answer GetThumb
     world = World(seed=1)
     world.set_axis("azimuth", 90.0)
