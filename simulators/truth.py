@@ -14,9 +14,11 @@ Layout (``out_dir`` of :func:`simulators.shoot.shoot_bracket`, or the ``truth_di
     truth/response_<name>.npy                 (256, 3) float64 true JPEG response
     bracket.json                              (shoot_bracket) the list of frames
 
-``<r>`` numbers distinct renders: a static scene at one pose is rendered once and all
-frames of its bracket point at the same arrays; moving or shaking scenes write one
-render per frame.
+``<r>`` numbers distinct renders in a bracket (``000``, ``001``...): a static scene at
+one pose is rendered once and all frames of its bracket point at the same arrays;
+moving or shaking scenes write one render per frame. The frame source of the PTP
+simulator names them by the frame stem instead (``truth/radiance_IMG_0001.npy``).
+Always follow the names in ``files.truth`` rather than building them.
 
 ``<stem>.truth.json`` keys: ``frame_index``, ``seed``, ``exposure`` (``exposure_time_s``,
 ``f_number``, ``iso``), ``pose`` (RigPose fields), ``camera`` (intrinsics, pixel
