@@ -35,6 +35,8 @@ _FAMILIES: list[str] = [
     "rig.cli.simmotion",
     "rig.cli.probe",
     "rig.cli.capture",
+    "rig.cli.demo",
+    "rig.cli.hdr",
 ]
 
 

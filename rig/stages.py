@@ -1,0 +1,239 @@
+"""Processing stages on a capture directory: merge, probe, previews.
+
+Each stage reads what the one before wrote (DESIGN.md data flow) and can be rerun
+alone; all of them write under ``SESSION/derived/`` and describe themselves in
+``derived/stages.json`` (time, outputs, error against truth where known), which the
+report reads.
+
+==========  ===============================================  ==========================
+stage       reads                                            writes
+==========  ===============================================  ==========================
+merge       frames + exposures from the journal              derived/merged/<pos>.exr
+probe       merged views + azimuths from the journal         derived/probe/*.exr, .json
+previews    merged views, probe                              derived/previews/*.png
+==========  ===============================================  ==========================
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from rig.errors import DataError
+from rig.session import Frame, Session
+
+RAW_EXTS = (".dng", ".cr2", ".cr3", ".nef", ".arw", ".raf", ".orf", ".rw2")
+LDR_EXTS = (".jpg", ".jpeg", ".tif", ".tiff", ".png")
+
+
+@dataclass
+class StageResult:
+    """One stage: what it wrote, how long it took, how close to truth it came."""
+
+    name: str
+    seconds: float
+    outputs: list[Path] = field(default_factory=list)
+    error: str = ""
+    note: str = ""
+    info: dict[str, Any] = field(default_factory=dict)
+
+    def as_json(self, root: Path) -> dict[str, Any]:
+        """JSON form with paths relative to the session."""
+        return {
+            "name": self.name,
+            "seconds": self.seconds,
+            "outputs": [str(p.relative_to(root)) for p in self.outputs],
+            "error": self.error,
+            "note": self.note,
+            "info": self.info,
+        }
+
+
+def merge_bracket(frames: list[Frame], *, weights: str = "noise") -> Any:
+    """Merge one position's bracket: raw in the mosaic domain when there is raw.
+
+    Exposure times come from the journal (the camera's exact values), not from EXIF.
+    """
+    from pipeline.io import read_codes, read_raw
+    from pipeline.merge import merge, merge_raw
+
+    times = [float(f.exposure.exposure_time) for f in frames]
+    raws = [f.file(*RAW_EXTS) for f in frames]
+    if all(p is not None for p in raws):
+        return merge_raw([read_raw(p) for p in raws], times, weights=weights)
+    ldr = [f.file(*LDR_EXTS) for f in frames]
+    if any(p is None for p in ldr):
+        missing = [f"{f.position}/{f.index}" for f, p in zip(frames, ldr, strict=True) if p is None]
+        raise DataError(f"no raw or image file to merge for {', '.join(missing)}")
+    codes = [read_codes(p)[0] for p in ldr]
+    return merge(codes, times, response="auto", weights=weights)
+
+
+def stage_merge(session: Session) -> StageResult:
+    """Merge every position's bracket to ``derived/merged/<position>.exr``."""
+    from pipeline.io import write_image
+
+    t0 = time.monotonic()
+    out_dir = session.dir.derived / "merged"
+    out_dir.mkdir(parents=True, exist_ok=True)
+    outputs: list[Path] = []
+    info: dict[str, Any] = {}
+    for position, frames in session.brackets().items():
+        result = merge_bracket(frames)
+        path = out_dir / f"{position}.exr"
+        write_image(path, result.radiance, confidence=result.confidence)
+        outputs.append(path)
+        info[position] = {
+            "frames": len(frames),
+            "times": [str(f.exposure.exposure_time) for f in frames],
+            "saturated_px": int(result.info.get("saturated", 0) or 0),
+            "method": result.info.get("method", ""),
+        }
+        (out_dir / f"{position}.json").write_text(
+            json.dumps(result.info, indent=2, default=_json_default) + "\n"
+        )
+    return StageResult("merge", time.monotonic() - t0, outputs, info=info)
+
+
+def _json_default(v: Any) -> Any:
+    if isinstance(v, np.generic):
+        return v.item()
+    if isinstance(v, np.ndarray):
+        return v.tolist()
+    return str(v)
+
+
+def stage_probe(
+    session: Session,
+    *,
+    lens: Mapping[str, float] | None = None,
+    size: tuple[int, int] = (1024, 512),
+    truth_env: Any = None,
+) -> StageResult:
+    """Unwrap and fill the merged views into a lat-long probe, cube, angular, irradiance."""
+    from pipeline.io import read_image, write_image
+    from pipeline.panorama import convert, irradiance_map, sh9_coefficients
+    from pipeline.probe import ProbeView, unwrap_probe
+
+    t0 = time.monotonic()
+    merged = session.dir.derived / "merged"
+    lens = dict(lens or session.info.get("devices", {}).get("lens") or {})
+    targets = session.targets()
+    views = []
+    for position in session.brackets():
+        image, _ = read_image(merged / f"{position}.exr")
+        azimuth = float(targets.get(position, {}).get("azimuth", 0.0))
+        views.append(ProbeView(image[..., :3], azimuth, focal_px=lens.get("focal_px")))
+    if not views:
+        raise DataError(f"{session.root} has no merged views to unwrap")
+    result = unwrap_probe(
+        views,
+        size=size,
+        sphere_radius_mm=lens.get("sphere_radius_mm"),
+        distance_mm=lens.get("distance_mm"),
+    )
+    out = session.dir.derived / "probe"
+    out.mkdir(parents=True, exist_ok=True)
+    latlong = result.radiance
+    paths = {
+        "latlong": out / "latlong.exr",
+        "cube": out / "cube_cross.exr",
+        "angular": out / "angular.exr",
+        "irradiance": out / "irradiance.exr",
+    }
+    write_image(paths["latlong"], latlong, confidence=result.confidence)
+    write_image(paths["cube"], convert(latlong, "latlong", "cube", size[1] // 2, layout="cross-h"))
+    write_image(paths["angular"], convert(latlong, "latlong", "angular", size[1]))
+    write_image(paths["irradiance"], irradiance_map(latlong, size=(128, 64)))
+    sh9 = np.asarray(sh9_coefficients(latlong))
+    report = dict(result.report)
+    report["sh9"] = sh9.tolist()
+    error = ""
+    if truth_env is not None:
+        truth = np.asarray(truth_env.latlong(size[0], size[1]), np.float64)
+        err = probe_error(latlong, truth, result.confidence)
+        report["truth_error"] = err
+        error = (
+            f"median |log2| {err['median_stops']:.3f} stops, p95 {err['p95_stops']:.2f} "
+            f"(after one gain)"
+        )
+    (out / "probe.json").write_text(json.dumps(report, indent=2, default=_json_default) + "\n")
+    return StageResult(
+        "probe",
+        time.monotonic() - t0,
+        [*paths.values(), out / "probe.json"],
+        error=error,
+        info={"views": len(views), "sh9": sh9.tolist()},
+    )
+
+
+def probe_error(latlong: np.ndarray, truth: np.ndarray, confidence: np.ndarray) -> dict[str, float]:
+    """Luminance error in stops against truth after one global gain (camera vs scene units)."""
+    lum_e = np.asarray(latlong, np.float64)[..., :3].mean(axis=-1)
+    lum_t = truth[..., :3].mean(axis=-1)
+    ok = (lum_e > 0) & (lum_t > 0) & (np.asarray(confidence) > 0)
+    if ok.sum() < 16:
+        return {"median_stops": math.nan, "p95_stops": math.nan, "coverage": 0.0}
+    ratio = np.log2(lum_e[ok] / lum_t[ok])
+    ratio -= np.median(ratio)
+    a = np.abs(ratio)
+    return {
+        "median_stops": float(np.median(a)),
+        "p95_stops": float(np.percentile(a, 95)),
+        "coverage": float(ok.mean()),
+    }
+
+
+def stage_previews(session: Session, *, method: str = "reinhard-global") -> StageResult:
+    """Tone-mapped PNG previews of every merged view and of the probe."""
+    from pipeline.io import read_image, write_image
+    from pipeline.tonemap import to_srgb8, tonemap
+
+    t0 = time.monotonic()
+    out = session.dir.derived / "previews"
+    out.mkdir(parents=True, exist_ok=True)
+    sources = sorted((session.dir.derived / "merged").glob("*.exr"))
+    sources += [p for p in (session.dir.derived / "probe").glob("*.exr") if p.exists()]
+    outputs = []
+    for src in sources:
+        image, _ = read_image(src)
+        png = out / f"{src.parent.name}_{src.stem}.png"
+        write_image(png, to_srgb8(tonemap(image[..., :3], method=method)))
+        outputs.append(png)
+    return StageResult("previews", time.monotonic() - t0, outputs, note=f"tone map: {method}")
+
+
+def run_stages(
+    session_path: Path,
+    *,
+    context: Mapping[str, Any] | None = None,
+    on_stage: Callable[[StageResult], None] | None = None,
+) -> list[StageResult]:
+    """Run every stage that applies to the session's plan; write ``derived/stages.json``."""
+    session = Session(session_path)
+    context = dict(context or {})
+    plan = session.plan.get("name")
+    results: list[StageResult] = []
+
+    def done(r: StageResult) -> None:
+        results.append(r)
+        if on_stage is not None:
+            on_stage(r)
+
+    done(stage_merge(session))
+    if plan == "probe":
+        truth = (context.get("truth") or {}).get("environment")
+        done(stage_probe(session, lens=context.get("lens"), truth_env=truth))
+    done(stage_previews(session))
+    (session.dir.derived / "stages.json").write_text(
+        json.dumps([r.as_json(session.root) for r in results], indent=2, default=_json_default)
+        + "\n"
+    )
+    return results
