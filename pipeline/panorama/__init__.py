@@ -22,7 +22,7 @@ from pipeline.panorama.irradiance import (
     irradiance_map,
     sh9_coefficients,
 )
-from pipeline.panorama.resample import SourceMap, convert, map_solid_angles, remap, resample
+from pipeline.panorama.resample import SourceMap, convert, map_solid_angles, remap
 
 __all__ = [
     "CUBE_FACES",
@@ -40,6 +40,5 @@ __all__ = [
     "map_directions",
     "map_solid_angles",
     "remap",
-    "resample",
     "sh9_coefficients",
 ]

@@ -85,6 +85,19 @@ def _float(d: np.ndarray) -> np.ndarray:
     return d if d.dtype in (np.float32, np.float64) else d.astype(np.float64)
 
 
+def _xyz(d: np.ndarray | tuple[np.ndarray, ...]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Components of directions given as ``(..., 3)`` or as a planar ``(x, y, z)`` tuple.
+
+    The planar form (three contiguous arrays) is what the resampler passes: numpy runs
+    several times faster on contiguous components than on strided ``d[..., i]`` views.
+    """
+    if isinstance(d, tuple):
+        x, y, z = (_float(c) for c in d)
+        return x, y, z
+    d = _float(d)
+    return d[..., 0], d[..., 1], d[..., 2]
+
+
 # ----------------------------------------------------------------------------- lat-long
 def latlong_uv_to_dir(u: np.ndarray, v: np.ndarray) -> np.ndarray:
     """Lat-long fractions ``(u, v)`` in [0, 1] to unit directions ``(..., 3)``.
@@ -99,20 +112,45 @@ def latlong_uv_to_dir(u: np.ndarray, v: np.ndarray) -> np.ndarray:
 
 def dir_to_latlong_uv(d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Unit directions to lat-long fractions ``(u, v)``; ``u`` in [0, 1), ``v`` in [0, 1]."""
-    d = _float(d)
-    x, y, z = d[..., 0], d[..., 1], d[..., 2]
-    u = 0.5 + np.arctan2(x, -z) / (2.0 * np.pi)
+    x, y, z = _xyz(d)
+    u = np.arctan2(x, -z)
+    u *= 1.0 / (2.0 * np.pi)
+    u += 0.5
     u = np.where(u >= 1.0, u - 1.0, u)
-    v = np.arccos(np.clip(y, -1.0, 1.0)) / np.pi
+    v = np.arccos(np.clip(y, -1.0, 1.0))
+    v *= 1.0 / np.pi
     return u, v
 
 
+def latlong_directions_planar(
+    width: int, height: int, dtype: type = np.float32
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`latlong_directions` as three contiguous ``(height, width)`` arrays."""
+    phi = ((np.arange(width, dtype=np.float64) + 0.5) / width - 0.5) * (2.0 * np.pi)
+    theta = (np.arange(height, dtype=np.float64) + 0.5) / height * np.pi
+    st, ct = np.sin(theta).astype(dtype), np.cos(theta).astype(dtype)
+    sp, cp = np.sin(phi).astype(dtype), np.cos(phi).astype(dtype)
+    x = st[:, None] * sp[None, :]
+    z = -st[:, None] * cp[None, :]
+    y = np.repeat(ct[:, None], width, axis=1)
+    return x, y, z
+
+
 def latlong_directions(width: int, height: int, dtype: type = np.float32) -> np.ndarray:
-    """Directions of every lat-long pixel centre, shape ``(height, width, 3)``."""
-    u = (np.arange(width, dtype=np.float64) + 0.5) / width
-    v = (np.arange(height, dtype=np.float64) + 0.5) / height
-    uu, vv = np.meshgrid(u, v)
-    return latlong_uv_to_dir(uu, vv).astype(dtype)
+    """Directions of every lat-long pixel centre, shape ``(height, width, 3)``.
+
+    Built from per-row and per-column sines and cosines (float64), then stored in
+    ``dtype``: the same values as :func:`latlong_uv_to_dir` on the pixel grid.
+    """
+    phi = ((np.arange(width, dtype=np.float64) + 0.5) / width - 0.5) * (2.0 * np.pi)
+    theta = (np.arange(height, dtype=np.float64) + 0.5) / height * np.pi
+    st, ct = np.sin(theta).astype(dtype), np.cos(theta).astype(dtype)
+    sp, cp = np.sin(phi).astype(dtype), np.cos(phi).astype(dtype)
+    out = np.empty((height, width, 3), dtype)
+    np.multiply(st[:, None], sp[None, :], out=out[..., 0])
+    out[..., 1] = ct[:, None]
+    np.multiply(-st[:, None], cp[None, :], out=out[..., 2])
+    return out
 
 
 def dir_to_latlong_px(d: np.ndarray, width: int, height: int) -> tuple[np.ndarray, np.ndarray]:
@@ -138,23 +176,22 @@ def dir_to_cube(d: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
     Ties between axes go to X before Y before Z (any choice is continuous there).
     """
-    d = _float(d)
-    x, y, z = d[..., 0], d[..., 1], d[..., 2]
+    x, y, z = _xyz(d)
     ax, ay, az = np.abs(x), np.abs(y), np.abs(z)
     is_x = (ax >= ay) & (ax >= az)
     is_y = ~is_x & (ay >= az)
-    face = np.where(
-        is_x, np.where(x >= 0, 0, 1), np.where(is_y, np.where(y >= 0, 2, 3), np.where(z >= 0, 4, 5))
-    )
-    ma = np.where(is_x, ax, np.where(is_y, ay, az))
-    sc = np.select(
-        [face == 0, face == 1, face == 2, face == 3, face == 4], [-z, z, x, x, x], default=-x
-    )
-    tc = np.select(
-        [face == 0, face == 1, face == 2, face == 3, face == 4], [-y, -y, z, -z, -y], default=-y
-    )
-    inv = 1.0 / np.maximum(ma, np.finfo(d.dtype).tiny)
-    return face.astype(np.int32), (sc * inv + 1.0) * 0.5, (tc * inv + 1.0) * 0.5
+    neg_x, neg_y, neg_z = x < 0, y < 0, z < 0
+    face = np.where(is_x, neg_x, np.where(is_y, 2 + neg_y, 4 + neg_z)).astype(np.int32)
+    ma = np.maximum(np.maximum(ax, ay), az)
+    # +X -z, -X z | +Y x, -Y x | +Z x, -Z -x   (sc);   +Y z, -Y -z, else -y   (tc)
+    sc = np.where(is_x, np.where(neg_x, z, -z), np.where(is_y | ~neg_z, x, -x))
+    tc = np.where(is_y, np.where(neg_y, -z, z), -y)
+    inv = 0.5 / np.maximum(ma, np.finfo(ma.dtype).tiny)
+    sc *= inv
+    sc += 0.5
+    tc *= inv
+    tc += 0.5
+    return face, sc, tc
 
 
 def cube_to_dir(face: np.ndarray, s: np.ndarray, t: np.ndarray) -> np.ndarray:
@@ -174,13 +211,27 @@ def cube_to_dir(face: np.ndarray, s: np.ndarray, t: np.ndarray) -> np.ndarray:
     return _normalise(np.stack([x, y, z], axis=-1))
 
 
+def cube_directions_planar(
+    size: int, dtype: type = np.float32
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`cube_directions` as three contiguous ``(6, size, size)`` arrays."""
+    d = cube_directions(size, dtype)
+    return tuple(np.ascontiguousarray(d[..., i]) for i in range(3))  # type: ignore[return-value]
+
+
 def cube_directions(size: int, dtype: type = np.float32) -> np.ndarray:
     """Directions of every texel centre of the six faces, shape ``(6, size, size, 3)``."""
-    f = (np.arange(size, dtype=np.float64) + 0.5) / size
-    ss, tt = np.meshgrid(f, f)
+    f = 2.0 * (np.arange(size, dtype=np.float64) + 0.5) / size - 1.0
+    sc, tc = np.meshgrid(f, f)
+    inv = 1.0 / np.sqrt(1.0 + sc * sc + tc * tc)
+    a, b = (sc * inv).astype(dtype), (tc * inv).astype(dtype)
+    one = inv.astype(dtype)
     out = np.empty((6, size, size, 3), dtype=dtype)
-    for k in range(6):
-        out[k] = cube_to_dir(np.full(ss.shape, k), ss, tt)
+    # (x, y, z) of each face from (sc, tc), as in cube_to_dir
+    for k, (x, y, z) in enumerate(
+        ((one, -b, -a), (-one, -b, a), (a, one, b), (a, -one, -b), (a, -b, one), (-a, -b, -one))
+    ):
+        out[k, ..., 0], out[k, ..., 1], out[k, ..., 2] = x, y, z
     return out
 
 
@@ -291,8 +342,7 @@ def dir_to_disc_ab(d: np.ndarray, kind: str) -> tuple[np.ndarray, np.ndarray]:
     The direction -Z (the rim) maps to ``(1, 0)``.
     """
     _check_disc(kind)
-    d = _float(d)
-    x, y, z = d[..., 0], d[..., 1], d[..., 2]
+    x, y, z = _xyz(d)
     theta = np.arccos(np.clip(z, -1.0, 1.0))
     r = np.sin(theta * 0.5) if kind == "ball" else theta / np.pi
     rho = np.hypot(x, y)
@@ -383,6 +433,7 @@ __all__ = [
     "ConventionError",
     "MapKind",
     "cube_directions",
+    "cube_directions_planar",
     "cube_layout_shape",
     "cube_solid_angles",
     "cube_to_dir",
@@ -399,6 +450,7 @@ __all__ = [
     "faces_to_layout",
     "guess_cube_layout",
     "latlong_directions",
+    "latlong_directions_planar",
     "latlong_solid_angles",
     "latlong_uv_to_dir",
     "layout_to_faces",

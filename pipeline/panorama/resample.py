@@ -19,6 +19,7 @@ target pixel covers more than sqrt(2) source pixels, so same-size conversions st
 
 from __future__ import annotations
 
+from collections import OrderedDict
 from dataclasses import dataclass
 
 import cv2
@@ -49,10 +50,19 @@ def remap(image: np.ndarray, col: np.ndarray, row: np.ndarray) -> np.ndarray:
     Maps larger than OpenCV's 32767-element limit per side are split into chunks.
     """
     shape = np.shape(col)
+    chans = image.shape[2:] if image.ndim == 3 else ()
+    if len(shape) == 2 and max(shape) < 32767:
+        out = cv2.remap(
+            image,
+            np.ascontiguousarray(col, dtype=np.float32),
+            np.ascontiguousarray(row, dtype=np.float32),
+            interpolation=cv2.INTER_LINEAR,
+            borderMode=cv2.BORDER_REPLICATE,
+        )
+        return out.reshape(*shape, *chans)
     mx = np.ascontiguousarray(np.reshape(col, (-1,)), dtype=np.float32)
     my = np.ascontiguousarray(np.reshape(row, (-1,)), dtype=np.float32)
     n = mx.size
-    chans = image.shape[2:] if image.ndim == 3 else ()
     # remap wants 2-D maps; lay the points out as rows of at most 4096
     width = 4096 if n >= 4096 else max(n, 1)
     rows = -(-n // width)
@@ -140,10 +150,10 @@ class SourceMap:
         self.channels = image.shape[-1]
         self.levels: list[_Level] = []
         cur = image
-        for _ in range(max(1, levels)):
+        for k in range(max(1, levels)):
             self.levels.append(self._pad(cur))
             w, h = self.levels[-1].size
-            if min(w, h) <= 2:
+            if min(w, h) <= 2 or k == levels - 1:
                 break
             cur = self._halve(cur)
 
@@ -223,19 +233,27 @@ class SourceMap:
         a, b = coords
         return (a + 1.0) * 0.5 * w + 0.5, (1.0 - b) * 0.5 * w + 0.5
 
-    def read(self, dirs: np.ndarray, target_footprint: np.ndarray | None = None) -> np.ndarray:
-        """Values in unit directions ``dirs (..., 3)``; area-filtered by ``target_footprint``.
+    @property
+    def key(self) -> tuple:
+        """What a read plan depends on: the kind and every level's size."""
+        return (self.kind, tuple(lv.size for lv in self.levels))
+
+    def plan(self, dirs: np.ndarray, target_footprint: np.ndarray | None = None) -> list[tuple]:
+        """Remap maps for reading ``dirs``: ``[(level, index or None, col, row, weight)]``.
 
         ``target_footprint`` (radians, shape ``dirs.shape[:-1]``) is the angular extent of
         the pixel each direction stands for; without it every read is bilinear at level 0.
+        A plan depends only on :attr:`key` and the directions, so it can be reused for
+        every map of the same kind and size.
         """
-        dirs = np.asarray(dirs, np.float32)
-        shape = dirs.shape[:-1]
-        coords = self.coords(dirs)
+        if not isinstance(dirs, tuple):
+            dirs = np.asarray(dirs, np.float32)
         nlev = len(self.levels)
         if target_footprint is None or nlev == 1:
-            lod = None
-        else:
+            return [(0, None, *self._chunked_px(dirs), None)]
+        coords = self.coords(dirs)
+        lod = None
+        if target_footprint is not None and nlev > 1:
             ratio = np.asarray(target_footprint, np.float32) / self.footprint(coords)
             lod = np.log2(np.maximum(ratio, 1e-6)) - LOD_BIAS
             lod = np.clip(lod, 0.0, nlev - 1)
@@ -243,19 +261,51 @@ class SourceMap:
                 lod = None
         if lod is None:
             col, row = self._level_px(0, coords)
-            return remap(self.levels[0].image, col, row).reshape(*shape, self.channels)
+            return [(0, None, col.astype(np.float32), row.astype(np.float32), None)]
+        flat = tuple(np.ravel(c) for c in coords)
+        lod = np.ravel(lod)
         l0 = np.minimum(np.floor(lod).astype(np.int32), nlev - 1)
         frac = (lod - l0).astype(np.float32)
-        out = np.zeros((*shape, self.channels), np.float32)
+        out = []
         for level in range(nlev):
             for sel, wgt in ((l0 == level, 1.0 - frac), ((l0 + 1 == level) & (frac > 0), frac)):
-                if not np.any(sel):
+                idx = np.flatnonzero(sel)
+                if idx.size == 0:
                     continue
-                sub = tuple(c[sel] for c in coords)
-                col, row = self._level_px(level, sub)
-                vals = remap(self.levels[level].image, col, row).reshape(-1, self.channels)
-                out[sel] += vals * wgt[sel][:, None]
+                col, row = self._level_px(level, tuple(c[idx] for c in flat))
+                out.append((level, idx, col, row, wgt[idx]))
         return out
+
+    def _chunked_px(self, dirs: np.ndarray | tuple[np.ndarray, ...]) -> tuple[np.ndarray, ...]:
+        """Level-0 pixel coordinates of ``dirs``, computed in cache-sized blocks."""
+        comps = dirs if isinstance(dirs, tuple) else tuple(dirs[..., i] for i in range(3))
+        shape = comps[0].shape
+        flat = [np.ravel(c) for c in comps]
+        n = flat[0].size
+        col = np.empty(n, np.float32)
+        row = np.empty(n, np.float32)
+        block = 1 << 18
+        for i in range(0, n, block):
+            part = tuple(np.ascontiguousarray(c[i : i + block]) for c in flat)
+            c, r = self._level_px(0, self.coords(part))
+            col[i : i + block], row[i : i + block] = c, r
+        return col.reshape(shape), row.reshape(shape)
+
+    def apply(self, plan: list[tuple], shape: tuple[int, ...]) -> np.ndarray:
+        """Execute a :meth:`plan` for directions of ``shape``."""
+        if len(plan) == 1 and plan[0][1] is None:
+            _, _, col, row, _ = plan[0]
+            return remap(self.levels[0].image, col, row).reshape(*shape, self.channels)
+        out = np.zeros((int(np.prod(shape)), self.channels), np.float32)
+        for level, idx, col, row, wgt in plan:
+            vals = remap(self.levels[level].image, col, row).reshape(-1, self.channels)
+            out[idx] += vals * wgt[:, None]
+        return out.reshape(*shape, self.channels)
+
+    def read(self, dirs: np.ndarray, target_footprint: np.ndarray | None = None) -> np.ndarray:
+        """Values in unit directions ``dirs (..., 3)``; area-filtered by ``target_footprint``."""
+        shape = np.shape(dirs[0]) if isinstance(dirs, tuple) else np.shape(dirs)[:-1]
+        return self.apply(self.plan(dirs, target_footprint), shape)
 
 
 def _extend_disc(image: np.ndarray) -> np.ndarray:
@@ -282,23 +332,45 @@ def _target_grid(
     """Directions, validity and footprint of every target pixel."""
     if kind == "latlong":
         w, h = size if isinstance(size, tuple) else (2 * size, size)
-        d = cv.latlong_directions(w, h)
+        d = cv.latlong_directions_planar(w, h)
         u, v = (np.arange(w) + 0.5) / w, (np.arange(h) + 0.5) / h
         fp = np.broadcast_to(footprint("latlong", h, (u[None, :], v[:, None])), (h, w))
         return d, np.ones((h, w), bool), fp
     if kind == "cube":
         n = size if isinstance(size, int) else size[0]
-        d = cv.cube_directions(n)
+        d = cv.cube_directions_planar(n)
         f = (np.arange(n) + 0.5) / n
         ss, tt = np.meshgrid(f, f)
         fp = np.broadcast_to(footprint("cube", n, (ss, tt)), (6, n, n))
         return d, np.ones((6, n, n), bool), fp
     if kind in ("ball", "angular"):
         n = size if isinstance(size, int) else size[0]
-        d, valid = cv.disc_directions(n, kind)
+        d3, valid = cv.disc_directions(n, kind)
+        d = tuple(np.ascontiguousarray(d3[..., i]) for i in range(3))
         a, b = cv.disc_grid(n)
         return d, valid, footprint(kind, n, (a, b))
     raise ConventionError(f"unknown map kind {kind!r}; expected one of {cv.MAP_KINDS}")
+
+
+_PLANS: OrderedDict[tuple, tuple[list[tuple], np.ndarray]] = OrderedDict()
+#: conversions whose remap maps are kept (like py360convert's cached grids)
+PLAN_CACHE_SIZE = 4
+
+
+def _plan_for(
+    source: SourceMap, kind: str, size: int | tuple[int, int], filter: str
+) -> tuple[list[tuple], np.ndarray]:
+    key = (source.key, kind, size, filter)
+    hit = _PLANS.get(key)
+    if hit is not None:
+        _PLANS.move_to_end(key)
+        return hit
+    d, valid, fp = _target_grid(kind, size)
+    plan = source.plan(d, fp if filter == "area" else None)
+    _PLANS[key] = (plan, valid)
+    while len(_PLANS) > PLAN_CACHE_SIZE:
+        _PLANS.popitem(last=False)
+    return plan, valid
 
 
 def resample(
@@ -332,8 +404,8 @@ def resample(
     """
     if filter not in ("area", "bilinear"):
         raise ConventionError(f"unknown filter {filter!r}; expected 'area' or 'bilinear'")
-    d, valid, fp = _target_grid(kind, size)
-    out = source.read(d, fp if filter == "area" else None)
+    plan, valid = _plan_for(source, kind, size, filter)
+    out = source.apply(plan, valid.shape)
     if kind in ("ball", "angular"):
         out[~valid] = 0.0
     if kind == "cube":

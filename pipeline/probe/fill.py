@@ -16,7 +16,8 @@ hand-made masks:
 3. **Rotation refinement**: a rig azimuth error turns a view's lat-long sideways
    (rotation about +Y shifts ``u`` exactly), so each view ``k >= 1`` is shifted by the
    angle minimising a truncated-quadratic log-radiance misfit against the views before
-   it (grid search, then a parabola through the best three).
+   it (coarse then fine grid search, then a parabola through the best three). Tilt
+   errors (a rig that is not level) are not estimated.
 4. **Agreement**: per direction the *trusted* view is the one seeing it farthest from
    both its camera and its rim (largest ``sin(theta)`` with the rim ramp); other views
    whose radiance departs from it by more than ``agreement_stops`` lose their weight there,
@@ -165,22 +166,28 @@ def refine_shift(
     Minimises ``sum w_ref w_v min((log L_ref - log L_v(phi + s) - m)^2, 1)`` over
     ``s`` (``m`` the weighted mean difference at that ``s``), step 3 of the module.
     """
-    steps = np.arange(-opts.search_deg, opts.search_deg + 1e-9, opts.search_step_deg)
     stack = np.stack([log_v, w_v], -1)
-    costs = []
-    for s in steps:
-        sh = _shift(stack, float(s))
+
+    def cost(s: float) -> float:
+        sh = _shift(stack, s)
         wgt = ref_w * np.maximum(sh[..., 1], 0.0)
         tot = wgt.sum()
         if tot <= 0:
-            costs.append(np.inf)
-            continue
+            return np.inf
         diff = ref_log - sh[..., 0]
         m = float((wgt * diff).sum() / tot)
-        costs.append(float((wgt * np.minimum((diff - m) ** 2, 1.0)).sum() / tot))
-    c = np.array(costs)
-    if not np.isfinite(c).any():
+        return float((wgt * np.minimum((diff - m) ** 2, 1.0)).sum() / tot)
+
+    # coarse grid (5 fine steps apart), then the fine grid around its best point
+    coarse_step = 5 * opts.search_step_deg
+    coarse = np.arange(-opts.search_deg, opts.search_deg + 1e-9, coarse_step)
+    cc = np.array([cost(float(s)) for s in coarse])
+    if not np.isfinite(cc).any():
         return 0.0, float("nan")
+    centre = float(coarse[int(np.nanargmin(cc))])
+    steps = centre + np.arange(-5, 6) * opts.search_step_deg
+    steps = steps[np.abs(steps) <= opts.search_deg + 1e-9]
+    c = np.array([cost(float(s)) for s in steps])
     k = int(np.nanargmin(c))
     best = float(steps[k])
     if 0 < k < len(steps) - 1 and np.all(np.isfinite(c[k - 1 : k + 2])):

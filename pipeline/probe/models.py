@@ -56,6 +56,9 @@ class SphereFit:
         Fraction of the edge rays that agree with the circle (1 when given).
     contrast : float
         Median edge strength (log2 stops per pixel) of the inlier edge points.
+    prominence : float
+        Median ratio of the edge strength on the circle to the gradient elsewhere on
+        the same ray (a real outline: tens; texture or noise: about 2).
     source : str
         ``"auto"`` (found) or ``"manual"`` (given by the user).
     """
@@ -66,6 +69,7 @@ class SphereFit:
     rms_px: float = 0.0
     inlier_fraction: float = 1.0
     contrast: float = 0.0
+    prominence: float = 0.0
     source: str = "manual"
 
     def as_dict(self) -> dict[str, float | str]:
@@ -77,6 +81,7 @@ class SphereFit:
             "rms_px": self.rms_px,
             "inlier_fraction": self.inlier_fraction,
             "contrast": self.contrast,
+            "prominence": self.prominence,
             "source": self.source,
         }
 

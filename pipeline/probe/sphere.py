@@ -12,18 +12,17 @@ Method (edge-based, robust to what the ball reflects):
    strongest radial edge, located to sub-pixel by a parabola through the gradient peak.
    The edges inside the ball (horizon, sun, windows) land off the circle and are
    rejected by the fit, not averaged in.
-4. Circle fit: algebraic (Kasa 1976) start, then geometric Gauss-Newton on the
-   point-to-circle distance with Tukey biweight reweighting (scale from the median
-   absolute deviation); the band is narrowed around the fit and the steps repeated.
+4. Circle fit: RANSAC (Fischler & Bolles 1981) over circles through three edge
+   candidates of different rays picks one candidate per ray; then geometric
+   Gauss-Newton on the point-to-circle distance with Tukey biweight reweighting (scale
+   from the median absolute deviation); the band is narrowed and the steps repeated.
 
-Quality: RMS of the inlier distances (pixels), inlier fraction of rays, and the median
-edge strength (stops per pixel). :func:`find_sphere` raises :class:`NoSphereFound` when
-no candidate has enough rays on a circle.
+Quality: RMS of the inlier distances (pixels), inlier fraction of rays, the median
+edge strength (stops per pixel) and the outline's prominence over the texture around it.
+:func:`find_sphere` raises :class:`NoSphereFound` when no candidate passes.
 """
 
 from __future__ import annotations
-
-import math
 
 import cv2
 import numpy as np
@@ -38,6 +37,8 @@ MIN_INLIER_FRACTION = 0.5
 MAX_RMS_FRACTION = 0.02
 #: ... and this median edge strength (log2 stops per pixel) at least
 MIN_CONTRAST = 0.02
+#: ... and an outline this many times stronger than the texture around it
+MIN_PROMINENCE = 4.0
 
 
 def log_luminance(image: np.ndarray) -> np.ndarray:
@@ -78,16 +79,6 @@ def _hough_candidates(logl: np.ndarray, min_r: float, max_r: float) -> list[tupl
         if len(out) >= 3:
             break
     return out
-
-
-def _circle_fit(x: np.ndarray, y: np.ndarray, w: np.ndarray | None = None) -> tuple[float, ...]:
-    """Weighted algebraic circle fit (Kasa): ``x^2 + y^2 + D x + E y + F = 0``."""
-    w = np.ones_like(x) if w is None else w
-    A = np.stack([x, y, np.ones_like(x)], -1) * w[:, None]
-    b = -(x * x + y * y) * w
-    (D, E, F), *_ = np.linalg.lstsq(A, b, rcond=None)
-    cx, cy = -D / 2, -E / 2
-    return cx, cy, math.sqrt(max(cx * cx + cy * cy - F, 1e-12))
 
 
 def _robust_fit(
@@ -208,6 +199,32 @@ def _ransac_pick(
     return np.argmin(np.nan_to_num(dist[best], nan=np.inf), axis=1), int(support[best]), circle
 
 
+def edge_prominence(
+    logl: np.ndarray, circle: tuple[float, float, float], n_rays: int = 180
+) -> float:
+    """How much an outline stands out from the texture around it.
+
+    The median over rays of the strongest radial gradient within 1 px of the circle,
+    over the median gradient on the same ray between ``0.6 R`` and ``1.4 R``.
+    """
+    cx, cy, r = circle
+    h, w = logl.shape
+    step = 0.5
+    radii = np.arange(0.6 * r, 1.4 * r, step)
+    ang = np.linspace(0.0, 2 * np.pi, n_rays, endpoint=False)
+    xs = cx + radii[None, :] * np.cos(ang)[:, None]
+    ys = cy + radii[None, :] * np.sin(ang)[:, None]
+    ok = ((xs >= 0) & (xs <= w) & (ys >= 0) & (ys <= h)).all(axis=1)
+    if ok.sum() < 8:
+        return 0.0
+    g = np.abs(np.gradient(remap(logl, xs[ok] - 0.5, ys[ok] - 0.5), step, axis=1))
+    at = np.abs(radii - r) <= 1.0
+    away = np.abs(radii - r) > 3.0
+    rim = g[:, at].max(axis=1)
+    rest = np.median(g[:, away], axis=1)
+    return float(np.median(rim / np.maximum(rest, 1e-6)))
+
+
 def refine_sphere(
     image: np.ndarray,
     cx: float,
@@ -272,8 +289,13 @@ def refine_sphere(
         rms_px=rms,
         inlier_fraction=float(inl.sum() / n_rays),
         contrast=contrast,
+        prominence=edge_prominence(smooth, fit),
         source="auto",
     )
+
+
+def _score(fit: SphereFit) -> float:
+    return fit.inlier_fraction * min(1.0, fit.prominence / (2 * MIN_PROMINENCE))
 
 
 def fit_is_good(fit: SphereFit) -> bool:
@@ -282,6 +304,7 @@ def fit_is_good(fit: SphereFit) -> bool:
         fit.inlier_fraction >= MIN_INLIER_FRACTION
         and fit.rms_px <= MAX_RMS_FRACTION * fit.radius + 0.5
         and fit.contrast >= MIN_CONTRAST
+        and fit.prominence >= MIN_PROMINENCE
     )
 
 
@@ -330,8 +353,7 @@ def find_sphere(
             fit = refine_sphere(img, cx, cy, r, logl=logl)
         except NoSphereFound:
             continue
-        score = fit.inlier_fraction * min(1.0, fit.contrast / 0.2)
-        if best is None or score > best.inlier_fraction * min(1.0, best.contrast / 0.2):
+        if best is None or _score(fit) > _score(best):
             best = fit
     if best is None or not fit_is_good(best):
         detail = (
@@ -339,7 +361,7 @@ def find_sphere(
             if best is None
             else f"best circle ({best.cx:.1f}, {best.cy:.1f}) r={best.radius:.1f} px has "
             f"{best.inlier_fraction:.0%} of rays on it, RMS {best.rms_px:.2f} px, "
-            f"edge {best.contrast:.3f} stops/px"
+            f"edge {best.contrast:.3f} stops/px, {best.prominence:.1f}x the texture around it"
         )
         raise NoSphereFound(
             f"no mirror ball found: {detail}; give the ball by hand (--center X,Y --radius R)"
@@ -351,6 +373,8 @@ __all__ = [
     "MAX_RMS_FRACTION",
     "MIN_CONTRAST",
     "MIN_INLIER_FRACTION",
+    "MIN_PROMINENCE",
+    "edge_prominence",
     "find_sphere",
     "fit_is_good",
     "log_luminance",

@@ -5,8 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pipeline.panorama import ConventionError, SourceMap, convert, map_directions, resample
+from pipeline.panorama import ConventionError, SourceMap, convert, map_directions
 from pipeline.panorama import conventions as cv
+from pipeline.panorama.resample import resample
 
 
 def smooth_env(d: np.ndarray) -> np.ndarray:

@@ -1,0 +1,416 @@
+"""Light probes and panoramas: speed against error, with py360convert in the same run.
+
+    python bench/probe.py            # two 24 MP views -> 4096x2048 lat-long + 6x1024^2 cube + SH9
+    python bench/probe.py --quick    # small sizes (CI smoke)
+
+Probe rows: ray-traced ProbeStudio views (perspective 200 mm lens at 1 m, Fresnel chrome
+ball, visible camera and tripod) of the simulator's sky, unwrapped and filled; error in
+log2 stops of luminance against the sky's own radiance (mean over the whole sphere;
+inside the camera-reflection zones of the views, their cones of 20 degrees plus every
+direction the ray tracer saw the rig in; and elsewhere). Map rows: every conversion
+from the same input map (the sky point-sampled at the pixel centres), error against
+the sky at the output's pixel centres, with py360convert (the peer, equirect <-> cube
+only) on the same inputs. SH9 rows: error against a brute-force cosine convolution.
+Time is the median of the runs; peak memory is what tracemalloc sees (numpy arrays,
+OpenCV outputs).
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+import time
+import tracemalloc
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from pipeline.panorama import conventions as cv
+from pipeline.panorama import convert, irradiance_map, sh9_coefficients
+from pipeline.panorama.irradiance import brute_force_irradiance
+from pipeline.probe import ProbeView, unwrap_probe
+
+
+def measure(fn, repeat):
+    times, peak, out = [], 0, None
+    for _ in range(repeat):
+        tracemalloc.start()
+        t0 = time.perf_counter()
+        out = fn()
+        times.append(time.perf_counter() - t0)
+        peak = max(peak, tracemalloc.get_traced_memory()[1])
+        tracemalloc.stop()
+    return out, statistics.median(times), peak / 2**20
+
+
+def stops(est, truth):
+    a = np.maximum(np.asarray(est, np.float64).mean(-1), 1e-9)
+    b = np.maximum(np.asarray(truth, np.float64).mean(-1), 1e-9)
+    return np.abs(np.log2(a / b))
+
+
+# ----------------------------------------------------------------------------- probe
+def render_views(width, height, azimuths, cache=None):
+    from simulators.optics import PinholeCamera
+    from simulators.scenes import ProbeStudio, SkyEnvironment
+    from simulators.world import RigPose
+
+    env = SkyEnvironment(sun_elevation_deg=35, sun_azimuth_deg=120, seed=0)
+    studio = ProbeStudio(env)
+    cam = PinholeCamera(width, height, focal_length_mm=200.0, distance_mm=1000.0)
+    views = []
+    for az in azimuths:
+        path = None if cache is None else Path(cache) / f"probe_{width}x{height}_{az:g}.npz"
+        if path is not None and path.is_file():
+            z = np.load(path)
+            views.append((z["radiance"], az, cam.focal_px, z["rig_dirs"]))
+            continue
+        r = studio.render(cam, RigPose(azimuth_deg=az))
+        rig = r.layers["rig_mask"] & r.layers["sphere_mask"]
+        views.append((r.radiance, az, cam.focal_px, r.layers["reflected_dir"][rig]))
+        if path is not None:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            np.savez(path, radiance=r.radiance, rig_dirs=views[-1][3])
+        del r
+    return env, views
+
+
+def camera_zones(size, views):
+    import cv2
+
+    w, h = size
+    d = cv.latlong_directions(w, h).astype(np.float64)
+    zone = np.zeros((h, w), bool)
+    for _, az, _, rig_dirs in views[:2]:
+        axis = cv.rotation_y(az) @ np.array([0.0, 0.0, 1.0])
+        zone |= np.degrees(np.arccos(np.clip(d @ axis, -1, 1))) < 20.0
+        col, row = cv.dir_to_latlong_px(rig_dirs.astype(np.float64), w, h)
+        m = np.zeros((h, w), np.uint8)
+        m[
+            np.clip(np.round(row).astype(int), 0, h - 1),
+            np.clip(np.round(col).astype(int), 0, w - 1),
+        ] = 1
+        zone |= cv2.dilate(m, np.ones((3, 3), np.uint8)) > 0
+    return zone
+
+
+def probe_rows(args, rows):
+    vw, vh = (6000, 4000) if not args.quick else (480, 320)
+    size = (4096, 2048) if not args.quick else (512, 256)
+    face = 1024 if not args.quick else 128
+    t0 = time.perf_counter()
+    env, views = render_views(vw, vh, (0.0, 90.0, 92.0), args.cache)
+    print(f"(rendered 3 views of {vw}x{vh} in {time.perf_counter() - t0:.0f} s)", file=sys.stderr)
+    truth = env.latlong(*size)
+    zone = camera_zones(size, views)
+
+    def err_cols(est):
+        e = stops(est, truth)
+        return f"{e.mean():.4f} / {e[zone].mean():.4f} / {e[~zone].mean():.4f}"
+
+    pv = [ProbeView(img, az, focal_px=f) for img, az, f, _ in views]
+    repeat = 1 if not args.quick else 3
+
+    def full_pipeline():
+        res = unwrap_probe([pv[0], pv[1]], size=size)
+        cube = convert(res.radiance, "latlong", "cube", face)
+        sh = sh9_coefficients(res.radiance)
+        return res, cube, sh
+
+    (res, _, _), t, mem = measure(full_pipeline, repeat)
+    rows.append(
+        (
+            "hdrig probe: 2 views -> lat-long + cube + SH9",
+            f"{vw}x{vh} x2 -> {size[0]}x{size[1]}, 6x{face}^2",
+            t,
+            mem,
+            err_cols(res.radiance),
+            f"az {res.report['views'][1]['azimuth_deg']:.2f} (true 90)",
+        )
+    )
+    off = [pv[0], ProbeView(pv[2].image, 90.0, focal_px=pv[2].focal_px)]
+    res2, t2, mem2 = measure(lambda: unwrap_probe(off, size=size), 1)
+    rows.append(
+        (
+            "hdrig probe: 2nd view off by 2 deg (refined)",
+            f"{vw}x{vh} x2 -> {size[0]}x{size[1]}",
+            t2,
+            mem2,
+            err_cols(res2.radiance),
+            f"az {res2.report['views'][1]['azimuth_deg']:.2f} (true 92)",
+        )
+    )
+    res3, t3, mem3 = measure(lambda: unwrap_probe(off, size=size, refine_rotation=False), 1)
+    rows.append(
+        (
+            "  same, refinement off",
+            f"{vw}x{vh} x2 -> {size[0]}x{size[1]}",
+            t3,
+            mem3,
+            err_cols(res3.radiance),
+            "az 90 as given",
+        )
+    )
+    res4, t4, mem4 = measure(lambda: unwrap_probe([pv[0]], size=size, model="orthographic"), 1)
+    rows.append(
+        (
+            "baseline: 1 view, orthographic, no fill",
+            f"{vw}x{vh} -> {size[0]}x{size[1]}",
+            t4,
+            mem4,
+            err_cols(res4.radiance),
+            "classic single-ball unwrap",
+        )
+    )
+    # each single view's own bad zones
+    for k in (0, 1):
+        single = unwrap_probe([pv[k]], size=size)
+        e = stops(single.radiance, truth)
+        d = cv.latlong_directions(*size).astype(np.float64)
+        axis = cv.rotation_y(views[k][1]) @ np.array([0.0, 0.0, 1.0])
+        th = np.degrees(np.arccos(np.clip(d @ axis, -1, 1)))
+        cz = camera_zones(size, [views[k]])
+        rz = th > 150.0
+        rows.append(
+            (
+                f"  single view {k} (az {views[k][1]:g}) zones",
+                f"{size[0]}x{size[1]}",
+                float("nan"),
+                float("nan"),
+                f"cam {e[cz].mean():.4f} / rim {e[rz].mean():.4f} / "
+                f"rest {e[~(cz | rz)].mean():.4f}",
+                "its own bad zones",
+            )
+        )
+
+
+# ----------------------------------------------------------------------------- maps
+# py360convert's faces (list order F R B L U D, seen from inside): centre, right, down
+_PY_FACES = (
+    ((0, 0, -1), (1, 0, 0), (0, -1, 0)),
+    ((1, 0, 0), (0, 0, 1), (0, -1, 0)),
+    ((0, 0, 1), (-1, 0, 0), (0, -1, 0)),
+    ((-1, 0, 0), (0, 0, -1), (0, -1, 0)),
+    ((0, 1, 0), (1, 0, 0), (0, 0, -1)),
+    ((0, -1, 0), (1, 0, 0), (0, 0, 1)),
+)
+
+
+def py360_face_dirs(n):
+    """World directions of py360convert's face texels: a grid from edge to edge
+    (``linspace(-0.5, 0.5, n)``, its utils.xyzcube), not texel centres."""
+    a = np.linspace(-0.5, 0.5, n)
+    out = []
+    for c, right, down in _PY_FACES:
+        d = (
+            0.5 * np.array(c)
+            + a[None, :, None] * np.array(right)
+            + a[:, None, None] * np.array(down)
+        )
+        out.append(d / np.linalg.norm(d, axis=-1, keepdims=True))
+    return out
+
+
+def py360_latlong_dirs(w, h):
+    """World directions of py360convert's c2e output pixels (``linspace(-pi, pi, w)``
+    and ``linspace(pi/2, -pi/2, h)``, its utils.equirect_uvgrid: edge to edge)."""
+    u = np.linspace(-np.pi, np.pi, w)
+    v = np.linspace(np.pi / 2, -np.pi / 2, h)
+    uu, vv = np.meshgrid(0.5 + u / (2 * np.pi), 0.5 - v / np.pi)
+    return cv.latlong_uv_to_dir(uu, vv)
+
+
+def map_rows(args, rows):
+    import py360convert
+
+    from simulators.scenes import SkyEnvironment
+
+    env = SkyEnvironment(sun_elevation_deg=35, sun_azimuth_deg=120, seed=0)
+    H = 2048 if not args.quick else 256
+    n = 1024 if not args.quick else 128
+    disc = 2048 if not args.quick else 256
+    repeat = 3
+    src_ll = env.latlong(2 * H, H)
+    src_cube = env.radiance(cv.cube_directions(n).astype(np.float64))
+    # each tool is fed and judged in its own pixel convention: check py360convert's
+    probe = py360convert.e2c(
+        cv.latlong_directions(512, 256), face_w=8, mode="bilinear", cube_format="list"
+    )
+    for got, want in zip(probe, py360_face_dirs(8), strict=True):
+        assert np.abs(got / np.linalg.norm(got, axis=-1, keepdims=True) - want).max() < 0.01
+
+    truth_cube = src_cube
+    truth_ll = src_ll
+    truth_py_faces = [env.radiance(d) for d in py360_face_dirs(n)]
+    truth_py_ll = env.radiance(py360_latlong_dirs(2 * H, H))
+    ours, t_o, m_o = measure(
+        lambda: convert(src_ll, "latlong", "cube", n, filter="bilinear"), repeat
+    )
+    peer, t_p, m_p = measure(
+        lambda: py360convert.e2c(src_ll, face_w=n, mode="bilinear", cube_format="list"), repeat
+    )
+    e_o = stops(ours, truth_cube).mean()
+    e_p = np.mean([stops(p, t).mean() for p, t in zip(peer, truth_py_faces, strict=True)])
+    rows.append(
+        (
+            "hdrig latlong->cube",
+            f"{2 * H}x{H} -> 6x{n}^2",
+            t_o,
+            m_o,
+            f"{e_o:.5f}",
+            f"{t_p / t_o:.1f}x faster",
+        )
+    )
+    rows.append(("py360convert e2c", f"{2 * H}x{H} -> 6x{n}^2", t_p, m_p, f"{e_p:.5f}", "peer"))
+    py_in = truth_py_faces
+    ours, t_o, m_o = measure(
+        lambda: convert(src_cube, "cube", "latlong", (2 * H, H), filter="bilinear"), repeat
+    )
+    peer, t_p, m_p = measure(
+        lambda: py360convert.c2e(py_in, H, 2 * H, mode="bilinear", cube_format="list"), repeat
+    )
+    e_o = stops(ours, truth_ll).mean()
+    e_p = stops(peer, truth_py_ll).mean()
+    rows.append(
+        (
+            "hdrig cube->latlong",
+            f"6x{n}^2 -> {2 * H}x{H}",
+            t_o,
+            m_o,
+            f"{e_o:.5f}",
+            f"{t_p / t_o:.1f}x faster",
+        )
+    )
+    rows.append(("py360convert c2e", f"6x{n}^2 -> {2 * H}x{H}", t_p, m_p, f"{e_p:.5f}", "peer"))
+    for dst in ("angular", "ball"):
+        d, valid = cv.map_directions(dst, disc)
+        truth = env.radiance(d.astype(np.float64))
+        keep = valid & (d[..., 2] > -0.98)
+        out, t_o, m_o = measure(
+            lambda dst=dst: convert(src_ll, "latlong", dst, disc, filter="bilinear"), repeat
+        )
+        rows.append(
+            (
+                f"hdrig latlong->{dst}",
+                f"{2 * H}x{H} -> {disc}^2",
+                t_o,
+                m_o,
+                f"{stops(out[keep], truth[keep]).mean():.5f}",
+                "no peer in py360convert",
+            )
+        )
+        src_d = convert(src_ll, "latlong", dst, disc, filter="bilinear")
+        back, t_b, m_b = measure(
+            lambda s=src_d, dst=dst: convert(s, dst, "latlong", (2 * H, H), filter="bilinear"),
+            repeat,
+        )
+        dd = cv.latlong_directions(2 * H, H)
+        ok = dd[..., 2] > -0.7  # away from the disc's rim point (-Z)
+        rows.append(
+            (
+                f"hdrig {dst}->latlong",
+                f"{disc}^2 -> {2 * H}x{H}",
+                t_b,
+                m_b,
+                f"{stops(back[ok], truth_ll[ok]).mean():.5f}",
+                "round trip, z > -0.7",
+            )
+        )
+    shrink, t_s, m_s = measure(
+        lambda: convert(src_ll, "latlong", "cube", n // 8, filter="area"), repeat
+    )
+    rows.append(
+        (
+            "hdrig latlong->cube, area filter (8x shrink)",
+            f"{2 * H}x{H} -> 6x{n // 8}^2",
+            t_s,
+            m_s,
+            f"{stops(shrink, env.radiance(cv.cube_directions(n // 8, np.float64))).mean():.5f}",
+            "vs point truth",
+        )
+    )
+
+    # SH9 irradiance
+    normals = cv.latlong_directions(64, 32, dtype=np.float64)
+    ref = brute_force_irradiance(src_ll, normals, max_source=128)
+    for method in ("sh9", "sh9-lights"):
+        est, t_i, m_i = measure(
+            lambda m=method: irradiance_map(src_ll, size=(64, 32), method=m), repeat
+        )
+        rel = np.abs(est - ref) / ref
+        rows.append(
+            (
+                f"hdrig irradiance {method}",
+                f"{2 * H}x{H} -> 64x32",
+                t_i,
+                m_i,
+                f"mean {rel.mean():.4f} max {rel.max():.4f}",
+                "vs brute force",
+            )
+        )
+    room = _room(512)
+    ref_r = brute_force_irradiance(room, normals, max_source=128)
+    for method in ("sh9", "sh9-lights"):
+        est = irradiance_map(room, size=(64, 32), method=method)
+        rel = np.abs(est - ref_r) / ref_r
+        rows.append(
+            (
+                f"  {method} on a lamp-lit room map",
+                "512x256 -> 64x32",
+                float("nan"),
+                float("nan"),
+                f"mean {rel.mean():.4f} max {rel.max():.4f}",
+                "vs brute force",
+            )
+        )
+    ones = np.ones((H, 2 * H, 3), np.float32)
+    furnace = irradiance_map(ones, size=(64, 32))
+    rows.append(
+        (
+            "white furnace (sh9)",
+            f"{2 * H}x{H}",
+            float("nan"),
+            float("nan"),
+            f"max |E - pi| {np.abs(furnace - np.pi).max():.2e}",
+            "constant 1 -> pi",
+        )
+    )
+
+
+def _room(width):
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+    from tests.probe.simprobe import room_latlong
+
+    return room_latlong(width)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="small sizes (CI smoke test)")
+    ap.add_argument("--only", choices=("probe", "maps"), help="run one part")
+    ap.add_argument("--cache", help="directory to keep the rendered views in (reruns skip them)")
+    args = ap.parse_args(argv)
+    rows = []
+    if args.only in (None, "maps"):
+        map_rows(args, rows)
+    if args.only in (None, "probe"):
+        probe_rows(args, rows)
+    head = ("method", "size", "median s", "peak MB", "error (stops | rel)", "note")
+    table = [head] + [
+        (m, s, "-" if t != t else f"{t:.3f}", "-" if mb != mb else f"{mb:.0f}", e, note)
+        for m, s, t, mb, e, note in rows
+    ]
+    widths = [max(len(str(r[i])) for r in table) for i in range(len(head))]
+    for k, r in enumerate(table):
+        print(" | ".join(str(c).ljust(w) for c, w in zip(r, widths, strict=True)))
+        if k == 0:
+            print("-+-".join("-" * w for w in widths))
+    print("probe error columns: whole sphere / camera-reflection zones / rest (log2 stops)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
