@@ -257,3 +257,15 @@ def test_in_camera_develop_agrees_with_libraw_develop_of_the_same_dng(bracket):
         ).astype(float)
     assert peer.shape == ours.shape
     assert np.abs(peer - ours)[2:-2, 2:-2].mean() < 1.0
+
+
+def test_odd_sized_frame_round_trips_through_rawpy():
+    import rawpy
+
+    from simulators.scenes import Wedge
+
+    b = shoot_bracket(Wedge(8), [1 / 100], width=37, height=23, formats=("dng", "jpeg"))
+    f = b.frames[0]
+    with rawpy.imread(io.BytesIO(f.dng)) as raw:
+        assert np.array_equal(raw.raw_image_visible, f.raw)
+    assert f.rgb8.shape == (23, 37, 3)
