@@ -315,7 +315,8 @@ class Sensor:
         Returns
         -------
         ndarray, (H, W) uint16
-            Raw DN including black level, clipped to ``[0, white_level]``.
+            Raw DN including black level, clipped to ``[0, white_level]``. Radiance of
+            +inf saturates; NaN raises :class:`SensorError`.
         """
         check_settings(settings)
         img = np.asarray(camera_rgb)
@@ -325,6 +326,8 @@ class Sensor:
         scale = m.electrons_per_unit * aperture_factor(settings.f_number) * settings.exposure_time_s
         g = m.gain_dn_per_e(settings.iso)
         mean_e = self.mosaic(img).ravel()
+        if np.isnan(mean_e).any():
+            raise SensorError("radiance holds NaN: the scene or its truth is broken")
         out = np.empty(mean_e.shape, np.uint16)
         cap = 4.0 * m.full_well_e  # anything above clips anyway; bounds Poisson cost
         thr = m.poisson_exact_below_e

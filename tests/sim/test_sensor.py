@@ -191,6 +191,10 @@ def test_bad_settings_raise_typed_error():
         sensor.expose(_flat(1.0), ExposureSettings(float("nan"), 8, 100), frame_rng(0, 0))
     with pytest.raises(SensorError):
         SensorModel(cfa="XYZW")
+    with pytest.raises(SensorError, match="NaN"):
+        sensor.expose(_flat(np.nan), ExposureSettings(0.01, 8, 100), frame_rng(0, 0))
+    hot = sensor.expose(_flat(np.inf, (4, 4)), ExposureSettings(0.01, 8, 100), frame_rng(0, 0))
+    assert np.all(hot == sensor.model.white_level)
     with pytest.raises(ValueError):
         shoot_bracket(SkyEnvironment(), [], width=8, height=8)
     with pytest.raises(SensorError):
