@@ -1,0 +1,185 @@
+"""Ward 2003: median threshold bitmaps for exposure-invariant translation.
+
+G. Ward, "Fast, Robust Image Registration for Compositing High Dynamic Range
+Photographs from Hand-Held Exposures", Journal of Graphics Tools 8(2), 2003:
+threshold each grey frame at its median (the MTB is nearly invariant to exposure),
+exclude pixels within ``tolerance`` of the median (noise), and find the shift that
+minimises XOR(MTB_ref, shifted MTB) & both exclusion bitmaps, coarse to fine on an
+image pyramid, testing the 9 neighbours of the doubled shift at each level (Sec. 2-3).
+
+Sub-pixel refinement (not in the paper): at the finest level, a parabola through the
+error at the best shift and its two neighbours on each axis gives the fractional
+offset. A shift is reported as *detected* only when its magnitude reaches
+``min_shift`` pixels; a rig-mounted bracket thus comes back as "no shift" and is never
+resampled.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass
+class Alignment:
+    """Per-frame translations to the reference.
+
+    ``shifts[j] = (dy, dx)`` in pixels: aligned_j(y, x) = frame_j(y - dy, x - dx).
+    ``detected`` is False when every shift is below ``min_shift`` (nothing applied).
+    """
+
+    shifts: list[tuple[float, float]]
+    detected: bool
+    reference: int
+
+
+def mtb(grey: np.ndarray, tolerance: float) -> tuple[np.ndarray, np.ndarray]:
+    """Median threshold bitmap and exclusion bitmap of a grey image (Sec. 2)."""
+    med = float(np.median(grey))
+    lo, hi = np.percentile(grey, [2, 98])
+    if med <= lo or med >= hi:  # mostly clipped frame: threshold mid-way instead
+        med = 0.5 * (lo + hi)
+    return grey > med, np.abs(grey - med) > tolerance
+
+
+def _downsample(img: np.ndarray) -> np.ndarray:
+    h, w = (img.shape[0] // 2) * 2, (img.shape[1] // 2) * 2
+    i = img[:h, :w]
+    return 0.25 * (i[0::2, 0::2] + i[1::2, 0::2] + i[0::2, 1::2] + i[1::2, 1::2])
+
+
+def _shifted(b: np.ndarray, dy: int, dx: int) -> np.ndarray:
+    out = np.zeros_like(b)
+    h, w = b.shape
+    ys = slice(max(dy, 0), h + min(dy, 0))
+    yd = slice(max(-dy, 0), h + min(-dy, 0))
+    xs = slice(max(dx, 0), w + min(dx, 0))
+    xd = slice(max(-dx, 0), w + min(-dx, 0))
+    out[ys, xs] = b[yd, xd]
+    return out
+
+
+def _error(tb_r, eb_r, tb, eb, shift: tuple[int, int]) -> int:
+    dy, dx = shift
+    s_tb = _shifted(tb, dy, dx)
+    s_eb = _shifted(eb, dy, dx)
+    return int(np.count_nonzero((tb_r ^ s_tb) & eb_r & s_eb))
+
+
+def _pyramid(grey: np.ndarray, levels: int) -> list[np.ndarray]:
+    pyr = [grey]
+    for _ in range(levels):
+        pyr.append(_downsample(pyr[-1]))
+    return pyr
+
+
+def shift_between(
+    ref: np.ndarray,
+    img: np.ndarray,
+    *,
+    max_shift: int = 64,
+    tolerance: float = 4.0,
+    min_gain: float = 0.15,
+) -> tuple[float, float]:
+    """Translation (dy, dx) that registers grey ``img`` to grey ``ref`` (Sec. 3).
+
+    The integer shift is kept only when it lowers the XOR error by at least
+    ``min_gain`` (a fraction) against no shift.
+    """
+    levels = max(0, int(np.floor(np.log2(max(max_shift, 1)))))
+    while levels and min(ref.shape) >> levels < 32:
+        levels -= 1
+    pr, pi = _pyramid(ref, levels), _pyramid(img, levels)
+    dy = dx = 0
+    errors = {}
+    for lev in range(levels, -1, -1):
+        tb_r, eb_r = mtb(pr[lev], tolerance)
+        tb, eb = mtb(pi[lev], tolerance)
+        dy, dx = dy * 2, dx * 2
+        errors = {
+            (dy + a, dx + b): _error(tb_r, eb_r, tb, eb, (dy + a, dx + b))
+            for a in (-1, 0, 1)
+            for b in (-1, 0, 1)
+        }
+        dy, dx = min(errors, key=lambda k: (errors[k], abs(k[0]) + abs(k[1])))
+    # Sub-pixel: parabola through the neighbours at the finest level.
+    tb_r, eb_r = mtb(pr[0], tolerance)
+    tb, eb = mtb(pi[0], tolerance)
+
+    def err(a: int, b: int) -> float:
+        if (a, b) not in errors:
+            errors[(a, b)] = _error(tb_r, eb_r, tb, eb, (a, b))
+        return float(errors[(a, b)])
+
+    def vertex(em: float, e0: float, ep: float) -> float:
+        curv = em - 2 * e0 + ep
+        return 0.0 if curv <= 0 else float(np.clip(0.5 * (em - ep) / curv, -0.5, 0.5))
+
+    # A shift must explain the bitmaps clearly better than no shift at all; on
+    # feature-poor or noisy frames the XOR minimum wanders and is not a detection.
+    if (dy, dx) != (0, 0) and err(dy, dx) > (1.0 - min_gain) * err(0, 0):
+        dy = dx = 0
+    fy = vertex(err(dy - 1, dx), err(dy, dx), err(dy + 1, dx))
+    fx = vertex(err(dy, dx - 1), err(dy, dx), err(dy, dx + 1))
+    return dy + fy, dx + fx
+
+
+def estimate_shifts(
+    greys: Sequence[np.ndarray],
+    reference: int,
+    *,
+    max_shift: int = 64,
+    min_shift: float = 0.5,
+    tolerance: float | None = None,
+    max_pixels: int = 2_000_000,
+) -> Alignment:
+    """Shifts of every grey frame to ``greys[reference]``.
+
+    Parameters
+    ----------
+    greys : sequence of ndarray
+        Grey images (any scale; codes or linear), all one shape.
+    reference : int
+        Index of the reference frame.
+    max_shift : int
+        Largest shift searched, pixels.
+    min_shift : float
+        A shift below this magnitude is "not detected" (reported as 0).
+    tolerance : float, optional
+        Exclusion band around the median; default 1.5% of the grey range.
+    max_pixels : int
+        The search runs on a 2^k downsampled copy at most this big; shifts are scaled
+        back (sub-pixel refinement keeps the precision).
+    """
+    ref = np.asarray(greys[reference], np.float32)
+    scale = 1
+    while ref.size / (scale * scale) > max_pixels:
+        scale *= 2
+
+    def prep(g: np.ndarray) -> np.ndarray:
+        g = np.asarray(g, np.float32)
+        s = scale
+        while s > 1:
+            g = _downsample(g)
+            s //= 2
+        return g
+
+    r = prep(ref)
+    tol = tolerance if tolerance is not None else 0.015 * float(np.ptp(r) or 1.0)
+    shifts: list[tuple[float, float]] = []
+    for j, g in enumerate(greys):
+        if j == reference:
+            shifts.append((0.0, 0.0))
+            continue
+        dy, dx = shift_between(r, prep(g), max_shift=max(1, max_shift // scale), tolerance=tol)
+        dy, dx = dy * scale, dx * scale
+        if np.hypot(dy, dx) < min_shift:
+            dy = dx = 0.0
+        shifts.append((float(dy), float(dx)))
+    detected = any(s != (0.0, 0.0) for s in shifts)
+    return Alignment(shifts=shifts, detected=detected, reference=reference)
+
+
+__all__ = ["Alignment", "estimate_shifts", "mtb", "shift_between"]

@@ -1,0 +1,405 @@
+"""Merge a bracket of LDR (8/16-bit), linear float or raw frames into radiance."""
+
+from __future__ import annotations
+
+import time as _time
+from collections.abc import Sequence
+
+import numpy as np
+
+from pipeline.align.ward2003 import estimate_shifts
+from pipeline.deghost.consistency import DeghostParams, feather, find_ghosts
+from pipeline.io.raw import RawFrame
+from pipeline.merge.demosaic import demosaic
+from pipeline.merge.engine import merge_strips
+from pipeline.merge.result import DARK, GHOST, MergeResult
+from pipeline.merge.sources import ArraySource, FrameSource, MosaicSource
+from pipeline.merge.weights import WEIGHTS, float_model, ldr_model, raw_model
+from pipeline.response.curve import ResponseCurve, ResponseError
+from rig.errors import DataError
+
+
+class BracketError(DataError):
+    """The frames of a bracket do not fit together (sizes, times, formats)."""
+
+
+def _check_times(times: Sequence[float], n: int) -> np.ndarray:
+    t = np.asarray(times, dtype=np.float64).reshape(-1)
+    if t.size != n:
+        raise BracketError(f"{t.size} exposure times for {n} frames")
+    if not np.all(np.isfinite(t)) or np.any(t <= 0):
+        raise BracketError(f"exposure times must be finite and positive, got {t.tolist()}")
+    return t
+
+
+def _reference(times: np.ndarray) -> int:
+    """The middle exposure (by time; ties broken by input order)."""
+    order = np.argsort(times, kind="stable")
+    return int(order[(len(order) - 1) // 2])
+
+
+def _as_sources(frames: Sequence) -> list[FrameSource]:
+    if len(frames) == 0:
+        raise BracketError("no frames to merge")
+    sources = [f if hasattr(f, "channels") and hasattr(f, "shape") and not isinstance(
+        f, np.ndarray) else ArraySource(f) for f in frames]  # fmt: skip
+    shapes = {s.shape for s in sources}
+    if len(shapes) != 1:
+        desc = ", ".join(f"{h}x{w}x{c}" for h, w, c in sorted(shapes))
+        raise BracketError(
+            f"frames differ in size ({desc}); a bracket must be one size: crop or resize them first"
+        )
+    dtypes = {np.dtype(s.dtype).kind for s in sources}
+    if len(dtypes) != 1:
+        raise BracketError("frames mix integer and float samples")
+    return sources
+
+
+def _grey(source: FrameSource) -> np.ndarray:
+    H, W, C = source.shape
+    chans = source.channels(0, H)
+    g = np.zeros((H, W), np.float32)
+    for ch in chans[: min(C, 3)] if C != 4 else chans:
+        g += np.nan_to_num(np.asarray(ch, np.float32), nan=0.0, posinf=0.0, neginf=0.0)
+    return g / max(1, len(chans) if C == 4 else min(C, 3))
+
+
+def _finish(
+    parts: dict,
+    *,
+    deghost: str,
+    params: DeghostParams | None,
+    shifts: list[tuple[float, float]],
+    info: dict,
+) -> MergeResult:
+    radiance = parts["radiance"]
+    flags = parts["flags"]
+    ghost_alpha = np.zeros(flags.shape, np.float32)
+    if params is not None:
+        mask = find_ghosts(parts["ghost_count"], params)
+        info["motion_found"] = mask is not None
+        if mask is not None:
+            ghost_alpha = feather(mask, params.feather_px)
+            a = ghost_alpha[:, :, None]
+            radiance = radiance + a * (parts["consistent"] - radiance)
+            flags = flags | np.where(mask, GHOST, 0).astype(np.uint8)
+    info["deghost"] = deghost
+    radiance = np.nan_to_num(radiance, nan=0.0, posinf=0.0, neginf=0.0)
+    variance = np.nan_to_num(parts["variance"], nan=0.0, posinf=0.0, neginf=0.0)
+    return MergeResult(
+        radiance=np.ascontiguousarray(radiance, np.float32),
+        variance=np.ascontiguousarray(np.maximum(variance, 0.0), np.float32),
+        flags=flags,
+        ghost_mask=ghost_alpha,
+        shifts=shifts,
+        info=info,
+    )
+
+
+def _check_mode(name: str, value: str) -> None:
+    if value not in ("auto", "off"):
+        raise BracketError(f"{name} must be 'auto' or 'off', not {value!r}")
+
+
+def merge(
+    frames: Sequence[np.ndarray | FrameSource],
+    times: Sequence[float],
+    *,
+    response: ResponseCurve | str | None = "auto",
+    weights: str = "noise",
+    align: str = "auto",
+    deghost: str = "auto",
+    white: float | None = None,
+    sigma_codes: float = 1.0,
+) -> MergeResult:
+    """Merge an LDR (8/16-bit) or linear float bracket into relative radiance.
+
+    Parameters
+    ----------
+    frames : sequence of ndarray (H, W[, C]) or frame sources
+        One size, one sample type. Integer frames are code values; float frames are
+        linear values (NaN/Inf samples are ignored).
+    times : sequence of float
+        Exposure time per frame, seconds. Any order; duplicates are fine.
+    response : ResponseCurve, "auto", "linear" or None
+        The inverse response for integer frames; "auto" recovers it from this
+        bracket (:func:`pipeline.response.recover_response`); "linear" (and None)
+        treats codes as linear. Ignored for float frames.
+    weights : "noise" or "hat"
+        Noise-optimal (Granados et al. 2010) or Debevec-Malik hat weights.
+    align : "auto" or "off"
+        Ward 2003 MTB alignment, applied only when a shift is detected.
+    deghost : "auto" or "off"
+        Consistency test against the middle exposure, applied only where motion is
+        found.
+    white : float, optional
+        Float frames: the value at which a sample is clipped (default: no clipping
+        for float, i.e. the frames are already HDR; use 1.0 for normalised LDR floats).
+    sigma_codes : float
+        Noise of one code value, in codes (LDR variance scale).
+
+    Returns
+    -------
+    MergeResult
+        Radiance in units of the response's relative exposure per second.
+
+    Raises
+    ------
+    BracketError
+        Frames of different sizes, bad times, unknown options.
+    """
+    if weights not in WEIGHTS:
+        raise BracketError(f"weights must be one of {WEIGHTS}, not {weights!r}")
+    _check_mode("align", align)
+    _check_mode("deghost", deghost)
+    sources = _as_sources(frames)
+    t = _check_times(times, len(sources))
+    info: dict = {"weights": weights, "frames": len(sources)}
+    t0 = _time.perf_counter()
+    is_float = np.dtype(sources[0].dtype).kind == "f"
+    if is_float:
+        models = [
+            float_model(tj, white=np.inf if white is None else white, weights=weights) for tj in t
+        ]
+        info["response"] = "linear (float input)"
+    else:
+        code_max = int(np.iinfo(sources[0].dtype).max)
+        curve = _resolve_response(response, sources, t, code_max)
+        if curve.code_max != code_max:
+            raise BracketError(
+                f"the response covers codes 0..{curve.code_max} but the frames are "
+                f"{np.dtype(sources[0].dtype).name} (0..{code_max})"
+            )
+        if curve.channels not in (1, sources[0].shape[2]):
+            raise BracketError(
+                f"the response has {curve.channels} channels, the frames {sources[0].shape[2]}"
+            )
+        models = [ldr_model(curve, tj, weights=weights, sigma_codes=sigma_codes) for tj in t]
+        if curve.channels == 1 and sources[0].shape[2] > 1:
+            for m in models:
+                for name in ("value", "weight", "weighted", "wvar", "var", "high", "low"):
+                    setattr(m, name, getattr(m, name) * sources[0].shape[2])
+                m.sat_value = np.repeat(m.sat_value, sources[0].shape[2])
+        info["response"] = curve.method
+        info["curve"] = curve
+    ref = _reference(t)
+    shifts = [(0.0, 0.0)] * len(sources)
+    if align == "auto" and len(sources) > 1:
+        alignment = estimate_shifts([_grey(s) for s in sources], ref)
+        info["align_detected"] = alignment.detected
+        if alignment.detected:
+            shifts = alignment.shifts
+    params = DeghostParams(reference=ref) if deghost == "auto" and len(sources) > 1 else None
+    parts = merge_strips(
+        sources, models, shifts=shifts, deghost=params, want_variance=weights == "hat"
+    )
+    info["seconds"] = _time.perf_counter() - t0
+    return _finish(parts, deghost=deghost, params=params, shifts=list(shifts), info=info)
+
+
+def _resolve_response(response, sources, t, code_max) -> ResponseCurve:
+    if isinstance(response, ResponseCurve):
+        return response
+    if response in (None, "linear"):
+        from pipeline.response.curve import linear_response
+
+        return linear_response(code_max, sources[0].shape[2])
+    if response == "auto":
+        from pipeline.response import recover_response
+
+        if len(sources) < 2 or len(np.unique(t)) < 2:
+            raise BracketError(
+                "cannot recover a response from fewer than two distinct exposure times; "
+                "pass --response FILE (or 'linear' for linear data)"
+            )
+        H = sources[0].shape[0]
+        frames = [np.stack(s.channels(0, H), axis=-1) for s in sources]
+        return recover_response(frames, t)
+    raise ResponseError(f"response must be a ResponseCurve, 'auto' or 'linear', not {response!r}")
+
+
+# --------------------------------------------------------------------------- raw
+
+
+def estimate_raw_noise(
+    planes: Sequence[np.ndarray], times: np.ndarray, black: np.ndarray, white: np.ndarray
+) -> tuple[float, float]:
+    """Poisson-Gaussian (a, b) of var(s) = a s + b from pairs of consecutive exposures.
+
+    For two frames with ratio r = t_2 / t_1 of a static scene, d = s_2 - r s_1 has
+    var(d) = a (s_2 + r^2 s_1) + b (1 + r^2) (Granados et al. 2010, Sec. 5, applied to
+    frame differences). Robust per-bin variances (MAD) of d against that regressor give
+    (a, b) by least squares. ``planes`` are (h, w, 4) site planes, subsampled.
+    """
+    order = np.argsort(times)
+    span = np.maximum(white - black, 1.0)
+    rows, rhs = [], []
+    for k in range(len(order) - 1):
+        i, j = order[k], order[k + 1]
+        r = times[j] / times[i]
+        if r <= 1.0001 or r > 16:
+            continue
+        s1 = (planes[i].astype(np.float32) - black) / span
+        s2 = (planes[j].astype(np.float32) - black) / span
+        ok = (s2 < 0.9) & (s1 < 0.9) & (s2 > -0.05)
+        d = (s2 - r * s1)[ok]
+        x = (s2 + r * r * s1)[ok]
+        if d.size < 1000:
+            continue
+        edges = np.quantile(x, np.linspace(0, 1, 21))
+        idx = np.clip(np.searchsorted(edges, x) - 1, 0, 19)
+        for bnum in range(20):
+            sel = idx == bnum
+            if sel.sum() < 50:
+                continue
+            db = d[sel]
+            mad = np.median(np.abs(db - np.median(db))) * 1.4826
+            rows.append([float(np.mean(x[sel])), 1.0 + r * r])
+            rhs.append(mad * mad)
+    if len(rows) < 2:
+        return (1.0 / 4000.0, 1e-6)
+    A, y = np.asarray(rows), np.asarray(rhs)
+    (a, b), *_ = np.linalg.lstsq(A, y, rcond=None)
+    return (float(max(a, 1e-7)), float(max(b, 1e-10)))
+
+
+def merge_raw(
+    raws: Sequence[RawFrame],
+    times: Sequence[float] | None = None,
+    *,
+    weights: str = "noise",
+    align: str = "auto",
+    deghost: str = "auto",
+    noise: tuple[float, float] | None = None,
+    white_balance: bool = True,
+) -> MergeResult:
+    """Merge raw frames in the mosaic domain, then demosaic once.
+
+    Parameters
+    ----------
+    raws : sequence of RawFrame
+        Same sensor, same size.
+    times : sequence of float, optional
+        Exposure times in seconds; default: each frame's EXIF time.
+    weights : str
+        "noise" (Poisson-Gaussian, Granados et al. 2010) or "hat".
+    align, deghost : str
+        "auto" or "off" (shifts are in whole CFA periods of 2 px plus sub-pixel in the
+        half-resolution site planes).
+    noise : tuple of float, optional
+        (a, b) of var(s) = a s + b for the signal s normalised to white - black;
+        default: estimated from the stack (:func:`estimate_raw_noise`).
+    white_balance : bool
+        Apply the as-shot multipliers of the reference frame after the merge.
+
+    Returns
+    -------
+    MergeResult
+        Camera RGB radiance (white-balanced unless ``white_balance=False``), in units
+        of white-level fractions per second. Each CFA channel is clipped, before white
+        balance, at the level where the first channel saturates in the shortest
+        frame: saturated highlights come out neutral, not magenta.
+    """
+    if weights not in WEIGHTS:
+        raise BracketError(f"weights must be one of {WEIGHTS}, not {weights!r}")
+    _check_mode("align", align)
+    _check_mode("deghost", deghost)
+    if len(raws) == 0:
+        raise BracketError("no frames to merge")
+    if times is None:
+        missing = [i for i, r in enumerate(raws) if not r.exposure_time]
+        if missing:
+            raise BracketError(f"raw frames {missing} carry no exposure time; pass times")
+        times = [r.exposure_time for r in raws]
+    t = _check_times(times, len(raws))
+    shapes = {r.shape for r in raws}
+    if len(shapes) != 1:
+        raise BracketError(f"raw frames differ in size: {sorted(shapes)}")
+    cfa = raws[0].cfa
+    if any(not np.array_equal(r.cfa, cfa) for r in raws):
+        raise BracketError("raw frames have different CFA layouts")
+    t0 = _time.perf_counter()
+    sources = [MosaicSource(r.mosaic) for r in raws]
+    code_max = int(max(int(r.white_level.max()) for r in raws))
+    code_max = max(code_max, int(max(int(r.mosaic.max()) for r in raws)))
+    info: dict = {"weights": weights, "frames": len(raws), "response": "linear (raw)"}
+    blacks = [r.black_level.reshape(4) for r in raws]
+    whites = [r.white_level.reshape(4) for r in raws]
+    if noise is None:
+        sub = [np.stack(s.channels(0, s.shape[0]), -1)[::4, ::4] for s in sources]
+        noise = estimate_raw_noise(sub, t, blacks[0], whites[0])
+    info["noise"] = noise
+    models = [
+        raw_model(tj, b, w, noise=noise, weights=weights, code_max=code_max)
+        for tj, b, w in zip(t, blacks, whites, strict=True)
+    ]
+    ref = _reference(t)
+    shifts = [(0.0, 0.0)] * len(raws)
+    if align == "auto" and len(raws) > 1:
+        greens = [0.5 * (np.asarray(s.channels(0, s.shape[0])[g], np.float32)
+                         + np.asarray(s.channels(0, s.shape[0])[g2], np.float32))
+                  for s in sources
+                  for g, g2 in [_green_sites(cfa)]]  # fmt: skip
+        alignment = estimate_shifts(greens, ref)
+        info["align_detected"] = alignment.detected
+        if alignment.detected:
+            shifts = alignment.shifts
+    params = DeghostParams(reference=ref) if deghost == "auto" and len(raws) > 1 else None
+    parts = merge_strips(
+        sources, models, shifts=shifts, deghost=params, want_variance=weights == "hat"
+    )
+    # Dark: below one read-noise sigma even in the longest frame.
+    floor = np.sqrt(noise[1]) / t.max()
+    dark = (parts["radiance"] < floor).all(axis=2)
+    parts["flags"] = parts["flags"] | np.where(dark, DARK, 0).astype(np.uint8)
+    result_planes = _finish(parts, deghost=deghost, params=params, shifts=list(shifts), info=info)
+    wb = raws[ref].wb_multipliers if white_balance else np.ones(3)
+    rgb, var = _develop(result_planes, cfa, wb, t.min())
+    up = np.ones((2, 2), np.uint8)
+    flags = np.kron(result_planes.flags, up)
+    ghost = np.kron(result_planes.ghost_mask, up.astype(np.float32))
+    info["seconds"] = _time.perf_counter() - t0
+    return MergeResult(
+        radiance=rgb, variance=var, flags=flags, ghost_mask=ghost,
+        shifts=[(2 * dy, 2 * dx) for dy, dx in result_planes.shifts], info=info,
+    )  # fmt: skip
+
+
+def _green_sites(cfa: np.ndarray) -> tuple[int, int]:
+    g = [i for i, c in enumerate(np.asarray(cfa).reshape(4)) if c == 1]
+    return (g[0], g[-1])
+
+
+def _planes_to_mosaic(planes: np.ndarray) -> np.ndarray:
+    h, w, _ = planes.shape
+    m = np.empty((2 * h, 2 * w), np.float32)
+    m[0::2, 0::2] = planes[:, :, 0]
+    m[0::2, 1::2] = planes[:, :, 1]
+    m[1::2, 0::2] = planes[:, :, 2]
+    m[1::2, 1::2] = planes[:, :, 3]
+    return m
+
+
+def _develop(
+    res: MergeResult, cfa: np.ndarray, wb: np.ndarray, t_min: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Clip each CFA channel before white balance, white-balance, demosaic once."""
+    colour = np.asarray(cfa).reshape(4)
+    wb = np.asarray(wb, np.float64)
+    top = 1.0 / t_min  # full scale of the shortest frame
+    planes = res.radiance.copy()
+    var = res.variance.copy()
+    for s in range(4):
+        c = colour[s]
+        cap = np.float32(top * wb.min() / wb[c])
+        np.minimum(planes[:, :, s], cap, out=planes[:, :, s])
+        planes[:, :, s] *= np.float32(wb[c])
+        var[:, :, s] *= np.float32(wb[c] ** 2)
+    rgb = demosaic(_planes_to_mosaic(planes), cfa)
+    v = demosaic(_planes_to_mosaic(var), cfa)
+    np.maximum(rgb, 0.0, out=rgb)
+    np.maximum(v, 0.0, out=v)
+    return rgb, v
+
+
+__all__ = ["BracketError", "estimate_raw_noise", "merge", "merge_raw"]

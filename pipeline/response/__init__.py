@@ -1,0 +1,167 @@
+"""Camera response recovery for LDR brackets (raw is linear: no calibration).
+
+``recover_response(frames, times, method=...)`` dispatches to one module per method:
+
+* ``"debevec1997"``: Debevec & Malik 1997, sparse least squares (the default choice);
+* ``"robertson2003"``: Robertson, Borman & Stevenson 2003, iterative;
+* ``"mitsunaga1999"``: Mitsunaga & Nayar 1999 polynomial, 2-4 parameters, for scarce
+  data (few frames, small images);
+* ``"auto"``: fit every candidate on half of the pixels and keep the one with the
+  lowest leave-one-frame-out re-exposure error on the other half
+  (:func:`heldout_error`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from pipeline.response import debevec1997, mitsunaga1999, robertson2003
+from pipeline.response._stack import as_code_stack
+from pipeline.response.curve import (
+    ResponseCurve,
+    ResponseError,
+    linear_response,
+    load_response,
+    save_response,
+)
+
+#: Response recovery methods by name.
+METHODS = {
+    "debevec1997": debevec1997.recover,
+    "robertson2003": robertson2003.recover,
+    "mitsunaga1999": mitsunaga1999.recover,
+}
+
+
+def heldout_error(
+    curve: ResponseCurve,
+    frames: Sequence[np.ndarray],
+    times: Sequence[float],
+    *,
+    pixels: np.ndarray | None = None,
+    valid: np.ndarray | None = None,
+    band: tuple[float, float] = (8 / 255, 247 / 255),
+) -> float:
+    """Mean leave-one-frame-out re-exposure error, in code values.
+
+    For each frame k, the radiance of each pixel is merged from the other frames
+    (noise weights through ``curve``), re-exposed through the curve at t_k, and
+    compared with the frame's actual code, on pixels whose actual code lies inside
+    ``band`` (fractions of the code range; Memorial protocol: 8..247 of 255).
+
+    Parameters
+    ----------
+    curve : ResponseCurve
+        The response under test.
+    frames : sequence of ndarray
+        uint8/uint16 frames (H, W, C).
+    times : sequence of float
+        Exposure times, seconds.
+    pixels : ndarray of int, optional
+        Flat pixel indices to evaluate (default: all).
+    valid : ndarray of bool, optional
+        (P, H, W), False for pixels to ignore in a frame.
+    band : tuple of float
+        Evaluated code band, fractions of the code range.
+    """
+    from pipeline.merge.weights import ldr_model
+
+    levels, t, code_max, _, v = as_code_stack(frames, times, valid)
+    P, H, W, C = levels.shape
+    codes = np.stack([np.asarray(f).reshape(H * W, -1) for f in frames])  # (P, HW, C)
+    if pixels is not None:
+        codes = codes[:, pixels]
+        v = None if v is None else v.reshape(P, -1)[:, pixels]
+    elif v is not None:
+        v = v.reshape(P, -1)
+    models = [ldr_model(curve, tj) for tj in t]
+    errs, counts = 0.0, 0
+    lo, hi = band[0] * code_max, band[1] * code_max
+    for c in range(C):
+        z = codes[:, :, min(c, codes.shape[2] - 1)].astype(np.int64)
+        w = np.stack([models[j].weight[c][z[j]] for j in range(P)]).astype(np.float64)
+        x = np.stack([models[j].value[c][z[j]] for j in range(P)]).astype(np.float64)
+        if v is not None:
+            w = w * v
+        sw, swx = w.sum(0), (w * x).sum(0)
+        for k in range(P):
+            den = sw - w[k]
+            ok = (den > 0) & (z[k] >= lo) & (z[k] <= hi)
+            if v is not None:
+                ok &= v[k]
+            if not ok.any():
+                continue
+            e = (swx - w[k] * x[k])[ok] / den[ok]
+            pred = curve.to_codes(e * t[k], c)
+            errs += float(np.abs(pred - z[k][ok]).sum())
+            counts += int(ok.sum())
+    return errs / counts if counts else float("inf")
+
+
+def recover_response(
+    frames: Sequence[np.ndarray],
+    times: Sequence[float],
+    *,
+    method: str = "auto",
+    valid: np.ndarray | None = None,
+    **options,
+) -> ResponseCurve:
+    """Recover the inverse response of an LDR bracket.
+
+    Parameters
+    ----------
+    frames : sequence of ndarray
+        uint8/uint16 frames (H, W, C), one size.
+    times : sequence of float
+        Exposure times, seconds (at least two distinct).
+    method : str
+        A key of :data:`METHODS` or ``"auto"``.
+    valid : ndarray of bool, optional
+        (P, H, W), False for pixels to ignore in a frame (markers, borders).
+    **options
+        Passed to the chosen method.
+
+    Raises
+    ------
+    ResponseError
+        Unknown method, fewer than two distinct times, or unusable frames.
+    """
+    t = np.asarray(times, dtype=np.float64)
+    if np.unique(t).size < 2:
+        raise ResponseError("response recovery needs at least two distinct exposure times")
+    if method != "auto":
+        if method not in METHODS:
+            raise ResponseError(f"unknown response method {method!r}; one of {sorted(METHODS)}")
+        return METHODS[method](frames, t, valid=valid, **options)
+    H, W = np.asarray(frames[0]).shape[:2]
+    # Held-out split: alternate 16-pixel column bands.
+    cols = (np.arange(W) // 16) % 2
+    train = np.broadcast_to(cols == 0, (H, W))
+    test_idx = np.flatnonzero(~train)[:: max(1, (H * W) // 400_000)]
+    tv = train[None] if valid is None else (np.asarray(valid, bool) & train[None])
+    tv = np.broadcast_to(tv, (len(frames), H, W))
+    candidates = {}
+    for name in ("debevec1997", "robertson2003", "mitsunaga1999"):
+        try:
+            curve = METHODS[name](frames, t, valid=tv)
+        except (ResponseError, np.linalg.LinAlgError):
+            continue
+        candidates[name] = heldout_error(curve, frames, t, pixels=test_idx, valid=valid)
+    best = min(candidates, key=candidates.get)
+    curve = METHODS[best](frames, t, valid=valid)
+    curve.info["heldout_error"] = candidates
+    return curve
+
+
+__all__ = [
+    "METHODS",
+    "ResponseCurve",
+    "ResponseError",
+    "heldout_error",
+    "linear_response",
+    "load_response",
+    "recover_response",
+    "save_response",
+]

@@ -1,0 +1,105 @@
+"""Pick pixel samples for response recovery.
+
+Debevec & Malik 1997 (Sec. 2.1) solve for ``g`` from N pixel locations over P frames
+and need ``N (P - 1) > Z_max - Z_min`` so the system is overdetermined. Picking
+samples on a coarse grid (OpenCV's default) or at random leaves parts of the scene's
+radiance range unsampled, which is why its curve moves with the sample count.
+
+Here samples are stratified by a brightness key, the sum of a pixel's codes over all
+frames: it grows with scene radiance and averages the noise of P frames, so choosing
+on it does not pick pixels *because* their noise put them at some code (choosing on
+one frame's code does, and biases the toe and shoulder of the curve: regression to
+the mean). Within each stratum the flattest pixels are preferred (a sample on an edge
+mixes two radiances when registration is imperfect). A final pass adds pixels for any
+observed level the strata missed, so every level that occurs in the stack is covered.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def _roughness(stack: np.ndarray) -> np.ndarray:
+    """Local contrast of the code sum (H, W); lower = flatter."""
+    key = stack.sum(axis=0, dtype=np.float32)
+    r = np.zeros_like(key)
+    r[1:-1] += np.abs(key[2:] - key[:-2])
+    r[:, 1:-1] += np.abs(key[:, 2:] - key[:, :-2])
+    return r / stack.shape[0]
+
+
+def select_samples(
+    stack: np.ndarray,
+    *,
+    samples: int = 0,
+    valid: np.ndarray | None = None,
+    seed: int = 0,
+    max_candidates: int = 250_000,
+) -> np.ndarray:
+    """Choose flat indices into ``H x W`` for one channel's stack.
+
+    Parameters
+    ----------
+    stack : ndarray, integer, shape (P, H, W)
+        Levels (0..L-1) of one channel in every frame.
+    samples : int
+        Number of samples wanted; raised to at least ``4 L / (P - 1)`` so that
+        ``N (P - 1) > L`` holds with margin, and to 2 L.
+    valid : ndarray of bool, shape (P, H, W), optional
+        False where a frame's pixel must not be used (marker pixels, NaN).
+    seed : int
+        Seed of the random tie-breaks, for reproducible curves.
+    max_candidates : int
+        Candidates are a regular subgrid of at most this many pixels.
+
+    Returns
+    -------
+    ndarray of int64
+        Distinct flat pixel indices (row-major in H x W).
+    """
+    P, H, W = stack.shape
+    levels = int(stack.max()) + 1
+    step = max(1, int(np.ceil(np.sqrt(H * W / max_candidates))))
+    sub = stack[:, ::step, ::step]
+    ys, xs = np.mgrid[0:H:step, 0:W:step]
+    cand = (ys * W + xs).ravel()
+    ok = np.ones(cand.size, bool) if valid is None else valid[:, ::step, ::step].all(0).ravel()
+    rng = np.random.default_rng(seed)
+    flat = sub.reshape(P, -1)
+    key = flat.sum(0, dtype=np.int64)
+    rough = _roughness(sub).ravel() + rng.random(cand.size) * 1e-3
+    n = max(int(samples), int(np.ceil(4.0 * levels / max(P - 1, 1))), 2 * levels)
+    pool = np.flatnonzero(ok)
+    if pool.size == 0:
+        return np.empty(0, np.int64)
+    # Strata of equal width in the brightness key; in each, the flattest pixels.
+    kmin, kmax = key[pool].min(), key[pool].max()
+    strata = max(1, n // 4)
+    bins = np.minimum(((key[pool] - kmin) * strata) // max(kmax - kmin + 1, 1), strata - 1)
+    order = np.lexsort((rough[pool], bins))
+    b_sorted = bins[order]
+    start = np.searchsorted(b_sorted, b_sorted, side="left")
+    rank = np.arange(order.size) - start
+    per = max(1, int(np.ceil(n / max(np.unique(bins).size, 1))))
+    chosen = pool[order[rank < per]]
+    # Cover any observed level the strata missed (in any frame).
+    seen = np.zeros(levels, bool)
+    seen[flat[:, chosen].ravel()] = True
+    present = np.zeros(levels, bool)
+    present[flat[:, pool].ravel()] = True
+    missing = present & ~seen
+    if missing.any():
+        extra = []
+        for j in range(P):
+            hit = pool[missing[flat[j, pool]]]
+            if hit.size:
+                z = flat[j, hit]
+                first = np.unique(z, return_index=True)[1]
+                extra.append(hit[first])
+                missing[z] = False
+        if extra:
+            chosen = np.union1d(chosen, np.concatenate(extra))
+    return cand[np.unique(chosen)].astype(np.int64)
+
+
+__all__ = ["select_samples"]

@@ -1,0 +1,168 @@
+"""``rig merge`` and ``rig response``: HDR merging of a folder of bracketed photos.
+
+Inputs are image paths today. ``_bracket_inputs`` is the one place that turns the
+command-line arguments into (frame path, exposure time) pairs, so a capture-session
+directory (frames plus exposures from its journal) plugs in there as another resolver.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from rig.errors import ConfigError, DataError
+
+
+def _bracket_inputs(images: list[Path], times: str | None) -> tuple[list[Path], list[float]]:
+    """Frame paths and exposure times from the arguments (EXIF, list file or --times)."""
+    from pipeline.io import read_image, read_raw, resolve_times
+    from pipeline.io.raw import is_raw
+
+    if not images:
+        raise ConfigError("no images given")
+    for p in images:
+        if p.is_dir():
+            raise ConfigError(
+                f"{p} is a directory; merging a capture session is not supported by this "
+                "version: pass the frame files (and --times) instead"
+            )
+        if not p.is_file():
+            raise ConfigError(f"{p}: no such file")
+    exif: list[float | None] = []
+    for p in images:
+        if is_raw(p):
+            exif.append(read_raw(p).exposure_time)
+        else:
+            exif.append(read_image(p)[1].exposure_time)
+    return images, resolve_times(images, times, exif)
+
+
+def _load_ldr(paths: list[Path]):
+    from pipeline.io import read_codes, read_image
+
+    frames, metas = [], []
+    for p in paths:
+        try:
+            codes, meta = read_codes(p)
+        except DataError:
+            codes, meta = read_image(p)
+        frames.append(codes)
+        metas.append(meta)
+    return frames, metas
+
+
+def merge_command(
+    images: Annotated[list[Path], typer.Argument(help="Bracketed frames (JPEG/PNG/TIFF or raw).")],
+    output: Annotated[Path, typer.Option("-o", "--output", help="Output .exr, .hdr or .tif.")],
+    times: Annotated[
+        str | None,
+        typer.Option("--times", help="Exposure list file, or times like '1/250,1/60,1/15'."),
+    ] = None,
+    response: Annotated[
+        str, typer.Option("--response", help="Response CSV, 'auto' (recover) or 'linear'.")
+    ] = "auto",
+    weights: Annotated[str, typer.Option("--weights", help="'noise' or 'hat'.")] = "noise",
+    align: Annotated[str, typer.Option("--align", help="'auto' or 'off'.")] = "auto",
+    deghost: Annotated[str, typer.Option("--deghost", help="'auto' or 'off'.")] = "auto",
+    half: Annotated[bool, typer.Option("--half/--float", help="EXR sample type.")] = False,
+    confidence: Annotated[
+        bool, typer.Option("--confidence/--no-confidence", help="Add a confidence channel.")
+    ] = True,
+    ghost_mask: Annotated[
+        Path | None, typer.Option("--ghost-mask", help="Also write the ghost mask (PNG).")
+    ] = None,
+) -> None:
+    """Merge a bracket into one HDR image."""
+    import numpy as np
+
+    from pipeline.io import ImageMeta, read_raw, write_image
+    from pipeline.io.raw import is_raw
+    from pipeline.merge import FLAG_NAMES, merge, merge_raw
+    from pipeline.response import load_response
+
+    paths, t = _bracket_inputs(list(images), times)
+    raw_flags = {is_raw(p) for p in paths}
+    if len(raw_flags) != 1:
+        raise ConfigError("mix of raw and non-raw frames: merge one kind at a time")
+    if raw_flags == {True}:
+        raws = [read_raw(p) for p in paths]
+        result = merge_raw(raws, t, weights=weights, align=align, deghost=deghost)
+        meta = ImageMeta(make=raws[0].make, model=raws[0].model, iso=raws[0].iso,
+                         f_number=raws[0].f_number)  # fmt: skip
+    else:
+        frames, metas = _load_ldr(paths)
+        curve = response if response in ("auto", "linear") else load_response(response)
+        result = merge(frames, t, response=curve, weights=weights, align=align, deghost=deghost)
+        m0 = metas[0]
+        meta = ImageMeta(make=m0.make, model=m0.model, iso=m0.iso, f_number=m0.f_number)
+    write_image(output, result.radiance, meta=meta, half=half,
+                confidence=result.confidence if confidence and output.suffix.lower() in (
+                    ".exr", ".tif", ".tiff") else None)  # fmt: skip
+    if ghost_mask is not None:
+        write_image(ghost_mask, result.ghost_mask)
+    counts = ", ".join(f"{name} {result.count(bit)}" for bit, name in FLAG_NAMES.items())
+    moved = [f"{dy:+.2f},{dx:+.2f}" for dy, dx in result.shifts if (dy, dx) != (0.0, 0.0)]
+    typer.echo(
+        f"merged {len(paths)} frames ({result.info.get('response')}, {weights} weights) "
+        f"-> {output}  [{result.radiance.shape[1]}x{result.radiance.shape[0]}]"
+    )
+    typer.echo(f"flagged pixels: {counts}")
+    typer.echo(
+        "alignment: " + (f"applied ({'; '.join(moved)})" if moved else "no shift detected")
+        + "; motion: " + ("found" if result.info.get("motion_found") else "none")
+    )  # fmt: skip
+    if not np.isfinite(result.radiance).all():  # defensive: the merge guarantees this
+        raise DataError("merge produced non-finite values")
+
+
+def response_command(
+    images: Annotated[list[Path], typer.Argument(help="Bracketed 8/16-bit frames.")],
+    output: Annotated[Path, typer.Option("-o", "--output", help="Response CSV to write.")],
+    times: Annotated[
+        str | None,
+        typer.Option("--times", help="Exposure list file, or times like '1/250,1/60,1/15'."),
+    ] = None,
+    method: Annotated[
+        str, typer.Option("--method", help="auto, debevec1997, robertson2003, mitsunaga1999.")
+    ] = "auto",
+    plot: Annotated[Path | None, typer.Option("--plot", help="Also plot the curve (PNG).")] = None,
+) -> None:
+    """Recover the camera response of a bracket and save it as CSV."""
+    import numpy as np
+
+    from pipeline.response import heldout_error, recover_response, save_response
+
+    paths, t = _bracket_inputs(list(images), times)
+    frames, metas = _load_ldr(paths)
+    if any(m.is_float for m in metas):
+        raise ConfigError("response recovery needs 8- or 16-bit frames (float data is linear)")
+    curve = recover_response(frames, t, method=method)
+    save_response(output, curve)
+    err = heldout_error(curve, frames, t)
+    typer.echo(
+        f"{curve.method}: {curve.codes.size} codes x {curve.channels} channels -> {output}; "
+        f"re-exposure error {err:.2f} codes"
+    )
+    if plot is not None:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        fig, ax = plt.subplots(figsize=(6, 4))
+        for c, colour in zip(range(curve.channels), "rgbk", strict=False):
+            ax.plot(np.log2(np.maximum(curve.exposure[:, c], 1e-30)), curve.codes, colour)
+        ax.set_xlabel("log2 relative exposure")
+        ax.set_ylabel("code value")
+        ax.set_title(f"{curve.method} response")
+        fig.tight_layout()
+        fig.savefig(plot, dpi=100)
+        plt.close(fig)
+
+
+def register(app: typer.Typer, sim: typer.Typer) -> None:
+    """Add ``merge`` and ``response`` to the ``rig`` app."""
+    app.command("merge")(merge_command)
+    app.command("response")(response_command)
