@@ -62,7 +62,7 @@ def scene_errors(name, scene, render, cam):
     if name == "sky":
         g = render.radiance[..., 1]
         return f"DR {g.max() / g.min():.2e}:1"
-    if name == "probe":
+    if name.startswith("probe"):
         r_meas = math.sqrt(render.layers["sphere_mask"].sum() / math.pi)
         return f"radius {r_meas - render.truth['sphere_radius_px']:+.3f} px"
     if name == "lightfield":
@@ -97,7 +97,8 @@ def main() -> None:
     _ = sky.table  # built once (about a second), not part of any render
     scenes = {
         "sky": sky,
-        "probe": ProbeStudio(sky, 50.0, scratches=0.2),
+        "probe": ProbeStudio(sky, 50.0),
+        "probe scratched": ProbeStudio(sky, 50.0, scratches=0.2),
         "lightfield": LightFieldScene(),
         "wedge": Wedge(24),
         "moving": Moving(sky),
