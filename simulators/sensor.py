@@ -20,7 +20,8 @@ Raw path (per pixel, channel ``c`` chosen by the Bayer CFA):
 So the mean raw signal above black, below clipping, is ``L_cam * t * G`` with
 ``G = k g pi / (4 N^2)`` (:meth:`Sensor.dn_per_radiance_second`), and its variance is
 ``g * signal + g^2 sigma_read^2 + 1/12`` DN^2 (:meth:`Sensor.noise_variance_dn`), the
-photon transfer curve (Janesick, *Photon Transfer*, SPIE 2007, eq. 2.x).
+photon transfer curve (Janesick, *Photon Transfer*, SPIE Press 2007: in electrons the
+shot-noise variance equals the signal; read and quantisation noise add).
 
 JPEG path (:meth:`Sensor.develop`): black subtraction and scaling to the clip level,
 bilinear demosaic, white balance by the as-shot neutral (highlights clipped to white
