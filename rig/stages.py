@@ -199,14 +199,27 @@ def stage_previews(session: Session, *, method: str = "reinhard-global") -> Stag
     t0 = time.monotonic()
     out = session.dir.derived / "previews"
     out.mkdir(parents=True, exist_ok=True)
+    from pipeline.panorama import convert
+
     sources = sorted((session.dir.derived / "merged").glob("*.exr"))
-    sources += [p for p in (session.dir.derived / "probe").glob("*.exr") if p.exists()]
+    probe = session.dir.derived / "probe"
+    sources += [probe / n for n in ("latlong.exr", "angular.exr", "irradiance.exr")]
     outputs = []
     for src in sources:
+        if not src.exists():
+            continue
         image, _ = read_image(src)
+        display = tonemap(image[..., :3], method=method)
         png = out / f"{src.parent.name}_{src.stem}.png"
-        write_image(png, to_srgb8(tonemap(image[..., :3], method=method)))
+        write_image(png, to_srgb8(display))
         outputs.append(png)
+        if src.name == "latlong.exr":
+            # the cube cross from the displayed lat-long: the panorama's exposure
+            # (tone-mapping the cross itself would meter its empty corners)
+            cross = convert(display, "latlong", "cube", display.shape[0] // 2, layout="cross-h")
+            png = out / "probe_cube_cross.png"
+            write_image(png, to_srgb8(np.clip(cross, 0.0, 1.0)))
+            outputs.append(png)
     return StageResult("previews", time.monotonic() - t0, outputs, note=f"tone map: {method}")
 
 
@@ -232,8 +245,23 @@ def run_stages(
         truth = (context.get("truth") or {}).get("environment")
         done(stage_probe(session, lens=context.get("lens"), truth_env=truth))
     done(stage_previews(session))
+    _write_stages(session, results)
+    done(stage_report(session))
+    _write_stages(session, results)
+    return results
+
+
+def stage_report(session: Session) -> StageResult:
+    """The self-contained HTML report (``derived/report.html``)."""
+    from rig.report import build_report
+
+    t0 = time.monotonic()
+    path = build_report(session.root)
+    return StageResult("report", time.monotonic() - t0, [path])
+
+
+def _write_stages(session: Session, results: list[StageResult]) -> None:
     (session.dir.derived / "stages.json").write_text(
         json.dumps([r.as_json(session.root) for r in results], indent=2, default=_json_default)
         + "\n"
     )
-    return results
