@@ -37,6 +37,7 @@ _FAMILIES: list[str] = [
     "rig.cli.capture",
     "rig.cli.demo",
     "rig.cli.hdr",
+    "rig.cli.report",
 ]
 
 
