@@ -194,13 +194,42 @@ class MotionRig:
         connection, as the profile asks. Nothing else homes or unlocks implicitly: after
         an alarm mid-run the run stops, and only a new connection (``rig resume``,
         which homes per the profile) or the operator clears it.
+
+        When the controller reports (fresh status query) that the rig already rests
+        Idle at ``target`` within each axis's tolerance, nothing is sent and no settle
+        time is spent: GRBL would drop the zero-length block anyway, and nothing moved
+        that could sway. A locked controller or a lost position always goes to the
+        driver, which refuses with its own message.
         """
-        if not self._first_move_done and self.profile.homing_required:
-            if self.profile.homing_enabled and self.motion.controller.position_lost:
-                self.motion.home()
+        if (
+            not self._first_move_done
+            and self.profile.homing_required
+            and self.profile.homing_enabled
+            and self.motion.controller.position_lost
+        ):
+            self.motion.home()
         self._first_move_done = True
+        here = self._resting_at(target)
+        if here is not None:
+            return here
         report = self.motion.move_to(dict(target))
         return dict(report.position)
+
+    def _resting_at(self, target: Mapping[str, float]) -> dict[str, float] | None:
+        """The position, if the controller says the rig is Idle at ``target`` already."""
+        self.motion.check(dict(target))  # unknown axes and soft limits fail as for a move
+        c = self.motion.controller
+        if c.locked_reason or getattr(c, "needs_reset", False) or c.position_lost:
+            return None
+        st = self.motion.status()
+        if st.state != "Idle":
+            return None
+        for name, value in target.items():
+            spec = self.motion.axes[name]
+            actual = st.wpos.get(spec.letter)
+            if actual is None or abs(actual - float(value)) > spec.tolerance:
+                return None
+        return {a.name: st.wpos.get(a.letter, math.nan) for a in self.motion.axes.values()}
 
     def estimate_seconds(self, start: Mapping[str, float], end: Mapping[str, float]) -> float:
         """Trapezoidal move time of the slowest axis plus the settle time."""
