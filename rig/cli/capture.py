@@ -109,9 +109,10 @@ class _Display:
             self.t_dl = self.progress.add_task("download", total=1, note="")
         return self
 
-    def __exit__(self, *exc: object) -> None:
+    def __exit__(self, exc_type: object, *exc: object) -> None:
         if self.progress is not None:
-            self.progress.update(self.t_frames, total=max(self.saved, 1), completed=self.saved)
+            if exc_type is None:  # done: the real count replaces the dry-run estimate
+                self.progress.update(self.t_frames, total=max(self.saved, 1), completed=self.saved)
             self.progress.__exit__(None, None, None)
 
     def __call__(self, event: dict[str, Any]) -> None:
