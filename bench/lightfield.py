@@ -212,27 +212,25 @@ def main(argv=None) -> int:
         sizes, n_views, n_depths, naive, repeats = [512, 1024], 17, 32, None, 1
     sizes = args.sizes or sizes
     naive = args.naive_depths or naive
-    rows = []
-    for size in sizes:
-        # the naive loop takes ~0.3 s per 1024 px channel shift: a subset of depths
-        n_naive = naive or (2 if size <= 512 else 1)
-        rows += bench_size(size, n_views, n_depths, n_naive, repeats)
-        print(f"... {size} px done", file=sys.stderr, flush=True)
-    depths = n_depths
-    base = {r[0]: r[2] for r in rows if r[1].startswith("naive")}
-    print(f"focal stack of {depths} depths, alpha {ALPHA_RANGE[0]}..{ALPHA_RANGE[1]} px/view")
+    print(f"focal stack of {n_depths} depths, alpha {ALPHA_RANGE[0]}..{ALPHA_RANGE[1]} px/view")
     head = (
         f"{'size':<20} {'method':<26} {'time s':>9} {'speed-up':>9} {'peak MiB':>9} "
         f"{'PSNR dB':>8} {'PSNR@naive':>10}  note"
     )
     print(head)
-    print("-" * len(head))
-    for label, name, t, mem, p, ps, note in rows:
-        p_txt = "" if name.startswith("naive") and note else f"{p:.2f}"
-        print(
-            f"{label:<20} {name:<26} {t:9.3f} {base[label] / t:8.1f}x {mem:9.0f} "
-            f"{p_txt:>8} {ps:10.2f}  {note}"
-        )
+    print("-" * len(head), flush=True)
+    for size in sizes:
+        # the naive loop takes ~0.3 s per 1024 px channel shift: a subset of depths
+        n_naive = naive or (2 if size <= 512 else 1)
+        rows = bench_size(size, n_views, n_depths, n_naive, repeats)
+        base = rows[0][2]
+        for label, name, t, mem, p, ps, note in rows:
+            p_txt = "" if name.startswith("naive") and note else f"{p:.2f}"
+            print(
+                f"{label:<20} {name:<26} {t:9.3f} {base / t:8.1f}x {mem:9.0f} "
+                f"{p_txt:>8} {ps:10.2f}  {note}",
+                flush=True,
+            )
     print(
         "PSNR dB: all depths, interior; PSNR@naive: the depths the naive loop ran. "
         "speed-up: naive time / time."

@@ -7,9 +7,11 @@ bright region does not outvote a dark one in an HDR stack. The best image index 
 pixel is refined by the three-point Gaussian fit of the same paper (eq. 16-18): a
 parabola through ``ln F`` at the peak and its two neighbours.
 
-Confidence per pixel, in [0, 1]: ``(F_max - F_median) / F_max`` over the stack (0 where
-nothing changes with focus: untextured, black or saturated), times the coverage of the
-chosen image (0 where every view sampled outside its frame). Pixels whose best alpha
+Confidence per pixel, in [0, 1]: ``(F_max - F_median) / (F_max + floor)`` over the stack,
+where ``floor`` is a contrast floor in log-luminance units (default 0.002, i.e. 0.2 %
+local contrast): 0 where nothing changes with focus (untextured, black or saturated
+regions, whose focus measure is numerical noise), times the coverage of the chosen
+image (0 where every view sampled outside its frame). Pixels whose best alpha
 is ``<= 0`` (at or beyond infinity) get depth 0 mm and confidence 0 in the metric map.
 """
 
@@ -74,7 +76,9 @@ class DepthFromFocus:
     index: np.ndarray
 
 
-def depth_from_focus(stack: FocalStack, *, radius: int = 4, measure: str = "sml") -> DepthFromFocus:
+def depth_from_focus(
+    stack: FocalStack, *, radius: int = 4, measure: str = "sml", floor: float = 2e-3
+) -> DepthFromFocus:
     """All-in-focus image, depth map and confidence from a focal stack.
 
     Parameters
@@ -85,6 +89,8 @@ def depth_from_focus(stack: FocalStack, *, radius: int = 4, measure: str = "sml"
         Focus-measure window half-width (pixels).
     measure : {"sml"}
         Focus measure.
+    floor : float
+        Contrast floor of the confidence (log-luminance units, see the module docstring).
 
     Raises
     ------
@@ -96,6 +102,8 @@ def depth_from_focus(stack: FocalStack, *, radius: int = 4, measure: str = "sml"
         raise LightFieldOptionError("depth from focus needs a stack of at least 3 depths")
     if np.any(np.diff(alphas) <= 0):
         raise LightFieldOptionError("the focal stack's alphas must be strictly increasing")
+    if not (np.isfinite(floor) and floor > 0):
+        raise LightFieldOptionError(f"floor must be a positive number, got {floor!r}")
     if radius < 1:
         raise LightFieldOptionError(f"radius must be >= 1, got {radius}")
     if measure not in FOCUS_MEASURES:
@@ -114,7 +122,7 @@ def depth_from_focus(stack: FocalStack, *, radius: int = 4, measure: str = "sml"
     fmax = np.take_along_axis(fm, best[None], axis=0)[0].astype(np.float64)
     fmed = np.median(fm, axis=0).astype(np.float64)
     tiny = 1e-6
-    conf = np.where(fmax > tiny, (fmax - fmed) / np.maximum(fmax, tiny), 0.0)
+    conf = (fmax - fmed) / (fmax + floor)
     # three-point Gaussian fit on ln F around the peak (Nayar & Nakagawa 1994, eq. 16-18)
     m = np.clip(best, 1, depths - 2)
     lf_ = np.log(np.maximum(fm, tiny).astype(np.float64))

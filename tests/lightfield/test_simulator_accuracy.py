@@ -28,6 +28,9 @@ from pipeline.lightfield import (
 )
 from tests.lightfield.synthetic import psnr
 
+# 49 renders at 16 rays per pixel, then refocus and a 24-depth stack: ~20 s on one core
+pytestmark = pytest.mark.slow
+
 N, W, H, FOCAL, STEP = 7, 128, 96, 85.0, 1.1
 
 

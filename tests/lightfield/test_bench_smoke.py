@@ -1,0 +1,26 @@
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def test_bench_quick_runs_and_prints_one_table():
+    proc = subprocess.run(
+        [sys.executable, str(ROOT / "bench" / "lightfield.py"), "--quick"],
+        capture_output=True,
+        text=True,
+        timeout=110,
+        check=False,
+    )
+    assert proc.returncode == 0, proc.stderr
+    lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("5x5x64x64x3")]
+    names = [ln[21:47].strip() for ln in lines]
+    assert names == [
+        "naive ndimage.shift loop",
+        "shift-add cubic",
+        "shift-add quintic",
+        "fourier-slice",
+    ]
+    # the exact-reference PSNR column is real: the Fourier method is near-exact here
+    assert float(lines[-1].split()[-2]) > 60
