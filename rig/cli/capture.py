@@ -147,6 +147,8 @@ class _Display:
             )
         elif kind == "saved":
             self.saved += 1
+            self.positions.add(event["position"])
+            p.update(self.t_pos, completed=len(self.positions))
             total = max(self.shots_hint, self.saved)
             p.update(self.t_frames, completed=self.saved, total=total)
         elif kind in ("orphan", "reshoot"):
