@@ -83,11 +83,13 @@ def sanitize(image: np.ndarray) -> np.ndarray:
         arr = arr[:, :, :3]
     if arr.dtype.kind == "f" and arr.dtype.itemsize > 4:
         # clip in the wide type first: float64 values beyond float32 must not become Inf
-        arr = np.nan_to_num(arr, nan=0.0, posinf=RADIANCE_CEILING, neginf=0.0)
-        arr = np.clip(arr, 0.0, RADIANCE_CEILING)
-    out = np.array(arr, dtype=np.float32, copy=True)
-    np.nan_to_num(out, copy=False, nan=0.0, posinf=RADIANCE_CEILING, neginf=0.0)
-    np.clip(out, 0.0, RADIANCE_CEILING, out=out)
+        arr = np.fmin(np.fmax(arr, 0.0), RADIANCE_CEILING)
+    elif arr.dtype.kind != "f" or arr.dtype.itemsize < 4:
+        arr = arr.astype(np.float32)
+    # fmax/fmin return the non-NaN operand: NaN -> 0, -Inf -> 0, +Inf -> the ceiling,
+    # in two passes and one new array
+    out = np.fmax(arr, np.float32(0.0), dtype=np.float32)
+    np.fmin(out, np.float32(RADIANCE_CEILING), out=out)
     if out.shape[2] == 1:
         out = np.repeat(out, 3, axis=2)
     return np.ascontiguousarray(out)
@@ -105,6 +107,16 @@ def invalid_pixels(image: np.ndarray) -> np.ndarray:
 
 def luminance(rgb: np.ndarray) -> np.ndarray:
     """Rec. 709 luminance ``Y = 0.2126 R + 0.7152 G + 0.0722 B`` (float32, ``H x W``)."""
+    if (
+        rgb.ndim == 3
+        and rgb.shape[2] == 3
+        and rgb.dtype == np.float32
+        and rgb.flags.c_contiguous
+        and rgb.shape[1] < 32768  # OpenCV's image width limit
+    ):
+        import cv2
+
+        return cv2.transform(rgb, REC709_LUMA.reshape(1, 3)).reshape(rgb.shape[:2])
     return np.einsum("...c,c->...", rgb, REC709_LUMA, dtype=np.float32)
 
 
@@ -113,6 +125,20 @@ def _subsample(values: np.ndarray) -> np.ndarray:
     if flat.size > STAT_SAMPLES:
         flat = flat[:: math.ceil(flat.size / STAT_SAMPLES)]
     return flat
+
+
+def sample_mean(values: np.ndarray, axis_last: bool = False) -> float | np.ndarray:
+    """Mean of a strided subsample of at most 2**20 values, accumulated in float64.
+
+    With ``axis_last=True``, one mean per channel of an ``... x C`` array (rows sampled).
+    """
+    arr = np.asarray(values)
+    if axis_last:
+        rows = arr.reshape(-1, arr.shape[-1])
+        if rows.shape[0] > STAT_SAMPLES:
+            rows = rows[:: math.ceil(rows.shape[0] / STAT_SAMPLES)]
+        return rows.mean(axis=0, dtype=np.float64)
+    return float(_subsample(arr).mean(dtype=np.float64))
 
 
 def robust_percentile(values: np.ndarray, q: float | tuple[float, ...]) -> float | np.ndarray:
@@ -203,11 +229,18 @@ def recolor(
     Schlick 1994 / Reinhard et al. 2002 colour handling; ``s`` < 1 desaturates. Pixels
     with no luminance (black) come out grey at ``lum_out``.
     """
+    black = lum_in <= TINY
+    if saturation == 1.0:
+        # C_in * (L_out / L_in): one 2-D ratio instead of three channel ratios
+        scale = lum_out / np.maximum(lum_in, np.float32(TINY))
+        out = rgb * scale[..., None]
+        if black.any():
+            out[black] = lum_out[black][:, None]
+        return out.astype(np.float32, copy=False)
+    # C / L <= 1 / min(weight) for non-negative C, so the ratio stays bounded
     ratio = rgb / np.maximum(lum_in, np.float32(TINY))[..., None]
-    np.clip(ratio, 0.0, 1.0 / float(REC709_LUMA.min()), out=ratio)
-    ratio[lum_in <= TINY] = 1.0
-    if saturation != 1.0:
-        ratio = np.power(ratio, np.float32(saturation), dtype=np.float32)
+    ratio[black] = 1.0
+    ratio = np.power(ratio, np.float32(saturation), dtype=np.float32)
     return (ratio * lum_out[..., None]).astype(np.float32, copy=False)
 
 
@@ -218,9 +251,12 @@ def srgb_encode(linear: np.ndarray) -> np.ndarray:
     [0, 1]; float32 out.
     """
     x = np.clip(np.asarray(linear, dtype=np.float32), 0.0, 1.0)
-    return np.where(
-        x <= 0.0031308, 12.92 * x, 1.055 * np.power(x, np.float32(1 / 2.4)) - 0.055
-    ).astype(np.float32)
+    out = np.power(x, np.float32(1 / 2.4))
+    out *= np.float32(1.055)
+    out -= np.float32(0.055)
+    toe = x <= np.float32(0.0031308)
+    out[toe] = x[toe] * np.float32(12.92)
+    return out
 
 
 def srgb_decode(encoded: np.ndarray) -> np.ndarray:

@@ -6,9 +6,9 @@ response of a photoreceptor (their eq. 1, here with the exponent ``n`` kept gene
 
     V = I^n / (I^n + sigma^n)
 
-evaluated as the logistic ``1 / (1 + exp(-n (ln I - ln sigma)))`` so no power
-overflows. ``sigma`` is either given (absolute scene units: ``V(sigma) = 1/2``) or set by
-adaptation (their eqs. 6-9):
+evaluated as ``I / (I + sigma)`` for n = 1 and otherwise as the logistic
+``1 / (1 + exp(-n (ln I - ln sigma)))``, so no power overflows. ``sigma`` is either
+given (absolute scene units: ``V(sigma) = 1/2``) or set by adaptation (their eqs. 6-9):
 
     sigma = (f I_a)^m,           f = exp(-f')
     I_a   = a I_local + (1 - a) I_global                       (light adaptation a)
@@ -39,6 +39,7 @@ from pipeline.tonemap.common import (
     log_average,
     luminance,
     robust_percentile,
+    sample_mean,
     sanitize,
 )
 
@@ -48,9 +49,13 @@ def naka_rushton(intensity: np.ndarray, sigma: np.ndarray | float, n: float) -> 
 
     ``I = 0`` gives 0; ``I = sigma`` gives exactly 1/2.
     """
+    s = np.maximum(sigma, np.float32(TINY))
+    if n == 1.0:
+        # I / (I + sigma): no overflow for I <= the float32 maximum, sigma > 0
+        i = np.asarray(intensity, dtype=np.float32)
+        return (i / (i + s)).astype(np.float32, copy=False)
     log_i = np.log(np.maximum(intensity, np.float32(TINY)), dtype=np.float32)
-    log_s = np.log(np.maximum(sigma, np.float32(TINY)), dtype=np.float32)
-    v = expit(np.float32(n) * (log_i - log_s)).astype(np.float32)
+    v = expit(np.float32(n) * (log_i - np.log(s, dtype=np.float32))).astype(np.float32)
     v[intensity <= 0] = 0.0
     return v
 
@@ -77,7 +82,7 @@ def adaptation_sigma(
     lum_av = log_average(lum)
     if m is None:
         m = key_exponent(lum, lum_av)
-    channel_mean = np.array([float(np.mean(rgb[..., i], dtype=np.float64)) for i in range(3)])
+    channel_mean = sample_mean(rgb, axis_last=True)
     i_global = (c * channel_mean + (1 - c) * lum_av).astype(np.float32).reshape(1, 1, 3)
     if a > 0:
         i_local = c * rgb + (1 - c) * lum[..., None]
