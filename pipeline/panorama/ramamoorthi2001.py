@@ -100,16 +100,20 @@ def project_latlong(image: np.ndarray) -> np.ndarray:
     ``x = sin(theta) sin(phi)``, ``y = cos(theta)``, ``z = -sin(theta) cos(phi)``; every
     monomial of degree <= 2 separates into a theta integral and a phi integral.
     """
-    img = np.asarray(image, dtype=np.float64)
+    img = np.asarray(image)
     if img.ndim == 2:
         img = img[..., None]
+    img = img.astype(np.float64, copy=False)  # float64 sums: the white furnace stays exact
     h, w = img.shape[:2]
     te = np.linspace(0.0, np.pi, h + 1)
     pe = np.linspace(-np.pi, np.pi, w + 1)
     T = _theta_integrals(te[:-1], te[1:])
     P = _phi_integrals(pe[:-1], pe[1:])
-    # row sums of the image against each phi factor: (h, C) per factor
-    R = {k: np.einsum("hwc,w->hc", img, v) for k, v in P.items()}
+    # row sums of the image against every phi factor in one matrix product: (h, C, 6)
+    names = list(P)
+    Pm = np.stack([P[k] for k in names], axis=1)
+    rows = np.matmul(img.transpose(0, 2, 1), Pm)
+    R = {k: rows[..., i] for i, k in enumerate(names)}
 
     def cell(tk: str, pk: str, sign: float = 1.0) -> np.ndarray:
         return sign * np.einsum("h,hc->c", T[tk], R[pk])

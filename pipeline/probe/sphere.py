@@ -43,10 +43,11 @@ MIN_PROMINENCE = 4.0
 
 def log_luminance(image: np.ndarray) -> np.ndarray:
     """log2 of the channel mean, floored at 1e-6 of the 99th percentile (float32)."""
-    img = np.nan_to_num(np.asarray(image, np.float32), nan=0.0, posinf=0.0, neginf=0.0)
-    lum = img.mean(axis=-1) if img.ndim == 3 else img
-    lum = np.maximum(lum, 0.0)
-    top = float(np.percentile(lum, 99)) if lum.size else 0.0
+    img = np.asarray(image)
+    lum = img.mean(axis=-1, dtype=np.float32) if img.ndim == 3 else img.astype(np.float32)
+    lum = np.where(np.isfinite(lum) & (lum > 0), lum, np.float32(0.0))
+    step = max(1, int(np.sqrt(lum.size / 250_000)))  # a subsample is enough for a percentile
+    top = float(np.percentile(lum[::step, ::step], 99)) if lum.size else 0.0
     if not top > 0:
         top = float(lum.max()) if lum.size and lum.max() > 0 else 1.0
     return np.log2(np.maximum(lum, top * 1e-6)).astype(np.float32)
@@ -234,10 +235,16 @@ def refine_sphere(
     n_rays: int = 360,
     band: float | None = None,
     logl: np.ndarray | None = None,
+    smooth: np.ndarray | None = None,
 ) -> SphereFit:
-    """Refine a rough circle to the ball's outline (steps 3-4 of the module docstring)."""
-    logl = log_luminance(image) if logl is None else logl
-    smooth = cv2.GaussianBlur(logl, (0, 0), 0.8)
+    """Refine a rough circle to the ball's outline (steps 3-4 of the module docstring).
+
+    ``logl`` (:func:`log_luminance`) and ``smooth`` (it blurred by 0.8 px) may be passed
+    in when several circles are refined on the same image.
+    """
+    if smooth is None:
+        logl = log_luminance(image) if logl is None else logl
+        smooth = cv2.GaussianBlur(logl, (0, 0), 0.8)
     band = 0.15 * radius if band is None else band
     fit = (cx, cy, radius)
     res = wts = g = valid = None
@@ -341,6 +348,7 @@ def find_sphere(
     if img.ndim not in (2, 3) or min(img.shape[:2]) < 16:
         raise NoSphereFound(f"an image of shape {img.shape} cannot hold a mirror ball")
     logl = log_luminance(img)
+    smooth = cv2.GaussianBlur(logl, (0, 0), 0.8)
     if float(logl.max() - logl.min()) < 1e-3:
         raise NoSphereFound("the view is flat (no edges at all): no mirror ball in it")
     side = min(logl.shape)
@@ -350,7 +358,7 @@ def find_sphere(
     best: SphereFit | None = None
     for cx, cy, r in cands[:4]:
         try:
-            fit = refine_sphere(img, cx, cy, r, logl=logl)
+            fit = refine_sphere(img, cx, cy, r, smooth=smooth)
         except NoSphereFound:
             continue
         if best is None or _score(fit) > _score(best):

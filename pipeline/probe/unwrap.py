@@ -49,10 +49,9 @@ class _BallImage:
     """The ball's part of a view, cropped, with a lazily built INTER_AREA pyramid."""
 
     def __init__(self, image: np.ndarray, camera: BallCamera) -> None:
-        img = np.nan_to_num(np.asarray(image, np.float32), nan=0.0, posinf=0.0, neginf=0.0)
+        img = np.asarray(image)
         if img.ndim == 2:
             img = img[..., None]
-        img = np.maximum(img, 0.0)
         h, w = img.shape[:2]
         fit = camera.fit
         pad = 0.08 * fit.radius + 4
@@ -67,7 +66,10 @@ class _BallImage:
             )
         self.offset = (x0, y0)
         self.full = (w, h)
-        self.levels = [np.ascontiguousarray(img[y0:y1, x0:x1])]
+        # only the ball's crop is cleaned (NaN, Inf and negatives to 0) and kept
+        crop = np.asarray(img[y0:y1, x0:x1], np.float32)
+        crop = np.where(np.isfinite(crop) & (crop > 0), crop, np.float32(0.0))
+        self.levels = [np.ascontiguousarray(crop)]
 
     def level(self, k: int) -> np.ndarray:
         while len(self.levels) <= k:
@@ -98,7 +100,7 @@ class _BallImage:
 
 
 def unwrap_view(
-    image: np.ndarray,
+    image: np.ndarray | None,
     camera: BallCamera,
     size: tuple[int, int],
     *,
@@ -111,8 +113,8 @@ def unwrap_view(
 
     Parameters
     ----------
-    image : ndarray, (H, W, C)
-        The view (linear HDR radiance).
+    image : ndarray, (H, W, C), or None
+        The view (linear HDR radiance); None when ``ball`` is given.
     camera : BallCamera
         Its geometry, azimuth included.
     size : (int, int)
@@ -129,7 +131,10 @@ def unwrap_view(
     w, h = size
     if w < 2 or h < 1:
         raise ProbeConfigError(f"lat-long size must be at least 2x1, got {w}x{h}")
-    ball = ball or _BallImage(image, camera)
+    if ball is None:
+        if image is None:
+            raise ProbeConfigError("unwrap_view needs the view image (or a prepared ball)")
+        ball = _BallImage(image, camera)
     chans = ball.levels[0].shape[2]
     lod = math.log2(max((math.pi / h) * camera.fit.radius / 2.0, 1e-9)) - LOD_BIAS
     lod = lod if area_filter else 0.0
