@@ -15,6 +15,10 @@ filter for halving), and each target pixel reads the two levels around
 footprint is a pixel's largest angular extent at that place on the sphere. The bias of
 one half level keeps plain bilinear reads (whose tent already spans two texels) until a
 target pixel covers more than sqrt(2) source pixels, so same-size conversions stay sharp.
+
+The remap maps of the last ``PLAN_CACHE_SIZE`` conversions (keyed by source kind and
+level sizes, target kind and size, filter) are kept, as py360convert keeps its grids:
+converting many maps of one size pays the direction arithmetic once.
 """
 
 from __future__ import annotations
