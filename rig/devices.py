@@ -60,6 +60,9 @@ class PtpCamera:
         self.link_bytes_per_s = float(link_bytes_per_s)
         self.simulator = simulator
         self.label = f"camera {camera.name}"
+        # ObjectInfo read when the shot was taken, reused by its download (one
+        # GetObjectInfo transaction per file instead of two)
+        self._infos: dict[Any, Any] = {}
 
     def describe(self) -> dict[str, Any]:
         """Identity from DeviceInfo."""
@@ -110,6 +113,7 @@ class PtpCamera:
             info = self.camera.session.get_object_info(handle)
             if info.object_format == 0x3001:  # an association (folder), not a frame
                 continue
+            self._infos[handle] = info
             out.append(
                 CapturedObject(
                     handle, info.filename, info.object_compressed_size, int(info.object_format)
@@ -119,7 +123,10 @@ class PtpCamera:
 
     def download(self, obj: CapturedObject, dest: Path, progress: Progress | None) -> SavedFile:
         """Stream to ``dest`` (temporary name, fsync, rename; hashed while streaming)."""
-        f = self.camera.download(obj.handle, dest.parent, name=dest.name, progress=progress)
+        info = self._infos.pop(obj.handle, None)
+        f = self.camera.download(
+            obj.handle, dest.parent, name=dest.name, info=info, progress=progress
+        )
         return SavedFile(Path(f.path), f.sha256, int(f.size), f.camera_filename)
 
     def thumbnail(self, obj: CapturedObject) -> bytes | None:
@@ -140,6 +147,7 @@ class PtpCamera:
 
     def delete(self, obj: CapturedObject) -> None:
         """Delete from the card."""
+        self._infos.pop(obj.handle, None)
         self.camera.delete(obj.handle)
 
     def close(self) -> None:
