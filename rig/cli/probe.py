@@ -1,14 +1,16 @@
 r"""``rig probe`` and ``rig pano``: light probes from mirror-ball views, map conversions.
 
+    rig probe unwrap SESSION -o probe.exr [--cube DIR] [--angular FILE] [--irradiance FILE]
     rig probe unwrap A.exr B.exr --azimuths 0,90 --focal-length-mm 200 \
-        --sensor-width-mm 36 -o probe.exr [--cube DIR] [--angular FILE] [--irradiance FILE]
+        --sensor-width-mm 36 -o probe.exr
     rig pano convert IN OUT --to latlong|cube|angular|ball [--size N] [--layout cross-h]
     rig pano irradiance IN -o OUT [--sh FILE]
 
-``rig probe unwrap`` takes merged HDR views (one per rig azimuth); reading a captured
-session directory (views and azimuths from its journal) needs the session format and is
-not available in this build. Every EXR output carries a ``confidence`` channel where one
-exists, and ``probe.exr`` gets a JSON sidecar (``probe.json``) saying what ran.
+``rig probe unwrap`` takes a capture session (its merged views, ``derived/merged``, made
+by the merge stage first if missing; azimuths from the journal; lens and ball from
+``session.json``) or merged HDR view files with ``--azimuths``. Every EXR output carries
+a ``confidence`` channel where one exists, and ``probe.exr`` gets a JSON sidecar
+(``probe.json``) saying what ran.
 """
 
 from __future__ import annotations
@@ -151,10 +153,7 @@ def _views_from_files(
 
     for p in inputs:
         if p.is_dir():
-            raise ConfigError(
-                f"{p} is a directory: reading a capture session needs the session format, "
-                "which this build does not have yet; pass the merged view files and --azimuths"
-            )
+            raise ConfigError(f"{p} is a directory: give one capture session alone, or view files")
         if not p.is_file():
             raise ConfigError(f"view {p} does not exist")
     if azimuths is None:
@@ -200,6 +199,35 @@ def _views_from_files(
     return views
 
 
+def _views_from_session(path: Path, azimuths: str | None) -> tuple[list[Any], dict[str, Any]]:
+    """Merged views and azimuths of a capture session, and its lens/ball description.
+
+    The merge stage runs first when ``derived/merged`` lacks a position.
+    """
+    from pipeline.probe import ProbeView
+    from rig.session import Session
+
+    if azimuths is not None:
+        raise ConfigError("a session knows its azimuths (from its journal): drop --azimuths")
+    session = Session(path)
+    positions = list(session.brackets())
+    if not positions:
+        raise ConfigError(f"{path}: the session has no saved frames to unwrap")
+    merged = session.dir.derived / "merged"
+    if any(not (merged / f"{pos}.exr").is_file() for pos in positions):
+        from rig.stages import stage_merge
+
+        stage_merge(session)
+    targets = session.targets()
+    lens = dict(session.info.get("devices", {}).get("lens") or {})
+    views = []
+    for pos in positions:
+        img, _ = _read(merged / f"{pos}.exr")
+        az = float(targets.get(pos, {}).get("azimuth", 0.0))
+        views.append(ProbeView(img, az, focal_px=lens.get("focal_px")))
+    return views, lens
+
+
 def _exif_float(meta: Any, name: str) -> float | None:
     for key, val in getattr(meta, "extra", {}).items():
         if key.split(":")[-1] == name:
@@ -214,7 +242,8 @@ def _exif_float(meta: Any, name: str) -> float | None:
 @probe_app.command("unwrap")
 def unwrap_cmd(
     inputs: Annotated[
-        list[Path], typer.Argument(help="Merged HDR views of the ball, one per rig azimuth.")
+        list[Path],
+        typer.Argument(help="A capture session, or merged HDR views (one per rig azimuth)."),
     ],
     output: Annotated[Path, typer.Option("-o", "--output", help="Lat-long probe (.exr/.hdr).")],
     azimuths: Annotated[
@@ -282,7 +311,16 @@ def unwrap_cmd(
             raise ConfigError(f"--reflectance: 'fresnel' or a number in (0, 1], got {reflectance}")
         refl = Reflectance.scalar(vals[0])
     out_size = _latlong_size(_parse_size(size), (2048, 1024))
-    views = _views_from_files(inputs, azimuths, focal_length_mm, sensor_width_mm, ball or [])
+    if len(inputs) == 1 and inputs[0].is_dir():
+        views, lens = _views_from_session(inputs[0], azimuths)
+        if focal_length_mm is not None or ball:
+            raise ConfigError(
+                "--focal-length-mm and --ball apply to view files; a session carries its lens"
+            )
+        if distance_mm is None and lens.get("distance_mm") and lens.get("sphere_radius_mm"):
+            distance_mm, sphere_radius_mm = lens["distance_mm"], lens["sphere_radius_mm"]
+    else:
+        views = _views_from_files(inputs, azimuths, focal_length_mm, sensor_width_mm, ball or [])
     result = unwrap_probe(
         views,
         size=out_size,

@@ -53,7 +53,7 @@ def test_probe_unwrap_refuses_bad_input_cleanly(view_files, tmp_path, capsys):
     cases = [
         ([str(a), str(b), "--azimuths", "0"], "2 views but 1 azimuths"),
         ([str(a), str(b)], "one rig azimuth per view"),
-        ([str(tmp_path)], "session format"),
+        ([str(tmp_path)], "not an hdrig session"),
         ([str(tmp_path / "missing.exr")], "does not exist"),
         ([str(flat)], "no mirror ball"),
         ([str(a), "--model", "fisheye"], "--model"),
@@ -105,3 +105,22 @@ def test_pano_convert_and_irradiance(tmp_path, capsys):
     assert json.loads(sh.read_text())["order"][0] == "L00"
     assert main(["pano", "irradiance", str(ones), "-o", str(tmp_path / "i.exr"),
                  "--method", "sh3"]) == 2  # fmt: skip
+
+
+@pytest.mark.slow
+def test_probe_unwrap_reads_a_capture_session(tmp_path, capsys):
+    """A simulated probe session: merge stage first, azimuths from the journal."""
+    from rig.demo import capture
+
+    session = tmp_path / "session"
+    capture(session, on_event=None, time_scale=0.01, size=(320, 240))
+    out = tmp_path / "probe.exr"
+    assert main(["probe", "unwrap", str(session), "-o", str(out), "--size", "256x128"]) == 0
+    assert (session / "derived" / "merged").is_dir()
+    report = json.loads(out.with_suffix(".json").read_text())
+    assert [v["nominal_azimuth_deg"] for v in report["views"]] == [0.0, 90.0]
+    assert [v["model"] for v in report["views"]] == ["perspective", "perspective"]
+    img, _ = read_image(out)
+    assert np.isfinite(img).all()
+    assert main(["probe", "unwrap", str(session), "--azimuths", "0,90", "-o", str(out)]) == 2
+    assert "drop --azimuths" in capsys.readouterr().err
