@@ -59,6 +59,7 @@ class PtpCamera:
         self.shot_bytes = int(shot_bytes)
         self.link_bytes_per_s = float(link_bytes_per_s)
         self.simulator = simulator
+        self.lens: dict[str, float] | None = None  # known for simulated cameras
         self.label = f"camera {camera.name}"
         # ObjectInfo read when the shot was taken, reused by its download (one
         # GetObjectInfo transaction per file instead of two)
@@ -262,6 +263,23 @@ class MotionRig:
         self.motion.close()
 
 
+def sim_lens(frames: Any, width: int, height: int) -> dict[str, float]:
+    """The simulated camera's lens and, for a probe, its ball (what EXIF would tell)."""
+    from simulators.shoot import default_camera
+
+    lens = frames.camera or default_camera(frames.scene, width, height)
+    out = {
+        "focal_length_mm": float(lens.focal_length_mm),
+        "sensor_width_mm": float(lens.sensor_width_mm),
+        "distance_mm": float(lens.distance_mm),
+        "focal_px": float(lens.focal_px),
+    }
+    radius = getattr(frames.scene, "radius", None)
+    if radius is not None:
+        out["sphere_radius_mm"] = float(radius)
+    return out
+
+
 def bytes_per_shot(camera: Any) -> int:
     """Expected bytes of one shot, for dry runs and the disk preflight."""
     return int(getattr(camera, "shot_bytes", DEFAULT_SHOT_BYTES))
@@ -341,6 +359,7 @@ def connect(
             from simulators.ptp import SimulatedCamera
 
             sim = SimulatedCamera(world=world, frame_source=frames)
+            lens = sim_lens(frames, width, height)
             shot = width * height * 2 + width * height // 2
             ptp = _open("sim:", simulator=sim)
             # the simulated body takes Nikon's CompressionSetting codes, as libgphoto2 does
@@ -352,6 +371,7 @@ def connect(
                 link_bytes_per_s=sim.link.bytes_per_s,
                 simulator=sim,
             )
+            camera.lens = lens
         else:
             camera = open_camera(camera_url, raw=raw)
         if motion_url:

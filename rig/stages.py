@@ -10,6 +10,7 @@ stage       reads                                            writes
 ==========  ===============================================  ==========================
 merge       frames + exposures from the journal              derived/merged/<pos>.exr
 probe       merged views + azimuths from the journal         derived/probe/*.exr, .json
+lightfield  merged views + grid positions from the journal   derived/lightfield/*
 previews    merged views, probe                              derived/previews/*.png
 ==========  ===============================================  ==========================
 """
@@ -18,6 +19,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
@@ -191,6 +193,95 @@ def probe_error(latlong: np.ndarray, truth: np.ndarray, confidence: np.ndarray) 
     }
 
 
+_GRID = re.compile(r"^r(\d+)c(\d+)$")
+
+
+def session_lightfield(session: Session, *, lens: Mapping[str, float] | None = None) -> Any:
+    """The merged views of a grid session as a :class:`pipeline.lightfield.LightField`.
+
+    Positions come from the journal's move targets: gantry ``(x, y)`` in mm with ``y``
+    up become ``(u, v) = (x, -y)`` (the container's image-axis convention). Brackets are
+    merged first when ``derived/merged`` does not hold them yet.
+    """
+    from pipeline.io import read_image
+    from pipeline.lightfield import CameraGeometry, from_array
+
+    merged = session.dir.derived / "merged"
+    brackets = session.brackets()
+    if any(not (merged / f"{p}.exr").exists() for p in brackets):
+        stage_merge(session)
+    cells = {}
+    for pos in brackets:
+        m = _GRID.match(pos)
+        if not m:
+            raise DataError(f"{session.root}: position {pos!r} is not a grid cell rNNcNN")
+        cells[(int(m.group(1)), int(m.group(2)))] = pos
+    rows = 1 + max(r for r, _ in cells)
+    cols = 1 + max(c for _, c in cells)
+    if len(cells) != rows * cols:
+        raise DataError(
+            f"{session.root}: the grid is incomplete ({len(cells)} of {rows}x{cols} positions "
+            "saved); run `rig resume` first"
+        )
+    targets = session.targets()
+    first, _ = read_image(merged / f"{cells[(0, 0)]}.exr")
+    views = np.empty((rows, cols, *first.shape[:2], 3), np.float32)
+    positions = np.empty((rows, cols, 2), np.float64)
+    for (r, c), pos in cells.items():
+        img, _ = read_image(merged / f"{pos}.exr")
+        views[r, c] = img[..., :3]
+        t = targets.get(pos, {})
+        positions[r, c] = (float(t.get("x", 0.0)), -float(t.get("y", 0.0)))
+    lens = dict(lens or session.info.get("devices", {}).get("lens") or {})
+    geometry = None
+    if lens.get("focal_length_mm") and lens.get("sensor_width_mm"):
+        geometry = CameraGeometry.from_sensor(
+            focal_length_mm=lens["focal_length_mm"],
+            sensor_width_mm=lens["sensor_width_mm"],
+            width_px=views.shape[3],
+        )
+    return from_array(views, positions, units="mm", geometry=geometry)
+
+
+def stage_lightfield(
+    session: Session, *, lens: Mapping[str, float] | None = None, depths: int = 16
+) -> StageResult:
+    """Focal stack, all-in-focus image, depth map and two refocused images of a grid."""
+    from pipeline.io import write_image
+    from pipeline.lightfield import depth_from_focus, focal_stack
+
+    t0 = time.monotonic()
+    lf = session_lightfield(session, lens=lens)
+    stack = focal_stack(lf, n=depths)
+    dff = depth_from_focus(stack)
+    out = session.dir.derived / "lightfield"
+    out.mkdir(parents=True, exist_ok=True)
+    outputs = []
+    near, far = int(np.argmax(stack.alphas)), int(np.argmin(stack.alphas))
+    for name, k in (("refocus_near", near), ("refocus_far", far)):
+        path = out / f"{name}.exr"
+        write_image(path, stack.images[k])
+        outputs.append(path)
+    write_image(out / "all_in_focus.exr", dff.all_in_focus)
+    depth = dff.depth_mm if dff.depth_mm is not None else dff.alpha
+    write_image(out / "depth.exr", depth.astype(np.float32), confidence=dff.confidence)
+    outputs += [out / "all_in_focus.exr", out / "depth.exr"]
+    info = {
+        "grid": list(lf.views.shape[:2]),
+        "method": stack.method,
+        "alphas": [float(a) for a in stack.alphas],
+        "depth_units": "mm" if dff.depth_mm is not None else "alpha (px per mm)",
+    }
+    (out / "lightfield.json").write_text(json.dumps(info, indent=2) + "\n")
+    return StageResult(
+        "lightfield",
+        time.monotonic() - t0,
+        outputs,
+        note=f"{stack.method}, {len(stack.alphas)} depths",
+        info=info,
+    )
+
+
 def stage_previews(session: Session, *, method: str = "reinhard-global") -> StageResult:
     """Tone-mapped PNG previews of every merged view and of the probe."""
     from pipeline.io import read_image, write_image
@@ -204,6 +295,8 @@ def stage_previews(session: Session, *, method: str = "reinhard-global") -> Stag
     sources = sorted((session.dir.derived / "merged").glob("*.exr"))
     probe = session.dir.derived / "probe"
     sources += [probe / n for n in ("latlong.exr", "angular.exr", "irradiance.exr")]
+    lfdir = session.dir.derived / "lightfield"
+    sources += [lfdir / n for n in ("refocus_near.exr", "refocus_far.exr", "all_in_focus.exr")]
     outputs = []
     for src in sources:
         if not src.exists():
@@ -213,6 +306,8 @@ def stage_previews(session: Session, *, method: str = "reinhard-global") -> Stag
         png = out / f"{src.parent.name}_{src.stem}.png"
         write_image(png, to_srgb8(display))
         outputs.append(png)
+        if src.parent == lfdir:  # the report shows light-field previews from there
+            write_image(lfdir / f"{src.stem}.png", to_srgb8(display))
         if src.name == "latlong.exr":
             # the cube cross from the displayed lat-long: the panorama's exposure
             # (tone-mapping the cross itself would meter its empty corners)
@@ -244,6 +339,8 @@ def run_stages(
     if plan == "probe":
         truth = (context.get("truth") or {}).get("environment")
         done(stage_probe(session, lens=context.get("lens"), truth_env=truth))
+    elif plan == "lightfield":
+        done(stage_lightfield(session, lens=context.get("lens")))
     done(stage_previews(session))
     _write_stages(session, results)
     done(stage_report(session))

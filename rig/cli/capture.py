@@ -255,6 +255,7 @@ def run_session(
             "profile": str(profile.resolve()) if profile else None,
             "sim_size": sim_size,
             "time_scale": time_scale,
+            "lens": getattr(camera, "lens", None),
         }
         try:
             with display, _ctrl_c(runner_ref):
