@@ -181,6 +181,8 @@ def lower_bound(
     ]
     download = [s["bytes"] / sim.link.bytes_per_s for s in shots.values()]
     moves = [st for st in grbl.stops if st.started >= since and st.kind != "home"]
+    if len(moves) != len(positions) - 1:  # the rig starts at the first position
+        raise RuntimeError(f"expected {len(positions) - 1} moves, the controller made {moves}")
     motion = [st.time - st.started + profile.settle_time for st in moves]
     # shots in order; the last download of each position but the last overlaps a move
     per_position = len(download) // max(1, len(positions))

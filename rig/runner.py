@@ -9,7 +9,9 @@ What it guarantees:
   journal, never re-metered, so the plan is the same plan.
 - Downloads overlap the next move: the last shot of a position streams to disk while
   the rig moves to the next position (the camera is idle then; a PTP session runs one
-  transaction at a time, so a download never overlaps a capture).
+  transaction at a time, so a download never overlaps a capture). The next shot
+  starts once the previous shot's files are on disk (fsynced, renamed); its
+  ``saved`` record is fsynced meanwhile, and the frame counts only once it is.
 - First Ctrl-C: the current shot is finished and saved, motion is held, the journal
   says ``interrupted``, and the run exits resumable. A second Ctrl-C stops at once;
   the journal is still consistent because records are only ever appended after the
@@ -104,12 +106,17 @@ class Runner:
         self._stop = threading.Event()
         self._downloads: queue.Queue[Any] = queue.Queue()
         self._download_error: BaseException | None = None
+        # shots whose bytes are still coming over the camera link (not yet journaled is
+        # fine: the next shot needs the link, not the journal)
+        self._transfers = 0
+        self._transfers_cv = threading.Condition()
         self._worker: threading.Thread | None = None
         self._allowed: list[Fraction] | None = None
         self.position: str | None = None
         self._pending: Move | None = None
         self._done: dict[tuple[str, int], _Done] = {}
         self._metered: dict[str, list[Exposure]] = {}
+        self._moves = 0
 
     # ------------------------------------------------------------------ journal replay
 
@@ -197,6 +204,7 @@ class Runner:
         reached = self.rig.move_to(move.target)
         self.position = position
         self._trust_position = True
+        self._moves += 1
         self._log("moved", position=position, target=dict(move.target), reached=reached)
         self.emit({"event": "settled", "position": position, "reached": reached})
 
@@ -207,13 +215,34 @@ class Runner:
             job = self._downloads.get()
             if job is None:
                 return
+            released = False
+
+            def release() -> None:
+                nonlocal released
+                if not released:
+                    released = True
+                    self._transfer_done()
+
             try:
                 if self._download_error is None:
-                    self._save(*job)
+                    self._save(*job, on_transferred=release)
             except BaseException as exc:  # handed to the main thread
                 self._download_error = exc
             finally:
+                release()  # after the error is set, so the main thread sees it
                 self._downloads.task_done()
+
+    def _wait_transfers(self) -> None:
+        """Wait until no download uses the camera link (its journaling may go on)."""
+        with self._transfers_cv:
+            self._transfers_cv.wait_for(lambda: self._transfers == 0)
+        if self._download_error is not None:
+            self._wait_downloads()  # let the failed job finish, then raise its error
+
+    def _transfer_done(self) -> None:
+        with self._transfers_cv:
+            self._transfers -= 1
+            self._transfers_cv.notify_all()
 
     def _wait_downloads(self) -> None:
         self._downloads.join()
@@ -221,7 +250,14 @@ class Runner:
             exc, self._download_error = self._download_error, None
             raise exc
 
-    def _save(self, step: Expose, applied: Exposure, objects: list[CapturedObject]) -> None:
+    def _save(
+        self,
+        step: Expose,
+        applied: Exposure,
+        objects: list[CapturedObject],
+        *,
+        on_transferred: Callable[[], None] = lambda: None,
+    ) -> None:
         files: list[dict[str, Any]] = []
         saved: list[SavedFile] = []
         for obj in objects:
@@ -245,6 +281,8 @@ class Runner:
                     "camera_name": s.camera_name,
                 }
             )
+        if not self.delete_from_card:  # deleting still needs the camera: release after it
+            on_transferred()  # every byte is on disk: the next shot may start
         self._log(
             "saved",
             position=step.position,
@@ -361,6 +399,7 @@ class Runner:
         result = RunResult()
         resumed = bool(self.journal.records)
         self._trust_position = False
+        self._moves = 0
         result.orphaned = self._replay()
         if estimate_bytes is not None:
             free = free_bytes(self.dir.root)
@@ -396,7 +435,7 @@ class Runner:
                     if self._stop.is_set():
                         raise Interrupted("stopped by the operator")
                     self._ensure_at(step.position)
-                    self._wait_downloads()
+                    self._wait_transfers()
                     applied = self.camera.apply(step.exposure)
                     self.emit(
                         {
@@ -407,6 +446,8 @@ class Runner:
                         }
                     )
                     objects = self.camera.trigger()
+                    with self._transfers_cv:
+                        self._transfers += 1
                     self._downloads.put((step, applied, objects))
                     result.shot += 1
                 else:
@@ -430,6 +471,7 @@ class Runner:
             raise
         finally:
             self._downloads.put(None)
+            result.moved = self._moves
             result.wall_s = time.monotonic() - t0
         return result
 

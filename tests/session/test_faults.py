@@ -192,6 +192,7 @@ def test_motion_alarm_mid_move_then_rehome_and_resume(tmp_path: Path) -> None:
     homing = sent.find("$H")
     assert homing >= 0 and first_move is not None and homing < first_move.start()
     assert result.complete and result.skipped == 4 and result.shot == 8
+    assert result.moved == 4  # r00c02 again (the interrupted move), then three more
     _assert_complete(out, LF_SPEC)
 
 
