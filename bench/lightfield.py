@@ -167,7 +167,8 @@ METHODS = (
 )
 
 
-def bench_size(size, n_views, n_depths, naive_depths, repeats):
+def bench_size(size, n_views, n_depths, naive_depths, repeats, methods=None):
+    """Yield one table row per method as soon as it is measured."""
     views, offsets, spectra, period = make_lightfield(n_views, size, size, seed=size)
     weights = np.full((n_views, n_views), 1.0 / n_views**2)
     alphas = np.linspace(*ALPHA_RANGE, n_depths)
@@ -180,7 +181,6 @@ def bench_size(size, n_views, n_depths, naive_depths, repeats):
         sub = np.arange(n_depths)
     else:
         sub = np.linspace(0, n_depths - 1, naive_depths + 2)[1:-1].round().astype(int)
-    rows = []
     t, mem, out = measure(naive_stack, (views, offsets, weights, alphas[sub]), {}, 1)
     if len(sub) == n_depths:
         note = ""
@@ -188,16 +188,15 @@ def bench_size(size, n_views, n_depths, naive_depths, repeats):
         picked = ", ".join(f"{a:.3g}" for a in alphas[sub])
         note = f"ran alpha {picked} only; time x{n_depths / len(sub):g}"
     p_sub = psnr(out, ref[sub], margin)
-    rows.append(
-        (label, "naive ndimage.shift loop", t * n_depths / len(sub), mem, p_sub, p_sub, note)
-    )
+    yield (label, "naive ndimage.shift loop", t * n_depths / len(sub), mem, p_sub, p_sub, note)
     del out
     for name, fn, kwargs in METHODS:
+        if methods and name not in methods:
+            continue
         t, mem, out = measure(fn, (views, offsets, weights, alphas), kwargs, reps)
         p_all, p_sub = psnr(out, ref, margin), psnr(out[sub], ref[sub], margin)
-        rows.append((label, name, t, mem, p_all, p_sub, ""))
+        yield (label, name, t, mem, p_all, p_sub, "")
         del out
-    return rows
 
 
 def main(argv=None) -> int:
@@ -205,6 +204,9 @@ def main(argv=None) -> int:
     parser.add_argument("--quick", action="store_true", help="small sizes (CI smoke run)")
     parser.add_argument("--sizes", type=int, nargs="*", help="view sizes in px")
     parser.add_argument("--naive-depths", type=int, help="depths the naive loop runs")
+    parser.add_argument(
+        "--methods", nargs="*", help="subset of: " + ", ".join(m[0] for m in METHODS)
+    )
     args = parser.parse_args(argv)
     if args.quick:
         sizes, n_views, n_depths, naive, repeats = [64], 5, 8, 8, 3
@@ -222,9 +224,11 @@ def main(argv=None) -> int:
     for size in sizes:
         # the naive loop takes ~0.3 s per 1024 px channel shift: a subset of depths
         n_naive = naive or (2 if size <= 512 else 1)
-        rows = bench_size(size, n_views, n_depths, n_naive, repeats)
-        base = rows[0][2]
-        for label, name, t, mem, p, ps, note in rows:
+        base = None
+        for label, name, t, mem, p, ps, note in bench_size(
+            size, n_views, n_depths, n_naive, repeats, args.methods
+        ):
+            base = base or t
             p_txt = "" if name.startswith("naive") and note else f"{p:.2f}"
             print(
                 f"{label:<20} {name:<26} {t:9.3f} {base / t:8.1f}x {mem:9.0f} "

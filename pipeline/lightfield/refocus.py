@@ -35,8 +35,12 @@ METHODS: dict[str, Callable[..., np.ndarray]] = {
     "fourier-slice": fourier_slice_stack,
 }
 
-#: ``method="auto"`` uses Fourier slices from this many depths up (see bench/lightfield.py)
-FOURIER_MIN_DEPTHS = 4
+#: ``method="auto"`` uses Fourier slices from this many depths up. Fourier slices pay
+#: one FFT per view and channel up front, then little per depth; shift-add pays a
+#: prefilter per view, then views x taps image passes per depth. On 17 x 17 views
+#: (bench/lightfield.py, a loaded 2-core machine) shift-add won at 1-4 depths and Fourier
+#: slices at 32; the crossover lies between.
+FOURIER_MIN_DEPTHS = 8
 
 
 @dataclass

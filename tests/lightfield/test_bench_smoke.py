@@ -2,9 +2,12 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[2]
 
 
+@pytest.mark.slow  # a subprocess that imports numpy/scipy and runs 4 methods: ~3-15 s
 def test_bench_quick_runs_and_prints_one_table():
     proc = subprocess.run(
         [sys.executable, str(ROOT / "bench" / "lightfield.py"), "--quick"],

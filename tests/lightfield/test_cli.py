@@ -88,7 +88,7 @@ def test_stack_and_depth(folder, tmp_path):
             "stack",
             str(root),
             "--depths",
-            "5",
+            "8",
             "--alpha-min",
             "0",
             "--alpha-max",
@@ -99,8 +99,8 @@ def test_stack_and_depth(folder, tmp_path):
     )
     assert rc == 0
     info = json.loads((out / "stack.json").read_text())
-    assert info["method"] == "fourier-slice" and len(info["files"]) == 5
-    np.testing.assert_allclose(info["alphas"], np.linspace(0, 1.6, 5))
+    assert info["method"] == "fourier-slice" and len(info["files"]) == 8
+    np.testing.assert_allclose(info["alphas"], np.linspace(0, 1.6, 8))
     assert all((out / f).exists() for f in info["files"])
     depth = tmp_path / "depth.exr"
     aif = tmp_path / "aif.exr"
