@@ -34,15 +34,23 @@ from pipeline.panorama.irradiance import brute_force_irradiance
 from pipeline.probe import ProbeView, unwrap_probe
 
 
-def measure(fn, repeat):
-    times, peak, out = [], 0, None
+def measure(fn, repeat, *, cold=None):
+    """(result, median seconds of ``repeat`` timed runs, peak MB of one traced run).
+
+    Timed runs are not traced (tracemalloc slows allocations); one more run measures
+    memory. ``cold`` (a list) receives the first run's time, before any cache is warm.
+    """
+    times, out = [], None
     for _ in range(repeat):
-        tracemalloc.start()
         t0 = time.perf_counter()
         out = fn()
         times.append(time.perf_counter() - t0)
-        peak = max(peak, tracemalloc.get_traced_memory()[1])
-        tracemalloc.stop()
+    if cold is not None:
+        cold.append(times[0])
+    tracemalloc.start()
+    fn()
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
     return out, statistics.median(times), peak / 2**20
 
 
@@ -232,7 +240,7 @@ def map_rows(args, rows):
     H = 2048 if not args.quick else 256
     n = 1024 if not args.quick else 128
     disc = 2048 if not args.quick else 256
-    repeat = 3
+    repeat = 5
     src_ll = env.latlong(2 * H, H)
     src_cube = env.radiance(cv.cube_directions(n).astype(np.float64))
     # each tool is fed and judged in its own pixel convention: check py360convert's
@@ -246,11 +254,14 @@ def map_rows(args, rows):
     truth_ll = src_ll
     truth_py_faces = [env.radiance(d) for d in py360_face_dirs(n)]
     truth_py_ll = env.radiance(py360_latlong_dirs(2 * H, H))
+    c_o, c_p = [], []
     ours, t_o, m_o = measure(
-        lambda: convert(src_ll, "latlong", "cube", n, filter="bilinear"), repeat
+        lambda: convert(src_ll, "latlong", "cube", n, filter="bilinear"), repeat, cold=c_o
     )
     peer, t_p, m_p = measure(
-        lambda: py360convert.e2c(src_ll, face_w=n, mode="bilinear", cube_format="list"), repeat
+        lambda: py360convert.e2c(src_ll, face_w=n, mode="bilinear", cube_format="list"),
+        repeat,
+        cold=c_p,
     )
     e_o = stops(ours, truth_cube).mean()
     e_p = np.mean([stops(p, t).mean() for p, t in zip(peer, truth_py_faces, strict=True)])
@@ -261,16 +272,21 @@ def map_rows(args, rows):
             t_o,
             m_o,
             f"{e_o:.5f}",
-            f"{t_p / t_o:.1f}x faster",
+            f"{t_p / t_o:.1f}x faster (first call {c_p[0] / c_o[0]:.1f}x)",
         )
     )
     rows.append(("py360convert e2c", f"{2 * H}x{H} -> 6x{n}^2", t_p, m_p, f"{e_p:.5f}", "peer"))
     py_in = truth_py_faces
+    c_o, c_p = [], []
     ours, t_o, m_o = measure(
-        lambda: convert(src_cube, "cube", "latlong", (2 * H, H), filter="bilinear"), repeat
+        lambda: convert(src_cube, "cube", "latlong", (2 * H, H), filter="bilinear"),
+        repeat,
+        cold=c_o,
     )
     peer, t_p, m_p = measure(
-        lambda: py360convert.c2e(py_in, H, 2 * H, mode="bilinear", cube_format="list"), repeat
+        lambda: py360convert.c2e(py_in, H, 2 * H, mode="bilinear", cube_format="list"),
+        repeat,
+        cold=c_p,
     )
     e_o = stops(ours, truth_ll).mean()
     e_p = stops(peer, truth_py_ll).mean()
@@ -281,7 +297,7 @@ def map_rows(args, rows):
             t_o,
             m_o,
             f"{e_o:.5f}",
-            f"{t_p / t_o:.1f}x faster",
+            f"{t_p / t_o:.1f}x faster (first call {c_p[0] / c_o[0]:.1f}x)",
         )
     )
     rows.append(("py360convert c2e", f"6x{n}^2 -> {2 * H}x{H}", t_p, m_p, f"{e_p:.5f}", "peer"))

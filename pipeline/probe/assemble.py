@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -198,6 +198,31 @@ def unwrap_probe(
             misfits[k] = cost
             cameras[k] = cameras[k].with_azimuth(cameras[k].azimuth_deg + s)
             prev[k] = preview(k)
+        # a fine pass where the balls resolve finer than the preview's pixels
+        ball_deg = min(math.degrees(2.0 / c.fit.radius) for c in cameras)
+        fine_w = min(2048, max(pw, 2 * round(180.0 / ball_deg)))
+        if fine_w >= 1.5 * pw:
+            fine_opts = replace(opts, search_deg=1.0, search_step_deg=0.02)
+            fsize = (fine_w, fine_w // 2)
+            fine = [
+                unwrap_view(None, cameras[k], fsize, reflectance=refl, ball=balls[k])
+                for k in range(len(views))
+            ]
+            floor = _floor(fine)
+            for k in range(1, len(views)):
+                wts = _preview_weights(fine, opts)
+                ref_w = np.sum(wts[:k], axis=0)
+                acc = sum(wts[j][..., None] * fine[j].radiance * gains[j] for j in range(k))
+                ref_log = _log_lum(acc / np.maximum(ref_w, 1e-6)[..., None], floor)
+                log_v = _log_lum(fine[k].radiance * gains[k], floor)
+                s, cost = refine_shift(ref_log, np.minimum(ref_w, 1.0), log_v, wts[k], fine_opts)
+                if abs(s) >= fine_opts.search_deg - 1e-6:
+                    continue
+                shifts[k] += s
+                misfits[k] = cost
+                cameras[k] = cameras[k].with_azimuth(cameras[k].azimuth_deg + s)
+                fine[k] = unwrap_view(None, cameras[k], fsize, reflectance=refl, ball=balls[k])
+            prev = [preview(k) for k in range(len(views))]
         if match_exposure:
             gains, _ = match_gains(prev, _preview_weights(prev, opts))
 

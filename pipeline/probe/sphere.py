@@ -31,6 +31,8 @@ from pipeline.panorama.resample import remap
 from pipeline.probe.errors import NoSphereFound
 from pipeline.probe.models import SphereFit
 
+#: the outer half-maximum of an edge blurred by 0.8 px lies this far outside the edge
+OUTER_OFFSET = 1.1
 #: a fit needs this fraction of the rays on its circle
 MIN_INLIER_FRACTION = 0.5
 #: ... and this RMS distance relative to the radius at most
@@ -119,12 +121,16 @@ def _edge_points(
     *,
     k: int = 6,
     polarity: int = 0,
+    outer: float | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Up to ``k`` strongest radial edges per ray: x, y, strength ``(n_rays, k)``, validity.
 
     Each edge is a local maximum of the radial gradient (``polarity`` +1: brighter
     outward, -1: darker outward, 0: either), located to sub-pixel by a parabola;
-    missing candidates have strength 0.
+    missing candidates have strength 0. With ``outer`` (pixels) an edge is placed at the
+    half-maximum of its *outer* flank minus ``outer`` instead: the outside of a ball is
+    the smooth background, while inside, the Fresnel rise toward grazing incidence
+    spreads the edge inward over the last percent of the radius and drags the peak in.
     """
     h, w = logl.shape
     cx, cy, r = circle
@@ -148,6 +154,19 @@ def _edge_points(
     den = g0 - 2 * g1 + g2
     off = np.where(np.abs(den) > 1e-12, 0.5 * (g0 - g2) / np.where(den == 0, 1, den), 0.0)
     rad = radii[idx] + np.clip(off, -1, 1) * step
+    if outer is not None:
+        nwin = int(np.ceil(4.0 / step)) + 1
+        j = idx[..., None] + np.arange(1, nwin + 1)
+        jc = np.clip(j, 0, len(radii) - 1)
+        gw = g[rows[..., None], jc]
+        below = (gw < 0.5 * g1[..., None]) & (j < len(radii))
+        first = np.argmax(below, axis=-1)
+        found = below.any(axis=-1) & (first > 0)
+        ga = np.take_along_axis(gw, np.maximum(first - 1, 0)[..., None], -1)[..., 0]
+        gb = np.take_along_axis(gw, first[..., None], -1)[..., 0]
+        frac = np.clip((ga - 0.5 * g1) / np.maximum(ga - gb, 1e-12), 0.0, 1.0)
+        r_half = radii[np.clip(idx + first, 0, len(radii) - 1)] + frac * step
+        rad = np.where(found, r_half - outer, rad)
     strength = np.where(score[rows, idx] > 0.25 * score.max(axis=1, keepdims=True), g1, 0.0)
     px = cx + rad * np.cos(ang)[:, None]
     py = cy + rad * np.sin(ang)[:, None]
@@ -248,26 +267,27 @@ def refine_sphere(
     band = 0.15 * radius if band is None else band
     fit = (cx, cy, radius)
     res = wts = g = valid = None
-    polarity = 0
     for it in range(4):
         tol = max(1.0, 0.005 * fit[2])
-        best_support = -1
-        # the ball's outline is one polarity all round (inside darker: the ball reflects
-        # less than all; or brighter, against a black backdrop): try both, keep the better
-        for pol in (1, -1) if it == 0 else (polarity,):
-            cand = _edge_points(smooth, fit, band, n_rays, polarity=pol)
-            circle = fit
-            if it == 0:
-                sel, support, found = _ransac_pick(
-                    cand[0], cand[1], np.where(cand[3][:, None], cand[2], 0.0), tol
-                )
-                circle = found or fit
-            else:  # the circle is known: the candidate nearest to it on each ray
-                dist = np.abs(np.hypot(cand[0] - fit[0], cand[1] - fit[1]) - fit[2])
-                sel, support = np.argmin(np.where(cand[2] > 0, dist, np.inf), axis=1), 0
-            if support > best_support:
-                best_support, polarity, picked = support, pol, (cand, sel, circle)
-        (cpx, cpy, cg, valid), sel, start = picked
+        # the outline changes polarity around the ball (darker inside where the ball
+        # reflects the same scene at 55-90 %, brighter where it reflects something
+        # brighter than the backdrop), so each polarity brings its own candidates: a
+        # single |gradient| list would let texture crowd the weaker rim out
+        outer = None if it == 0 else OUTER_OFFSET
+        parts = [_edge_points(smooth, fit, band, n_rays, polarity=p, outer=outer) for p in (1, -1)]
+        cpx, cpy, cg = (np.concatenate([c[i] for c in parts], axis=1) for i in range(3))
+        valid = parts[0][3]
+        start = fit
+        if it == 0:
+            sel, _, found = _ransac_pick(cpx, cpy, np.where(valid[:, None], cg, 0.0), tol)
+            start = found or fit
+        else:
+            # the circle is known to a few pixels: on each ray take the outermost strong
+            # edge in the band, since outside the ball lies the smooth backdrop while the
+            # reflection inside is compressed texture, the Fresnel ramp and rig parts
+            rad = np.hypot(cpx - fit[0], cpy - fit[1])
+            strong_c = cg >= 0.3 * cg.max(axis=1, keepdims=True)
+            sel = np.argmax(np.where(strong_c & (cg > 0), rad, -np.inf), axis=1)
         rows = np.arange(n_rays)
         px, py, g = cpx[rows, sel], cpy[rows, sel], cg[rows, sel]
         near = np.abs(np.hypot(px - start[0], py - start[1]) - start[2]) < max(tol, band / 3)
