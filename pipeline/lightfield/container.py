@@ -118,7 +118,13 @@ class LightField:
             )
         if not views.flags.c_contiguous:
             views = np.ascontiguousarray(views)
-        bad = ~np.isfinite(views).all(axis=(2, 3, 4))
+        # one view at a time: a boolean copy of a 17 x 17 x 1024^2 x 3 field is 0.9 GB
+        bad = np.array(
+            [
+                [not np.isfinite(views[r, c]).all() for c in range(views.shape[1])]
+                for r in range(views.shape[0])
+            ]
+        )
         if bad.any():
             where = [tuple(int(i) for i in ix) for ix in np.argwhere(bad)[:5]]
             raise LightFieldError(

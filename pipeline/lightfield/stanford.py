@@ -29,6 +29,8 @@ STANFORD_NAME = re.compile(
     r"\.(?P<ext>png|jpe?g|tiff?|exr|ppm|bmp)$",
     re.IGNORECASE,
 )
+#: extensions that always hold integer code values
+_INTEGER_EXT = {"png", "jpg", "jpeg", "ppm", "bmp"}
 
 
 @dataclass(frozen=True)
@@ -149,10 +151,14 @@ def load_stanford(
             xs[i, j], ys[i, j] = name.x, name.y
             files.append(path.name)
             try:
-                image, meta = read_image(path)
-                if not meta.is_float:
+                if name.ext in _INTEGER_EXT:
                     codes, meta = read_codes(path)
                     image = linearize(codes, response, code_max=meta.code_max)
+                else:  # EXR / TIFF: float samples are linear already
+                    image, meta = read_image(path)
+                    if not meta.is_float:
+                        codes, meta = read_codes(path)
+                        image = linearize(codes, response, code_max=meta.code_max)
             except ImageReadError as exc:
                 raise LightFieldError(f"{path}: cannot read view: {exc}") from exc
             if views is None:

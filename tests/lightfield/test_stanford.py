@@ -135,3 +135,16 @@ def test_session_directory_is_refused_with_a_hint(tmp_path):
     (tmp_path / "session.json").write_text(json.dumps({"plan": "grid"}))
     with pytest.raises(LightFieldError, match="capture session"):
         open_lightfield(tmp_path)
+
+
+def test_hdr_exr_views_load_as_linear_radiance(tmp_path):
+    rng = np.random.default_rng(4)
+    truth = {}
+    for r in range(2):
+        for c in range(2):
+            img = (rng.random((6, 7, 3)) * 10.0 ** rng.uniform(-3, 5)).astype(np.float32)
+            truth[(r, c)] = img
+            write_image(tmp_path / f"out_{r:02d}_{c:02d}_{1.5 * r:.3f}_{-2.0 * c:.3f}_.exr", img)
+    lf = load_stanford(tmp_path, response="srgb")  # the response is for integer files only
+    for (r, c), img in truth.items():
+        np.testing.assert_array_equal(lf.views[r, c], img)
