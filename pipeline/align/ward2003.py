@@ -7,9 +7,9 @@ exclude pixels within ``tolerance`` of the median (noise), and find the shift th
 minimises XOR(MTB_ref, shifted MTB) & both exclusion bitmaps, coarse to fine on an
 image pyramid, testing the 9 neighbours of the doubled shift at each level (Sec. 2-3).
 
-Sub-pixel refinement (not in the paper): at the finest level, a parabola through the
-error at the best shift and its two neighbours on each axis gives the fractional
-offset. A shift is reported as *detected* only when its magnitude reaches
+Sub-pixel refinement (not in the paper): at the finest level, an equiangular (V) fit
+through the error at the best shift and its two neighbours on each axis gives the
+fractional offset. A shift is reported as *detected* only when its magnitude reaches
 ``min_shift`` pixels; a rig-mounted bracket thus comes back as "no shift" and is never
 resampled.
 """
@@ -75,19 +75,27 @@ def _pyramid(grey: np.ndarray, levels: int) -> list[np.ndarray]:
     return pyr
 
 
+def noise_sigma(grey: np.ndarray) -> float:
+    """Robust per-pixel noise estimate: MAD of horizontal neighbour differences / sqrt 2."""
+    d = np.diff(grey[:, ::1], axis=1).ravel()
+    return float(1.4826 * np.median(np.abs(d - np.median(d))) / np.sqrt(2.0))
+
+
 def shift_between(
     ref: np.ndarray,
     img: np.ndarray,
     *,
     max_shift: int = 64,
-    tolerance: float = 4.0,
+    tolerance: float | tuple[float, float] = 4.0,
     min_gain: float = 0.15,
 ) -> tuple[float, float]:
     """Translation (dy, dx) that registers grey ``img`` to grey ``ref`` (Sec. 3).
 
-    The integer shift is kept only when it lowers the XOR error by at least
+    ``tolerance`` is the exclusion band (one value, or one for ``ref`` and one for
+    ``img``). The integer shift is kept only when it lowers the XOR error by at least
     ``min_gain`` (a fraction) against no shift.
     """
+    tol_r, tol_i = (tolerance, tolerance) if np.isscalar(tolerance) else tolerance
     levels = max(0, int(np.floor(np.log2(max(max_shift, 1)))))
     while levels and min(ref.shape) >> levels < 32:
         levels -= 1
@@ -95,8 +103,8 @@ def shift_between(
     dy = dx = 0
     errors = {}
     for lev in range(levels, -1, -1):
-        tb_r, eb_r = mtb(pr[lev], tolerance)
-        tb, eb = mtb(pi[lev], tolerance)
+        tb_r, eb_r = mtb(pr[lev], tol_r / 2**lev)
+        tb, eb = mtb(pi[lev], tol_i / 2**lev)
         dy, dx = dy * 2, dx * 2
         errors = {
             (dy + a, dx + b): _error(tb_r, eb_r, tb, eb, (dy + a, dx + b))
@@ -105,8 +113,8 @@ def shift_between(
         }
         dy, dx = min(errors, key=lambda k: (errors[k], abs(k[0]) + abs(k[1])))
     # Sub-pixel: parabola through the neighbours at the finest level.
-    tb_r, eb_r = mtb(pr[0], tolerance)
-    tb, eb = mtb(pi[0], tolerance)
+    tb_r, eb_r = mtb(pr[0], tol_r)
+    tb, eb = mtb(pi[0], tol_i)
 
     def err(a: int, b: int) -> float:
         if (a, b) not in errors:
@@ -114,13 +122,18 @@ def shift_between(
         return float(errors[(a, b)])
 
     def vertex(em: float, e0: float, ep: float) -> float:
-        curv = em - 2 * e0 + ep
-        return 0.0 if curv <= 0 else float(np.clip(0.5 * (em - ep) / curv, -0.5, 0.5))
+        # The XOR count grows like |shift - s0| near its minimum (a V, not a parabola):
+        # the equiangular line fit gives the offset of the V's apex.
+        rise = max(em, ep) - e0
+        if rise <= 0:
+            return 0.0
+        v = 0.5 * (em - ep) / rise
+        # v = +-0.5 is a tie with a neighbour: trusted only next to a real (non-zero)
+        # integer shift; around zero a tie is what noise does to the bitmaps.
+        if abs(v) < 0.5 or (abs(v) == 0.5 and (dy, dx) != (0, 0)):
+            return float(v)
+        return 0.0
 
-    # A shift must explain the bitmaps clearly better than no shift at all; on
-    # feature-poor or noisy frames the XOR minimum wanders and is not a detection.
-    if (dy, dx) != (0, 0) and err(dy, dx) > (1.0 - min_gain) * err(0, 0):
-        dy = dx = 0
     fy = vertex(err(dy - 1, dx), err(dy, dx), err(dy + 1, dx))
     fx = vertex(err(dy, dx - 1), err(dy, dx), err(dy, dx + 1))
     return dy + fy, dx + fx
@@ -134,6 +147,7 @@ def estimate_shifts(
     min_shift: float = 0.5,
     tolerance: float | None = None,
     max_pixels: int = 2_000_000,
+    max_clipped: float = 0.5,
 ) -> Alignment:
     """Shifts of every grey frame to ``greys[reference]``.
 
@@ -152,6 +166,9 @@ def estimate_shifts(
     max_pixels : int
         The search runs on a 2^k downsampled copy at most this big; shifts are scaled
         back (sub-pixel refinement keeps the precision).
+    max_clipped : float
+        Frames with more than this fraction of pixels at their darkest or brightest
+        value (within the tolerance) are left unshifted: their bitmaps are unreliable.
     """
     ref = np.asarray(greys[reference], np.float32)
     scale = 1
@@ -168,12 +185,24 @@ def estimate_shifts(
 
     r = prep(ref)
     tol = tolerance if tolerance is not None else 0.015 * float(np.ptp(r) or 1.0)
+    # Each bitmap also excludes what its own noise can flip (3 sigma): a dark, noisy
+    # frame must not produce a confident but random shift.
+    tol_r = max(tol, 3.0 * noise_sigma(r))
     shifts: list[tuple[float, float]] = []
     for j, g in enumerate(greys):
         if j == reference:
             shifts.append((0.0, 0.0))
             continue
-        dy, dx = shift_between(r, prep(g), max_shift=max(1, max_shift // scale), tolerance=tol)
+        gi = prep(g)
+        lo_v, hi_v = float(gi.min()), float(gi.max())
+        clipped = np.mean((gi <= lo_v + tol) | (gi >= hi_v - tol))
+        if clipped > max_clipped:  # a mostly clipped frame has no reliable bitmap
+            shifts.append((0.0, 0.0))
+            continue
+        tol_i = max(tol, 3.0 * noise_sigma(gi))
+        dy, dx = shift_between(
+            r, gi, max_shift=max(1, max_shift // scale), tolerance=(tol_r, tol_i)
+        )
         dy, dx = dy * scale, dx * scale
         if np.hypot(dy, dx) < min_shift:
             dy = dx = 0.0
@@ -182,4 +211,4 @@ def estimate_shifts(
     return Alignment(shifts=shifts, detected=detected, reference=reference)
 
 
-__all__ = ["Alignment", "estimate_shifts", "mtb", "shift_between"]
+__all__ = ["Alignment", "estimate_shifts", "mtb", "noise_sigma", "shift_between"]

@@ -32,6 +32,32 @@ class DeghostParams:
     min_fraction: float = 2e-4  # motion found when this fraction of pixels is ghosted
     min_area: int = 16  # connected ghost regions smaller than this (pixels) are noise
     feather_px: float = 4.0
+    scales: tuple[float, ...] | None = None  # per-frame noise scale (see noise_scales)
+
+
+def noise_scales(
+    values: list[np.ndarray], variances: list[np.ndarray], valid: list[np.ndarray], reference: int
+) -> tuple[float, ...]:
+    """Per-frame factor on the modelled sigma, from the data (Granados et al. 2013).
+
+    For a mostly static scene the normalised disagreement r = |X_j - X_r| / sigma
+    with the reference is half-normal, median 0.6745; a larger median means the noise
+    model (or the response) is off for that frame. The factor is that median over
+    0.6745, at least 1. Inputs are subsampled per-frame arrays (N, C).
+    """
+    out = []
+    xr, vr, ok_r = values[reference], variances[reference], valid[reference]
+    for j in range(len(values)):
+        if j == reference:
+            out.append(1.0)
+            continue
+        ok = valid[j] & ok_r
+        if ok.sum() < 100:
+            out.append(1.0)
+            continue
+        r = np.abs(values[j] - xr)[ok] / np.sqrt(variances[j][ok] + vr[ok])
+        out.append(max(1.0, float(np.median(r)) / 0.6745))
+    return tuple(out)
 
 
 def find_ghosts(ghost_count: np.ndarray, params: DeghostParams) -> np.ndarray | None:
@@ -73,4 +99,4 @@ def feather(mask: np.ndarray, radius_px: float) -> np.ndarray:
     return np.clip(np.maximum(soft * 2.0, m), 0.0, 1.0).astype(np.float32)
 
 
-__all__ = ["DeghostParams", "feather", "find_ghosts"]
+__all__ = ["DeghostParams", "feather", "find_ghosts", "noise_scales"]

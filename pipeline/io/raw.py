@@ -136,7 +136,11 @@ def read_raw(path: str | os.PathLike[str] | bytes) -> RawFrame:
         if not np.any(cm):
             cm = np.eye(3)
         other = getattr(raw, "other", None)
-        exposure = _positive(getattr(other, "shutter", None)) if other is not None else None
+        exposure = (
+            _positive(getattr(other, "shutter_speed", getattr(other, "shutter", None)))
+            if other is not None
+            else None
+        )
         f_number = _positive(getattr(other, "aperture", None)) if other is not None else None
         iso = _positive(getattr(other, "iso_speed", None)) if other is not None else None
     return RawFrame(

@@ -8,10 +8,10 @@ from collections.abc import Sequence
 import numpy as np
 
 from pipeline.align.ward2003 import estimate_shifts
-from pipeline.deghost.consistency import DeghostParams, feather, find_ghosts
+from pipeline.deghost.consistency import DeghostParams, feather, find_ghosts, noise_scales
 from pipeline.io.raw import RawFrame
 from pipeline.merge.demosaic import demosaic
-from pipeline.merge.engine import merge_strips
+from pipeline.merge.engine import merge_strips, sample_arrays
 from pipeline.merge.result import DARK, GHOST, MergeResult
 from pipeline.merge.sources import ArraySource, FrameSource, MosaicSource
 from pipeline.merge.weights import WEIGHTS, float_model, ldr_model, raw_model
@@ -84,16 +84,36 @@ def _finish(
             radiance = radiance + a * (parts["consistent"] - radiance)
             flags = flags | np.where(mask, GHOST, 0).astype(np.uint8)
     info["deghost"] = deghost
-    radiance = np.nan_to_num(radiance, nan=0.0, posinf=0.0, neginf=0.0)
-    variance = np.nan_to_num(parts["variance"], nan=0.0, posinf=0.0, neginf=0.0)
+    variance = parts["variance"]
+    # The engine keeps values finite; this guards the contract cheaply (isfinite is
+    # one pass, nan_to_num several).
+    for arr in (radiance, variance):
+        if not np.isfinite(arr).all():
+            np.nan_to_num(arr, copy=False, nan=0.0, posinf=0.0, neginf=0.0)
+    np.maximum(variance, 0.0, out=variance)
     return MergeResult(
         radiance=np.ascontiguousarray(radiance, np.float32),
-        variance=np.ascontiguousarray(np.maximum(variance, 0.0), np.float32),
+        variance=np.ascontiguousarray(variance, np.float32),
         flags=flags,
         ghost_mask=ghost_alpha,
         shifts=shifts,
         info=info,
     )
+
+
+def _deghost_params(deghost, sources, models, ref, shifts) -> DeghostParams | None:
+    """Consistency-test parameters with per-frame noise scales measured on a subgrid.
+
+    The scales are measured where the frames are static in the bulk; when frames were
+    shifted (alignment) the subgrid comparison is skipped and the scales stay 1.
+    """
+    if deghost != "auto" or len(sources) < 2:
+        return None
+    scales = None
+    if all(s == (0.0, 0.0) for s in shifts):
+        values, variances, valid = sample_arrays(sources, models)
+        scales = noise_scales(values, variances, valid, ref)
+    return DeghostParams(reference=ref, scales=scales)
 
 
 def _check_mode(name: str, value: str) -> None:
@@ -189,7 +209,7 @@ def merge(
         info["align_detected"] = alignment.detected
         if alignment.detected:
             shifts = alignment.shifts
-    params = DeghostParams(reference=ref) if deghost == "auto" and len(sources) > 1 else None
+    params = _deghost_params(deghost, sources, models, ref, shifts)
     parts = merge_strips(
         sources, models, shifts=shifts, deghost=params, want_variance=weights == "hat"
     )
@@ -344,7 +364,7 @@ def merge_raw(
         info["align_detected"] = alignment.detected
         if alignment.detected:
             shifts = alignment.shifts
-    params = DeghostParams(reference=ref) if deghost == "auto" and len(raws) > 1 else None
+    params = _deghost_params(deghost, sources, models, ref, shifts)
     parts = merge_strips(
         sources, models, shifts=shifts, deghost=params, want_variance=weights == "hat"
     )

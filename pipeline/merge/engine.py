@@ -107,6 +107,64 @@ def _shift(arr: np.ndarray, dy: float, dx: float, y_off: int, out_rows: int) -> 
     )  # fmt: skip
 
 
+def _merge_u8_lut(sources, models, want_variance: bool) -> dict[str, np.ndarray] | None:
+    """Fast path for 8-bit frames without shifts or deghosting: OpenCV's SIMD LUT.
+
+    Per strip and frame, ``cv2.LUT`` maps all channels of the codes to the weighted
+    value, the weight and (hat weights) w^2 var in one pass each; numpy accumulates
+    in place. Returns None when the frames do not qualify.
+    """
+    import cv2
+
+    H, W, C = sources[0].shape
+    if C > 4 or not all(hasattr(s, "block") and np.dtype(s.dtype) == np.uint8 for s in sources):
+        return None
+    if any(m.value is None or len(m.weight[0]) != 256 for m in models):
+        return None
+
+    def table(arrs):
+        return np.ascontiguousarray(np.stack(arrs, -1).reshape(1, 256, C), np.float32)
+
+    luts = [(table(m.weighted), table(m.weight), table(m.wvar) if want_variance else None)
+            for m in models]  # fmt: skip
+    radiance = np.empty((H, W, C), np.float32)
+    variance = np.empty((H, W, C), np.float32)
+    flags = np.zeros((H, W), np.uint8)
+    rows = _strip_rows(W, C)
+    times = np.array([m.time for m in models])
+    ends = (int(np.argmin(times)), int(np.argmax(times)))
+    tiny = np.float32(np.finfo(np.float32).tiny)
+    for y0 in range(0, H, rows):
+        y1 = min(H, y0 + rows)
+        h = y1 - y0
+        num = np.zeros((h, W, C), np.float32)
+        den = np.zeros((h, W, C), np.float32)
+        q = np.zeros((h, W, C), np.float32) if want_variance else None
+        edge = {}
+        for j, (src, (la, lw, lq)) in enumerate(zip(sources, luts, strict=True)):
+            z = np.ascontiguousarray(src.block(y0, y1))
+            if j in ends:  # views: only read again if some pixel has no valid frame
+                edge[j] = [z[:, :, c] for c in range(C)]
+            zz = z if C in (1, 3, 4) else z[:, :, :1]
+            num += cv2.LUT(zz, la).reshape(h, W, C)
+            den += cv2.LUT(zz, lw).reshape(h, W, C)
+            if q is not None:
+                q += cv2.LUT(zz, lq).reshape(h, W, C)
+        out = np.divide(num, np.maximum(den, tiny))
+        var = q / np.maximum(den * den, tiny) if q is not None else 1.0 / np.maximum(den, tiny)
+        empty = den <= 0
+        f = np.zeros((h, W), np.uint8)
+        if empty.any():
+            o, v, e = (np.moveaxis(a, -1, 0) for a in (out, var, empty))
+            o, v = o.copy(), v.copy()
+            _fill_empty(o, v, f, e, np.ones_like(e), models, edge, None, ends)
+            out, var = np.moveaxis(o, 0, -1), np.moveaxis(v, 0, -1)
+        radiance[y0:y1] = out
+        variance[y0:y1] = var
+        flags[y0:y1] = f
+    return {"radiance": radiance, "variance": variance, "flags": flags}
+
+
 def merge_strips(
     sources: Sequence[FrameSource],
     models: Sequence[FrameModel],
@@ -139,6 +197,11 @@ def merge_strips(
         (H, W) uint8 (frames rejected per pixel).
     """
     H, W, C = sources[0].shape
+    moved0 = shifts is not None and any(dy != 0 or dx != 0 for dy, dx in shifts)
+    if not moved0 and deghost is None:
+        fast_u8 = _merge_u8_lut(sources, models, want_variance)
+        if fast_u8 is not None:
+            return fast_u8
     times = np.array([m.time for m in models])
     j_short = int(np.argmin(times))
     j_long = int(np.argmax(times))
@@ -308,7 +371,8 @@ def _consistency(per_frame, params, models, out):
         for c in range(C):
             value, weight, var, *_ = per_frame[j][c]
             valid &= weight > 0
-            tol = params.k_sigma * np.sqrt(var + ref_var[c]) + params.rel_tol * ref_v[c]
+            scale = params.scales[j] if params.scales is not None else 1.0
+            tol = params.k_sigma * scale * np.sqrt(var + ref_var[c]) + params.rel_tol * ref_v[c]
             bad |= np.abs(value - ref_v[c]) > tol
         bad &= valid & have
         ghost += bad.astype(np.uint8)
@@ -322,4 +386,24 @@ def _consistency(per_frame, params, models, out):
     return cons.astype(np.float32), ghost
 
 
-__all__ = ["FrameModel", "merge_strips"]
+def sample_arrays(
+    sources: Sequence[FrameSource], models: Sequence[FrameModel], step: int = 4
+) -> tuple[list[np.ndarray], list[np.ndarray], list[np.ndarray]]:
+    """Value, variance and validity (N, C) of every frame on a ``step`` subgrid."""
+    H = sources[0].shape[0]
+    values, variances, valid = [], [], []
+    for src, m in zip(sources, models, strict=True):
+        chans = src.channels(0, H)
+        vs, vv, ok = [], [], []
+        for c, z in enumerate(chans):
+            value, weight, var, *_ = _channel_arrays(np.asarray(z)[::step, ::step], m, c)
+            vs.append(value.ravel())
+            vv.append(var.ravel())
+            ok.append(weight.ravel() > 0)
+        values.append(np.stack(vs, 1))
+        variances.append(np.stack(vv, 1))
+        valid.append(np.stack(ok, 1))
+    return values, variances, valid
+
+
+__all__ = ["FrameModel", "merge_strips", "sample_arrays"]

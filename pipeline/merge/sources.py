@@ -52,6 +52,10 @@ class ArraySource:
         rows = self.array[y0:y1]
         return [rows[:, :, c] for c in range(self.shape[2])]
 
+    def block(self, y0: int, y1: int) -> np.ndarray:
+        """Rows ``y0:y1`` as one (h, W, C) array (a view)."""
+        return self.array[y0:y1]
+
 
 class MosaicSource:
     """A 2x2 CFA mosaic seen as four half-resolution channels (site order 00, 01, 10, 11)."""
@@ -117,14 +121,19 @@ class FileSource:
 
     def channels(self, y0: int, y1: int) -> list[np.ndarray]:
         """Channels of rows ``y0:y1``, read forward from the file."""
-        b0, b1 = self._buf_y0, self._buf_y0 + self._buf.shape[0]
-        if y0 < b0 or y0 >= b1:
-            self._buf, self._buf_y0 = self._read(y0, y1), y0
-        elif y1 > b1:
-            self._buf = np.concatenate([self._buf[y0 - b0 :], self._read(b1, y1)])
-            self._buf_y0 = y0
-        rows = self._buf[y0 - self._buf_y0 : y1 - self._buf_y0]
+        rows = self.block(y0, y1)
         return [rows[:, :, c] for c in range(self.shape[2])]
+
+    def block(self, y0: int, y1: int) -> np.ndarray:
+        """Rows ``y0:y1`` as one (h, W, C) array, read forward from the file."""
+        b0, b1 = self._buf_y0, self._buf_y0 + self._buf.shape[0]
+        if not (b0 <= y0 and y1 <= b1):
+            if y0 < b0 or y0 >= b1:
+                self._buf, self._buf_y0 = self._read(y0, y1), y0
+            else:
+                self._buf = np.concatenate([self._buf[y0 - b0 :], self._read(b1, y1)])
+                self._buf_y0 = y0
+        return self._buf[y0 - self._buf_y0 : y1 - self._buf_y0]
 
     def close(self) -> None:
         """Close the file."""

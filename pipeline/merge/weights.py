@@ -77,9 +77,14 @@ def ldr_model(
     smooth = max(1, K // 64)
     for c in range(curve.channels):
         E = curve.lut(c)
-        slope = np.maximum(_smooth(np.gradient(E), smooth), 1e-12 * max(E.max(), 1e-30))
+        slope = _smooth(np.gradient(E), smooth)
+        # A flat stretch (slope 0) would claim a noiseless code; floor the slope at 2%
+        # of its median so such codes weigh like the flattest honest part of the curve.
+        positive = slope[slope > 0]
+        floor = 0.02 * float(np.median(positive)) if positive.size else 1e-12
+        slope = np.maximum(slope, max(floor, 1e-12 * max(E.max(), 1e-30)))
         v_e = (slope * sigma_codes) ** 2 + shot * np.maximum(E, 0)
-        ok = (z > lo) & (z < hi) & curve.constrained_lut(c) & (slope > 0)
+        ok = (z > lo) & (z < hi) & curve.constrained_lut(c)
         if weights == "hat":
             w = np.minimum(z, curve.code_max - z) / (curve.code_max / 2.0)
         else:

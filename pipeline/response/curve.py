@@ -107,7 +107,10 @@ class ResponseCurve:
         _, last = np.unique(e[::-1], return_index=True)
         last = e.size - 1 - last
         mid = 0.5 * (self.codes[first] + self.codes[last])
-        return np.interp(exposure, uniq, mid)
+        out = np.interp(exposure, uniq, mid)
+        # Beyond either end of the curve the code is clipped, not mid-stretch.
+        out = np.where(exposure > uniq[-1], self.codes[-1], out)
+        return np.where(exposure < uniq[0], self.codes[0], out)
 
 
 def linear_response(code_max: int = 255, channels: int = 3, black: float = 0.0) -> ResponseCurve:

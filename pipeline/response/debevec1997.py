@@ -31,6 +31,9 @@ from pipeline.response.samples import select_samples
 #: Default relative smoothness (lambda in eq. 3, scaled as described above).
 DEFAULT_SMOOTHNESS = 10.0
 
+#: Default minimum sample count (N); coverage and N (P - 1) > L can raise it.
+DEFAULT_SAMPLES = 2000
+
 
 def solve_channel(
     Z: np.ndarray,
@@ -103,11 +106,27 @@ def solve_channel(
     return monotone(g, mid), constrained
 
 
+def _consistent_samples(
+    Z: np.ndarray, g: np.ndarray, log_t: np.ndarray, levels: int, ok: np.ndarray | None
+) -> np.ndarray:
+    """Samples whose worst residual |g(Z_ij) - ln E_i - ln t_j| is not an outlier."""
+    w = hat(levels)[Z]
+    if ok is not None:
+        w = np.where(ok, w, 0.0)
+    x = g[Z] - log_t
+    sw = w.sum(1)
+    lnE = (w * x).sum(1) / np.maximum(sw, 1e-12)
+    worst = np.where(w > 0, np.abs(x - lnE[:, None]), 0.0).max(1)
+    med = np.median(worst[sw > 0]) if np.any(sw > 0) else 0.0
+    mad = np.median(np.abs(worst[sw > 0] - med)) if np.any(sw > 0) else 0.0
+    return worst <= max(0.1, med + 6.0 * 1.4826 * mad)
+
+
 def recover(
     frames: Sequence[np.ndarray] | np.ndarray,
     times: Sequence[float],
     *,
-    samples: int = 0,
+    samples: int = DEFAULT_SAMPLES,
     smoothness: float = DEFAULT_SMOOTHNESS,
     valid: np.ndarray | None = None,
     seed: int = 0,
@@ -141,10 +160,15 @@ def recover(
     gs, cons = [], []
     for c in range(C):
         ch = levels_stack[..., c]
-        idx = select_samples(ch, samples=samples, valid=v, seed=seed + c)
+        idx = select_samples(ch, samples=samples, valid=v, seed=seed + c, order=np.argsort(t))
         Z = ch.reshape(P, -1)[:, idx].T
         ok = None if v is None else v.reshape(P, -1)[:, idx].T
         g, k = solve_channel(Z, log_t, L, smoothness, ok)
+        # One trimming pass: samples that no single radiance explains (motion,
+        # glints, misregistration) are dropped and the curve is solved again.
+        keep = _consistent_samples(Z, g, log_t, L, ok)
+        if keep.sum() >= max(L // 2, int(0.5 * keep.size)) and not keep.all():
+            g, k = solve_channel(Z[keep], log_t, L, smoothness, None if ok is None else ok[keep])
         gs.append(g)
         cons.append(k)
     codes = (np.arange(L) << shift) + ((1 << shift) - 1) / 2.0 if shift else np.arange(L)
@@ -158,4 +182,4 @@ def recover(
     )
 
 
-__all__ = ["DEFAULT_SMOOTHNESS", "recover", "solve_channel"]
+__all__ = ["DEFAULT_SAMPLES", "DEFAULT_SMOOTHNESS", "recover", "solve_channel"]

@@ -96,7 +96,7 @@ def recover(
     curves = []
     for c in range(C):
         ch = levels_stack[..., c]
-        idx = select_samples(ch, samples=samples, valid=v, seed=seed + c)
+        idx = select_samples(ch, samples=samples, valid=v, seed=seed + c, order=np.argsort(t))
         Z = ch.reshape(P, -1)[:, idx].T
         ok = None if v is None else v.reshape(P, -1)[:, idx].T
         curve = solve_channel(Z, t, L, degree, ok)

@@ -21,7 +21,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from pipeline.response._stack import as_code_stack
+from pipeline.response._stack import as_code_stack, monotone
 from pipeline.response.curve import ResponseCurve
 from pipeline.response.samples import select_samples
 
@@ -34,7 +34,9 @@ def weights(levels: int) -> np.ndarray:
     c = (levels - 1) / 2.0
     z = np.arange(levels, dtype=np.float64)
     w = np.exp(-4.0 * (z - c) ** 2 / c**2)
-    w[0] = w[-1] = 0.0
+    # Near-clipped codes get no weight: with the t^2 of eq. 7 a nearly saturated long
+    # exposure would otherwise dominate x_i with a clipped (biased) value.
+    w[(z <= 0.02 * (levels - 1)) | (z >= 0.97 * (levels - 1))] = 0.0
     return w
 
 
@@ -54,7 +56,8 @@ def solve_channel(
         w = np.where(ok, w, 0.0)
     use = np.ones(Z.shape, bool) if ok is None else ok
     counts = np.bincount(Z[use], minlength=levels).astype(np.float64)
-    constrained = counts > 0
+    # A level seen only a handful of times (outliers, hot pixels) does not constrain it.
+    constrained = counts >= max(5, 1e-4 * Z.size)
     mid = levels // 2
     curve = np.arange(levels, dtype=np.float64) / mid
     curve[0] = 0.5 / mid
@@ -66,18 +69,25 @@ def solve_channel(
         x = np.zeros(Z.shape[0])
         x[good] = (w * tz * curve[Z]).sum(1)[good] / den[good]
         sel = use & good[:, None]
-        s = np.bincount(Z[sel], weights=(tz * x[:, None])[sel], minlength=levels)
+        # Each observation counts in eq. 8 with the confidence of its x_i (sum of
+        # eq. 7 weights, scaled by t_j^2 so frames compare): an x_i resting on
+        # near-clipped codes only must not set the toe of the curve.
+        conf = np.broadcast_to((den / np.maximum(tz.max(1) ** 2, 1e-300))[:, None], Z.shape)
+        s = np.bincount(Z[sel], weights=(tz * x[:, None] * conf)[sel], minlength=levels)
+        cw = np.bincount(Z[sel], weights=conf[sel], minlength=levels)
         new = curve.copy()
-        new[known] = s[known] / np.maximum(counts[known], 1)
-        if known.size >= 2:
-            new = np.interp(np.arange(levels), known, new[known])
-        new = np.maximum.accumulate(np.maximum(new, 1e-12))
+        has = known[cw[known] > 0]
+        new[has] = s[has] / cw[has]
+        if has.size >= 2:
+            new = np.interp(np.arange(levels), has, new[has])
+        new = np.maximum(new, 1e-12)
         new /= new[mid] if new[mid] > 0 else 1.0
         change = np.max(np.abs(np.log(new[known]) - np.log(np.maximum(curve[known], 1e-12))))
         curve = new
         if change < tol:
             break
-    return curve, constrained
+    log_curve = monotone(np.log(np.maximum(curve, 1e-300)), mid)
+    return np.exp(log_curve), constrained
 
 
 def recover(
@@ -109,7 +119,7 @@ def recover(
     curves, cons = [], []
     for c in range(C):
         ch = levels_stack[..., c]
-        idx = select_samples(ch, samples=pixels, valid=v, seed=seed + c)
+        idx = select_samples(ch, samples=pixels, valid=v, seed=seed + c, order=np.argsort(t))
         Z = ch.reshape(P, -1)[:, idx].T
         ok = None if v is None else v.reshape(P, -1)[:, idx].T
         curve, k = solve_channel(Z, t, L, ok=ok)

@@ -35,6 +35,7 @@ def select_samples(
     valid: np.ndarray | None = None,
     seed: int = 0,
     max_candidates: int = 250_000,
+    order: np.ndarray | None = None,
 ) -> np.ndarray:
     """Choose flat indices into ``H x W`` for one channel's stack.
 
@@ -51,6 +52,10 @@ def select_samples(
         Seed of the random tie-breaks, for reproducible curves.
     max_candidates : int
         Candidates are a regular subgrid of at most this many pixels.
+    order : ndarray of int, optional
+        Frame indices sorted by exposure time. Any response is monotonic, so a pixel
+        whose code falls (by more than 2% of the range) as the exposure grows saw
+        motion or a glint, not the response: such pixels are never sampled.
 
     Returns
     -------
@@ -66,6 +71,9 @@ def select_samples(
     ok = np.ones(cand.size, bool) if valid is None else valid[:, ::step, ::step].all(0).ravel()
     rng = np.random.default_rng(seed)
     flat = sub.reshape(P, -1)
+    if order is not None and P > 1:
+        seq = flat[np.asarray(order)].astype(np.int32)
+        ok &= (np.diff(seq, axis=0) >= -max(1, int(0.02 * levels))).all(0)
     key = flat.sum(0, dtype=np.int64)
     rough = _roughness(sub).ravel() + rng.random(cand.size) * 1e-3
     n = max(int(samples), int(np.ceil(4.0 * levels / max(P - 1, 1))), 2 * levels)

@@ -1,0 +1,533 @@
+"""HDR merge: accuracy and speed against OpenCV and colour-hdri, same data, same run.
+
+    python bench/merge.py            # full: 384x256 accuracy, 12 and 24 MP speed, Memorial
+    python bench/merge.py --quick    # small sizes, 4 Memorial folds (smoke test)
+
+Rows (one table):
+
+* ``accuracy``: simulator brackets (5 frames, 2 stops apart) of the sky scene, static /
+  moving disc / camera shake / both, through the JPEG path (recovered response) and the
+  raw path (DNG mosaics). Error against the simulator's truth radiance of the reference
+  (middle) frame, after a per-channel scale fit (median log ratio): mean |log2| in
+  stops, PSNR-L (linear, truth max = 1) and PSNR-mu (mu-law, mu = 5000, same scale).
+  Peers: OpenCV CalibrateDebevec + MergeDebevec, CalibrateRobertson + MergeRobertson,
+  colour-hdri camera_response_functions_Debevec1997 + image_stack_to_HDRI (for raw:
+  on rawpy's linear 16-bit development of each frame).
+* ``speed``: 7 frames of a synthetic 1e4:1 scene, 8-bit (given the true response to
+  every method: merge only) and 14-bit raw mosaics. Median time, peak RSS growth, error;
+  the memory-bandwidth floor (one read of every input byte + one write of the output)
+  and rawpy's decode of the same frames are measured in the same run; ratios printed.
+* ``memorial``: leave-one-out re-exposure error on Debevec's Memorial Church (16 film
+  frames), 8-bit levels on pixels 8..247 (blue border markers excluded), ours beside
+  OpenCV CalibrateDebevec defaults and (samples=1000, lambda=10), + MergeDebevec.
+"""
+
+from __future__ import annotations
+
+import os
+
+# The machine is shared: a threaded BLAS would oversubscribe it (and time itself).
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+import argparse
+import gc
+import io
+import statistics
+import sys
+import time
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+TIMES5 = [1 / 1000, 1 / 250, 1 / 60, 1 / 15, 1 / 4]
+TIMES7 = [1 / 4000, 1 / 1000, 1 / 250, 1 / 60, 1 / 15, 1 / 4, 1.0]
+MEMORIAL = Path("/work/shared/data/memorial")
+MU = 5000.0
+
+ROWS: list[dict] = []
+
+
+# ----------------------------------------------------------------------------- metrics
+
+
+def _rss_kb() -> int:
+    with open("/proc/self/status") as fh:
+        for line in fh:
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1])
+    return 0
+
+
+def _peak_kb() -> int:
+    with open("/proc/self/status") as fh:
+        for line in fh:
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1])
+    return 0
+
+
+def _reset_peak() -> None:
+    try:
+        with open("/proc/self/clear_refs", "w") as fh:
+            fh.write("5")
+    except OSError:
+        pass
+
+
+def measure(fn, runs: int):
+    """Median seconds, peak RSS growth (MB) and the last result of ``fn()``."""
+    times, peaks, out = [], [], None
+    for _ in range(runs):
+        out = None
+        gc.collect()
+        base = _rss_kb()
+        _reset_peak()
+        t0 = time.perf_counter()
+        out = fn()
+        times.append(time.perf_counter() - t0)
+        peaks.append(max(0, _peak_kb() - base) / 1024.0)
+    return statistics.median(times), max(peaks), out
+
+
+def scale_fit(est: np.ndarray, truth: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """est scaled per channel by the median ratio to truth over ``mask``."""
+    est = np.nan_to_num(np.asarray(est, np.float64), nan=0.0, posinf=0.0, neginf=0.0)
+    ok = mask & (est > 0).all(2) & (truth > 0).all(2)
+    if ok.sum() < 10:
+        return est
+    s = np.median(np.log2(truth[ok]) - np.log2(est[ok]), axis=0)
+    return est * 2.0**s
+
+
+def errors(est: np.ndarray, truth: np.ndarray, mask: np.ndarray | None = None):
+    """(mean |log2| stops, PSNR-L dB, PSNR-mu dB) after a per-channel scale fit."""
+    truth = np.asarray(truth, np.float64)
+    m = np.ones(truth.shape[:2], bool) if mask is None else mask
+    e = scale_fit(est, truth, m)
+    ok = m & (e > 0).all(2) & (truth > 0).all(2)
+    stops = float(np.mean(np.abs(np.log2(e[ok]) - np.log2(truth[ok])))) if ok.any() else np.inf
+    peak = float(truth[m].max())
+    a, b = np.clip(e[m] / peak, 0, None), truth[m] / peak
+    mse_l = float(np.mean((a - b) ** 2))
+    ta, tb = np.log1p(MU * a) / np.log1p(MU), np.log1p(MU * b) / np.log1p(MU)
+    mse_mu = float(np.mean((ta - tb) ** 2))
+
+    def psnr(x: float) -> float:
+        return 10 * np.log10(1.0 / x) if x > 0 else np.inf
+
+    return stops, psnr(mse_l), psnr(mse_mu)
+
+
+def add(case, method, size, seconds=None, peak_mb=None, err=None, note=""):
+    stops, pl, pm = err if isinstance(err, tuple) else (err, None, None)
+    ROWS.append(dict(case=case, method=method, size=size, seconds=seconds, peak=peak_mb,
+                     stops=stops, pl=pl, pm=pm, note=note))  # fmt: skip
+
+
+# ----------------------------------------------------------------------------- peers
+
+
+def opencv_debevec(frames8, times, samples=70, lam=10.0):
+    import cv2
+
+    bgr = [np.ascontiguousarray(f[..., ::-1]) for f in frames8]
+    t = np.asarray(times, np.float32)
+    resp = cv2.createCalibrateDebevec(samples, lam).process(bgr, t)
+    hdr = cv2.createMergeDebevec().process(bgr, t, resp)
+    return hdr[..., ::-1], resp[:, 0, ::-1]
+
+
+def opencv_robertson(frames8, times):
+    import cv2
+
+    bgr = [np.ascontiguousarray(f[..., ::-1]) for f in frames8]
+    t = np.asarray(times, np.float32)
+    resp = cv2.createCalibrateRobertson().process(bgr, t)
+    hdr = cv2.createMergeRobertson().process(bgr, t, resp)
+    return hdr[..., ::-1]
+
+
+def colour_hdri_ldr(frames8, times):
+    import colour_hdri
+
+    stack = colour_hdri.ImageStack()
+    for f, t in zip(frames8, times, strict=True):
+        img = colour_hdri.Image()
+        img.data = f.astype(np.float64) / 255.0
+        img.metadata = colour_hdri.Metadata(f_number=8.0, exposure_time=t, iso=100)
+        stack.append(img)
+    crf = colour_hdri.camera_response_functions_Debevec1997(stack)
+    crf = crf[1:-1]
+    crf = np.vstack([crf[0], crf, crf[-1]])  # colour's own examples pad the end codes
+    return colour_hdri.image_stack_to_HDRI(stack, camera_response_functions=crf)
+
+
+def colour_hdri_linear(images, times):
+    import colour_hdri
+
+    stack = colour_hdri.ImageStack()
+    for f, t in zip(images, times, strict=True):
+        img = colour_hdri.Image()
+        img.data = f
+        img.metadata = colour_hdri.Metadata(f_number=8.0, exposure_time=t, iso=100)
+        stack.append(img)
+    return colour_hdri.image_stack_to_HDRI(stack)
+
+
+def rawpy_linear(dng: bytes) -> np.ndarray:
+    import rawpy
+
+    with rawpy.imread(io.BytesIO(dng)) as r:
+        rgb = r.postprocess(gamma=(1, 1), no_auto_bright=True, output_bps=16, use_camera_wb=False,
+                            user_wb=[1, 1, 1, 1], output_color=rawpy.ColorSpace.raw,
+                            user_flip=0)  # fmt: skip
+    return rgb.astype(np.float64) / 65535.0
+
+
+# ----------------------------------------------------------------------------- accuracy
+
+
+def accuracy(width: int, height: int, runs: int) -> None:
+    from simulators.scenes import SkyEnvironment
+    from simulators.scenes.variation import Moving, Shake
+    from simulators.shoot import shoot_bracket
+
+    ref = 2
+    scenes = {
+        "static": lambda: SkyEnvironment(seed=0),
+        "shake": lambda: Shake(SkyEnvironment(seed=0), 1.5, reference_frame=ref),
+        "moving": lambda: Moving(SkyEnvironment(seed=0), velocity=(0.15, 0.0)),
+        "moving+shake": lambda: Shake(
+            Moving(SkyEnvironment(seed=0), velocity=(0.15, 0.0)), 1.5, reference_frame=ref
+        ),
+    }
+    size = f"{width}x{height}x5"
+    for name, make in scenes.items():
+        b = shoot_bracket(make(), TIMES5, width=width, height=height, seed=1)
+        accuracy_case(name, b, ref, size, runs)
+
+
+def accuracy_case(name: str, b, ref: int, size: str, runs: int) -> None:
+    from pipeline.io import read_raw
+    from pipeline.merge import merge, merge_raw
+
+    truth_cam = b.truth.per_frame[min(ref, len(b.truth.per_frame) - 1)].radiance
+    to_scene = np.linalg.inv(np.asarray(b.truth.camera_from_scene, np.float64))
+    truth_srgb = truth_cam.astype(np.float64) @ to_scene.T
+    truth_srgb = np.maximum(truth_srgb, 1e-12)
+    inner = np.zeros(truth_cam.shape[:2], bool)
+    inner[6:-6, 6:-6] = True  # shifted borders are nobody's data
+    frames8 = [f.rgb8 for f in b.frames]
+    case = f"accuracy jpeg {name}"
+    t, p, r = measure(lambda: merge(frames8, TIMES5), runs)
+    add(case, "hdrig noise", size, t, p, errors(r.radiance, truth_srgb, inner),
+        f"resp {r.info['response']}; motion {r.info.get('motion_found')}")  # fmt: skip
+    t, p, r = measure(lambda: merge(frames8, TIMES5, weights="hat", align="off",
+                                    deghost="off"), runs)  # fmt: skip
+    add(case, "hdrig hat, no align/deghost", size, t, p, errors(r.radiance, truth_srgb, inner))
+    t, p, r = measure(lambda: opencv_debevec(frames8, TIMES5)[0], runs)
+    add(case, "OpenCV Debevec", size, t, p, errors(r, truth_srgb, inner))
+    t, p, r = measure(lambda: opencv_robertson(frames8, TIMES5), runs)
+    add(case, "OpenCV Robertson", size, t, p, errors(r, truth_srgb, inner))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        t, p, r = measure(lambda: colour_hdri_ldr(frames8, TIMES5), runs)
+    add(case, "colour-hdri Debevec", size, t, p, errors(r, truth_srgb, inner))
+
+    raws = [read_raw(f.dng) for f in b.frames]
+    case = f"accuracy raw {name}"
+    t, p, r = measure(lambda: merge_raw(raws, TIMES5, white_balance=False), runs)
+    add(case, "hdrig raw noise", size, t, p, errors(r.radiance, truth_cam, inner),
+        f"motion {r.info.get('motion_found')}; "
+        f"aligned {r.info.get('align_detected')}")  # fmt: skip
+    t, p, r = measure(lambda: merge_raw(raws, TIMES5, white_balance=False, weights="hat",
+                                        align="off", deghost="off"), runs)  # fmt: skip
+    add(case, "hdrig raw hat, no align/deghost", size, t, p,
+        errors(r.radiance, truth_cam, inner))  # fmt: skip
+    lin = [rawpy_linear(f.dng) for f in b.frames]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        t, p, r = measure(lambda: colour_hdri_linear(lin, TIMES5), runs)
+    add(case, "rawpy + colour-hdri", size, t, p, errors(r, truth_cam, inner),
+        "time excludes rawpy")  # fmt: skip
+
+
+# ----------------------------------------------------------------------------- speed
+
+
+def synthetic_scene(h: int, w: int, seed: int = 0) -> np.ndarray:
+    """Smooth random radiance, about 1e4:1, grey-ish with colour variation."""
+    import cv2
+
+    rng = np.random.default_rng(seed)
+    small = rng.standard_normal((max(4, h // 64), max(4, w // 64), 3)).astype(np.float32)
+    big = cv2.resize(small, (w, h), interpolation=cv2.INTER_CUBIC)
+    return np.exp2(2.2 * big[..., :1] + 0.3 * big).astype(np.float32)
+
+
+def gamma_frames(rad: np.ndarray, times, rng) -> list[np.ndarray]:
+    out = []
+    for t in times:
+        v = np.clip(rad * (t * 8.0), 0, 1)
+        v = np.clip(v + 0.004 * rng.standard_normal(v.shape, dtype=np.float32), 0, 1)
+        out.append(np.round(255 * v ** (1 / 2.2)).astype(np.uint8))
+    return out
+
+
+def raw_frames(rad: np.ndarray, times, rng):
+    """14-bit RGGB mosaics of ``rad`` (Poisson-Gaussian), as pipeline RawFrames."""
+    from pipeline.io.raw import RawFrame
+
+    h, w = rad.shape[:2]
+    cfa = np.array([[0, 1], [1, 2]])
+    chan = np.tile(cfa, (h // 2, w // 2))
+    lin = np.take_along_axis(rad, chan[..., None], axis=2)[..., 0]
+    black, white, full = 512.0, 16383.0, 20000.0
+    out = []
+    for t in times:
+        e = np.clip(lin * (t * 8.0), 0, None) * full
+        e = rng.poisson(np.minimum(e, 4 * full)).astype(np.float32)
+        dn = black + e * ((white - black) / full) + 2.0 * rng.standard_normal((h, w), np.float32)
+        out.append(RawFrame(
+            mosaic=np.clip(np.round(dn), 0, white).astype(np.uint16), cfa=cfa,
+            black_level=np.full((2, 2), black), white_level=np.full((2, 2), white),
+            wb_multipliers=np.ones(3), color_matrix=np.eye(3), exposure_time=t,
+        ))  # fmt: skip
+    return out
+
+
+def bandwidth_floor(inputs, out_shape, runs: int) -> float:
+    """One read of every input byte plus one write of the output (numpy, single pass)."""
+    out = np.empty(out_shape, np.float32)
+    out.fill(0.0)
+
+    def run():
+        for f in inputs:
+            f.max()  # SIMD reduction: reads every byte once
+        out.fill(1.0)  # writes every output byte once
+
+    t, _, _ = measure(run, runs)
+    return t
+
+
+def dng_bytes(raws) -> list[bytes]:
+    from simulators.dng import encode_dng
+    from simulators.frames import ExposureSettings
+    from simulators.sensor import SensorModel
+
+    model = SensorModel()
+    out = []
+    for r in raws:
+        m = SensorModel(**{**vars(model), "black_level": 512, "white_level": 16383}) \
+            if hasattr(model, "__dict__") else model  # fmt: skip
+        out.append(encode_dng(r.mosaic, m, ExposureSettings(r.exposure_time, 8.0, 100)))
+    return out
+
+
+def speed(sizes, runs: int) -> None:
+    from pipeline.response import ResponseCurve
+
+    rng = np.random.default_rng(0)
+    z = np.arange(256, dtype=np.float64)
+    curve = ResponseCurve(z, np.repeat(((z / 255) ** 2.2)[:, None], 3, 1), 255, "true")
+    cv_resp = np.repeat(np.maximum((z / 255) ** 2.2, 1e-6)[:, None], 3, 1).astype(np.float32)
+    cv_resp = cv_resp.reshape(256, 1, 3)
+    for label, (w, h) in sizes.items():
+        speed_ldr(label, w, h, runs, rng, curve, cv_resp)
+        gc.collect()
+        speed_raw(label, w, h, runs, rng)
+        gc.collect()
+
+
+def speed_ldr(label, w, h, runs, rng, curve, cv_resp) -> None:
+    import cv2
+
+    from pipeline.merge import merge
+
+    rad = synthetic_scene(h, w)
+    truth = rad * 8.0
+    frames = gamma_frames(rad, TIMES7, rng)
+    size = f"{label} 8-bit x7"
+    floor = bandwidth_floor(frames, (h, w, 3), runs)
+    add("speed 8-bit", "bandwidth floor", size, floor, None, None, "1 read in + 1 write out")
+    t, p, r = measure(lambda: merge(frames, TIMES7, response=curve, align="off",
+                                    deghost="off"), runs)  # fmt: skip
+    ours = t
+    add("speed 8-bit", "hdrig noise (merge only)", size, t, p, errors(r.radiance, truth),
+        f"{t / floor:.1f}x floor")  # fmt: skip
+    r = None
+    t, p, r = measure(lambda: merge(frames, TIMES7, response=curve, weights="hat",
+                                    align="off", deghost="off"), runs)  # fmt: skip
+    add("speed 8-bit", "hdrig hat (merge only)", size, t, p, errors(r.radiance, truth),
+        f"{t / floor:.1f}x floor")  # fmt: skip
+    r = None
+    t, p, r = measure(lambda: merge(frames, TIMES7, response=curve), runs)
+    add("speed 8-bit", "hdrig noise + align/deghost auto", size, t, p,
+        errors(r.radiance, truth), f"{t / floor:.1f}x floor")  # fmt: skip
+    r = None
+    bgr = [np.ascontiguousarray(f[..., ::-1]) for f in frames]
+    tt = np.asarray(TIMES7, np.float32)
+    mdeb = cv2.createMergeDebevec()
+    t, p, r = measure(lambda: mdeb.process(bgr, tt, cv_resp), runs)
+    add("speed 8-bit", "OpenCV MergeDebevec", size, t, p, errors(r[..., ::-1], truth),
+        f"hdrig noise is {t / ours:.1f}x faster")  # fmt: skip
+
+
+def speed_raw(label, w, h, runs, rng) -> None:
+    from pipeline.merge import merge_raw
+
+    rad = synthetic_scene(h, w)
+    truth = rad * 8.0
+    raws = raw_frames(rad, TIMES7, rng)
+    size = f"{label} 14-bit raw x7"
+    floor = bandwidth_floor([r_.mosaic for r_ in raws], (h, w, 3), runs)
+    add("speed raw", "bandwidth floor", size, floor, None, None, "1 read in + 1 write out")
+    noise = (1.0 / 20000.0 * (16383 - 512) / 16383, (2.0 / (16383 - 512)) ** 2)
+    t, p, r = measure(lambda: merge_raw(raws, TIMES7, white_balance=False, align="off",
+                                        deghost="off", noise=noise), runs)  # fmt: skip
+    ours = t
+    add("speed raw", "hdrig raw (merge + demosaic)", size, t, p, errors(r.radiance, truth),
+        f"{t / floor:.1f}x floor")  # fmt: skip
+    r = None
+    t, p, r = measure(lambda: merge_raw(raws, TIMES7, white_balance=False), runs)
+    add("speed raw", "hdrig raw, noise est + align/deghost auto", size, t, p,
+        errors(r.radiance, truth), f"{t / floor:.1f}x floor")  # fmt: skip
+    r = None
+    dngs = dng_bytes(raws)
+    raws = None
+    gc.collect()
+
+    def decode():
+        import rawpy
+
+        for d in dngs:
+            with rawpy.imread(io.BytesIO(d)) as rp:
+                rp.postprocess(gamma=(1, 1), no_auto_bright=True, output_bps=16)
+
+    def unpack():
+        import rawpy
+
+        for d in dngs:
+            with rawpy.imread(io.BytesIO(d)) as rp:
+                np.asarray(rp.raw_image_visible).max()
+
+    t, p, _ = measure(decode, runs)
+    add("speed raw", "rawpy decode (postprocess) x7", size, t, p, None,
+        f"hdrig merge adds {100 * ours / t:.0f}% of this")  # fmt: skip
+    t2, p2, _ = measure(unpack, runs)
+    add("speed raw", "rawpy unpack only x7", size, t2, p2, None,
+        f"hdrig merge = {ours / t2:.1f}x unpack")  # fmt: skip
+
+
+# ----------------------------------------------------------------------------- memorial
+
+
+def memorial(step: int, folds) -> None:
+    from pipeline.io import match_exposure_list, read_codes, read_exposure_list
+    from pipeline.merge import merge
+    from pipeline.response import recover_response
+
+    files = sorted(MEMORIAL.glob("*.png"))
+    times = np.array(match_exposure_list(
+        read_exposure_list(MEMORIAL / "memorial.hdr_image_list.txt"), files))  # fmt: skip
+    imgs = np.stack([read_codes(f)[0][::step, ::step] for f in files])
+    valid = ~((imgs[..., 0] == 0) & (imgs[..., 1] == 0) & (imgs[..., 2] == 255))
+    size = f"{imgs.shape[2]}x{imgs.shape[1]}x16"
+
+    def loo(fit_merge):
+        per_frame, pooled = [], []
+        for k in folds:
+            keep = np.arange(len(times)) != k
+            hdr, to_codes = fit_merge(imgs[keep], times[keep], valid[keep])
+            e = []
+            for c in range(3):
+                pred = to_codes(hdr[..., c] * times[k], c)
+                zc = imgs[k, ..., c].astype(np.float64)
+                m = (zc >= 8) & (zc <= 247) & valid[k]
+                e.append(np.abs(pred - zc)[m])
+            e = np.concatenate(e)
+            per_frame.append(e.mean())
+            pooled.append(e)
+        return float(np.mean(per_frame)), float(np.concatenate(pooled).mean())
+
+    def ours(**kw):
+        def fit(st, tt, vv):
+            curve = recover_response(list(st), tt, valid=vv, method="debevec1997", **kw)
+            res = merge(list(st), tt, response=curve, align="off", deghost="off")
+            return res.radiance, curve.to_codes
+
+        return fit
+
+    def cv(samples, lam):
+        def fit(st, tt, vv):
+            hdr, resp = opencv_debevec(list(st), tt, samples, lam)
+            mono = np.maximum.accumulate(resp.astype(np.float64), axis=0)
+
+            def to_codes(e, c):
+                return np.interp(e, mono[:, c], np.arange(256))
+
+            return hdr, to_codes
+
+        return fit
+
+    variants = [
+        ("hdrig Debevec (defaults)", ours()),
+        ("hdrig Debevec smoothness 30", ours(smoothness=30.0)),
+        ("hdrig Debevec samples 500", ours(samples=500)),
+        ("hdrig Debevec samples 5000", ours(samples=5000)),
+        ("OpenCV Debevec defaults", cv(70, 10.0)),
+        ("OpenCV Debevec 1000 samples, lambda 10", cv(1000, 10.0)),
+    ]
+    for name, fit in variants:
+        t0 = time.perf_counter()
+        per_frame, pooled = loo(fit)
+        add("memorial leave-one-out", name, size, (time.perf_counter() - t0) / len(folds), None,
+            per_frame, f"levels (frame mean); pooled {pooled:.2f}; {len(folds)} folds")  # fmt: skip
+
+
+# ----------------------------------------------------------------------------- table
+
+
+def print_table() -> None:
+    def f(v, fmt):
+        return "-" if v is None or (isinstance(v, float) and not np.isfinite(v)) else fmt % v
+
+    head = (f"{'case':<26} {'method':<42} {'size':<22} {'median s':>9} {'peak MB':>8} "
+            f"{'error':>7} {'PSNR-L':>7} {'PSNR-mu':>7}  note")  # fmt: skip
+    print(head)
+    print("-" * len(head))
+    for r in ROWS:
+        print(f"{r['case']:<26} {r['method']:<42} {r['size']:<22} "
+              f"{f(r['seconds'], '%.4f'):>9} {f(r['peak'], '%.0f'):>8} "
+              f"{f(r['stops'], '%.3f'):>7} {f(r['pl'], '%.1f'):>7} {f(r['pm'], '%.1f'):>7}  "
+              f"{r['note']}")  # fmt: skip
+    print("error: accuracy/speed rows mean |log2| stops vs truth; memorial rows 8-bit levels.")
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="small sizes, smoke test")
+    ap.add_argument("--only", choices=["accuracy", "speed", "memorial"], default=None)
+    args = ap.parse_args(argv)
+    if args.quick:
+        acc, sizes, runs, mem = (96, 64), {"0.1MP": (384, 256)}, 1, (4, [0, 5, 10, 15])
+    else:
+        acc = (384, 256)
+        sizes = {"12MP": (4240, 2832), "24MP": (6000, 4000)}
+        runs, mem = 3, (1, list(range(16)))
+    if args.only in (None, "accuracy"):
+        accuracy(*acc, runs=1 if args.quick else 3)
+    if args.only in (None, "memorial"):
+        memorial(*mem)
+    if args.only in (None, "speed"):
+        speed(sizes, runs)
+    print_table()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

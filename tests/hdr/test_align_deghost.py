@@ -1,0 +1,93 @@
+import numpy as np
+import pytest
+
+from pipeline.align import estimate_shifts
+from pipeline.io import read_raw
+from pipeline.merge import GHOST, merge, merge_raw
+
+from .conftest import TIMES, log2_error
+
+
+def _shoot(scene):
+    from simulators.shoot import shoot_bracket
+
+    return shoot_bracket(scene, TIMES, width=192, height=128, seed=1)
+
+
+def test_known_translation_is_recovered_subpixel():
+    rng = np.random.default_rng(0)
+    import cv2
+
+    base = cv2.GaussianBlur(rng.random((160, 200)).astype(np.float32), (0, 0), 2.0) * 255
+    true = (2.3, -4.6)  # (dy, dx) to apply to the moved frame
+    M = np.array([[1, 0, -true[1]], [0, 1, -true[0]]], np.float64)
+    moved = cv2.warpAffine(base, M, (200, 160), flags=cv2.INTER_CUBIC,
+                           borderMode=cv2.BORDER_REFLECT)  # fmt: skip
+    a = estimate_shifts([base, moved * 0.5], 0)  # half the exposure: MTB does not care
+    assert a.detected
+    dy, dx = a.shifts[1]
+    assert abs(dy - true[0]) < 0.35 and abs(dx - true[1]) < 0.35
+
+
+def test_static_bracket_is_never_resampled(sky_bracket):
+    greys = [f.rgb8.mean(axis=2) for f in sky_bracket.frames]
+    a = estimate_shifts(greys, 2)
+    assert not a.detected and a.shifts == [(0.0, 0.0)] * 5
+
+
+def test_shaken_jpeg_bracket_is_aligned():
+    from simulators.scenes import SkyEnvironment
+    from simulators.scenes.variation import Shake
+
+    scene = Shake(SkyEnvironment(seed=0), 2.0, reference_frame=2)
+    b = _shoot(scene)
+    frames = [f.rgb8 for f in b.frames]
+    on = merge(frames, TIMES, deghost="off")
+    off = merge(frames, TIMES, align="off", deghost="off")
+    # Frames the MTB can see (not mostly clipped) get the simulator's shift back.
+    for k in (0, 1):
+        sx, sy = scene.shift_px(k)
+        dy, dx = on.shifts[k]
+        assert abs(dy + sy) < 0.5 and abs(dx + sx) < 0.5, (k, on.shifts[k], (sy, sx))
+    truth = b.truth.per_frame[2].radiance
+    inner = np.zeros(truth.shape[:2], bool)
+    inner[8:-8, 8:-8] = True
+    assert log2_error(on.radiance, truth, inner) < log2_error(off.radiance, truth, inner)
+
+
+@pytest.mark.parametrize("path", ["raw", "jpeg"])
+def test_moving_object_is_deghosted(path):
+    from simulators.scenes import SkyEnvironment
+    from simulators.scenes.variation import Moving
+
+    b = _shoot(Moving(SkyEnvironment(seed=0), velocity=(0.15, 0.0)))
+    if path == "raw":
+        raws = [read_raw(f.dng) for f in b.frames]
+        on = merge_raw(raws, TIMES, white_balance=False)
+        off = merge_raw(raws, TIMES, white_balance=False, deghost="off")
+        truth = b.truth.per_frame[2].radiance
+    else:
+        frames = [f.rgb8 for f in b.frames]
+        on = merge(frames, TIMES)
+        off = merge(frames, TIMES, deghost="off")
+        truth = b.truth.scene_radiance  # frame-0 render; the disc region is checked below
+    assert on.info["motion_found"] is True
+    assert np.isfinite(on.radiance).all()
+    masks = [r.layers["object_mask"] for r in b.truth.per_frame]
+    moved = np.logical_or.reduce(masks)
+    ghost = (on.flags & GHOST) != 0
+    # The mask covers most of where the disc was in any frame but the reference ...
+    assert ghost[moved & ~masks[2]].mean() > 0.5
+    # ... and little else (beyond the feathering ring around the disc's path).
+    import cv2
+
+    near = cv2.dilate(moved.astype(np.uint8), np.ones((13, 13), np.uint8)).astype(bool)
+    assert ghost[~near].mean() < 0.05
+    assert on.ghost_mask.max() == 1.0 and on.ghost_mask.min() == 0.0
+    if path == "raw":
+        # Where the disc passed but the reference shows background, the deghosted
+        # merge shows the background; the plain merge shows a ghost of the disc.
+        region = moved & ~masks[2]
+        err_on = log2_error(on.radiance, truth, region)
+        err_off = log2_error(off.radiance, truth, region)
+        assert err_on < 0.8 * err_off
