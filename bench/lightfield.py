@@ -167,8 +167,13 @@ METHODS = (
 )
 
 
-def bench_size(size, n_views, n_depths, naive_depths, repeats, methods=None):
-    """Yield one table row per method as soon as it is measured."""
+def bench_size(size, n_views, n_depths, naive_depths, repeats, methods=None, naive_row=False):
+    """Yield one table row per method as soon as it is measured.
+
+    ``naive_row``: the naive loop runs the centre row of views only (aperture = that
+    row, compared with the exact refocus of the same aperture) and its time is scaled
+    by views / row views.
+    """
     views, offsets, spectra, period = make_lightfield(n_views, size, size, seed=size)
     weights = np.full((n_views, n_views), 1.0 / n_views**2)
     alphas = np.linspace(*ALPHA_RANGE, n_depths)
@@ -181,14 +186,32 @@ def bench_size(size, n_views, n_depths, naive_depths, repeats, methods=None):
         sub = np.arange(n_depths)
     else:
         sub = np.linspace(0, n_depths - 1, naive_depths + 2)[1:-1].round().astype(int)
-    t, mem, out = measure(naive_stack, (views, offsets, weights, alphas[sub]), {}, 1)
-    if len(sub) == n_depths:
+    scale = n_depths / len(sub)
+    if naive_row:
+        row_w = np.zeros_like(weights)
+        row_w[n_views // 2] = 1.0 / n_views
+        row_views = views[n_views // 2 : n_views // 2 + 1]
+        row_off = offsets[n_views // 2 : n_views // 2 + 1]
+        t, mem, out = measure(
+            naive_stack,
+            (row_views, row_off, row_w[n_views // 2 : n_views // 2 + 1], alphas[sub]),
+            {},
+            1,
+        )
+        naive_ref = exact_stack(spectra, period, offsets, row_w, alphas[sub], size, size)
+        scale *= n_views
+        views_note = f"centre row only (PSNR vs exact row aperture), time x{n_views}; "
+    else:
+        t, mem, out = measure(naive_stack, (views, offsets, weights, alphas[sub]), {}, 1)
+        naive_ref = ref[sub]
+        views_note = ""
+    if len(sub) == n_depths and not naive_row:
         note = ""
     else:
         picked = ", ".join(f"{a:.3g}" for a in alphas[sub])
-        note = f"ran alpha {picked} only; time x{n_depths / len(sub):g}"
-    p_sub = psnr(out, ref[sub], margin)
-    yield (label, "naive ndimage.shift loop", t * n_depths / len(sub), mem, p_sub, p_sub, note)
+        note = f"{views_note}ran alpha {picked} only; time x{n_depths / len(sub):g}"
+    p_sub = psnr(out, naive_ref, margin)
+    yield (label, "naive ndimage.shift loop", t * scale, mem, p_sub, p_sub, note)
     del out
     for name, fn, kwargs in METHODS:
         if methods and name not in methods:
@@ -204,6 +227,11 @@ def main(argv=None) -> int:
     parser.add_argument("--quick", action="store_true", help="small sizes (CI smoke run)")
     parser.add_argument("--sizes", type=int, nargs="*", help="view sizes in px")
     parser.add_argument("--naive-depths", type=int, help="depths the naive loop runs")
+    parser.add_argument(
+        "--naive-row",
+        action="store_true",
+        help="naive loop on the centre row of views only, time scaled (for 1024 px)",
+    )
     parser.add_argument(
         "--methods", nargs="*", help="subset of: " + ", ".join(m[0] for m in METHODS)
     )
@@ -226,7 +254,7 @@ def main(argv=None) -> int:
         n_naive = naive or (2 if size <= 512 else 1)
         base = None
         for label, name, t, mem, p, ps, note in bench_size(
-            size, n_views, n_depths, n_naive, repeats, args.methods
+            size, n_views, n_depths, n_naive, repeats, args.methods, args.naive_row
         ):
             base = base or t
             p_txt = "" if name.startswith("naive") and note else f"{p:.2f}"

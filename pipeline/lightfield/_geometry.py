@@ -3,8 +3,8 @@
 Refocusing at ``alpha`` averages the views after translating view ``v`` by
 ``alpha * d_v`` pixels (``d_v`` its offset from the grid centre, ``(u, v)`` along the
 image column / row axes): ``E_alpha(p) = sum_v w_v L_v(p - alpha d_v)``
-(Isaksen, McMillan & Gortler 2000, eq. 2; Vaish et al. 2004 for the synthetic
-aperture weights ``w_v``).
+(Isaksen, McMillan & Gortler 2000, "Dynamically reparameterized light fields";
+Vaish et al. 2004 for the synthetic aperture weights ``w_v``).
 """
 
 from __future__ import annotations

@@ -14,7 +14,7 @@ scene point at depth ``Z`` seen at pixel ``p`` from the grid centre ``c`` appear
 ``p - alpha (d_v)`` in view ``v``, with ``d_v = pos_v - c`` and ``alpha = f_px / Z``
 pixels per unit of offset (``f_px`` the focal length in pixels). ``alpha = 0`` focuses
 at infinity. This is the disparity parameterisation of Isaksen, McMillan & Gortler
-(2000), eq. 2; Ng (2005) writes the same refocus with ``alpha = F'/F``.
+(2000); Ng (2005) writes the same refocus with ``alpha = F'/F``.
 """
 
 from __future__ import annotations

@@ -1,10 +1,10 @@
 """All-in-focus image and depth map from a focal stack (depth from focus).
 
 Focus measure: the sum-modified-Laplacian of Nayar & Nakagawa (1994, "Shape from
-Focus", IEEE PAMI 16(8), eq. 11-12): ``ML = |2I - I(x-1) - I(x+1)| + |2I - I(y-1) -
+Focus", IEEE PAMI 16(8)): ``ML = |2I - I(x-1) - I(x+1)| + |2I - I(y-1) -
 I(y+1)|`` summed over a ``(2 radius + 1)^2`` window, computed on log luminance so a
 bright region does not outvote a dark one in an HDR stack. The best image index per
-pixel is refined by the three-point Gaussian fit of the same paper (eq. 16-18): a
+pixel is refined by the three-point Gaussian fit of the same paper: a
 parabola through ``ln F`` at the peak and its two neighbours.
 
 Confidence per pixel, in [0, 1]: ``(F_max - F_median) / (F_max + floor)`` over the stack,
@@ -29,7 +29,7 @@ FOCUS_MEASURES: dict[str, object] = {}
 
 
 def sum_modified_laplacian(stack: np.ndarray, radius: int) -> np.ndarray:
-    """Sum-modified-Laplacian (Nayar & Nakagawa 1994, eq. 11-12) of each image.
+    """Sum-modified-Laplacian (Nayar & Nakagawa 1994) of each image.
 
     Parameters
     ----------
@@ -123,7 +123,7 @@ def depth_from_focus(
     fmed = np.median(fm, axis=0).astype(np.float64)
     tiny = 1e-6
     conf = (fmax - fmed) / (fmax + floor)
-    # three-point Gaussian fit on ln F around the peak (Nayar & Nakagawa 1994, eq. 16-18)
+    # three-point Gaussian fit on ln F around the peak (Nayar & Nakagawa 1994)
     m = np.clip(best, 1, depths - 2)
     lf_ = np.log(np.maximum(fm, tiny).astype(np.float64))
     l0 = np.take_along_axis(lf_, (m - 1)[None], axis=0)[0]

@@ -1,6 +1,6 @@
 """Fourier slice refocusing (Ng 2005) for many depths at once.
 
-Ng's Fourier Slice Photography theorem (ACM TOG 24(3), 2005, Theorem 1 and eq. 6): a
+Ng's Fourier Slice Photography theorem (ACM TOG 24(3), 2005): a
 photograph refocused at ``alpha`` is, up to scale, a 2D slice of the light field's 4D
 Fourier transform, ``F[E_alpha](f) = L^(alpha f, f)`` in our disparity
 parameterisation: the angular frequency sampled is ``alpha`` times the spatial one.
@@ -10,12 +10,14 @@ over the view positions (angular axes). Ng resamples the angular axes of a zero-
 4D FFT with a Kaiser-Bessel kernel; here the angular transform is instead evaluated
 exactly at the slice frequencies, as the non-uniform DFT
 ``F[E_alpha](fy, fx) = sum_g e^(-2 pi i fy alpha v_g) sum_k w_gk V^_gk(fy, fx)
-e^(-2 pi i fx alpha u_gk)``. The inner sum over the views of one grid row is a
-matrix product of the spectra with a (views x depths) phase matrix per horizontal
-frequency, so all depths come out of one BLAS call per frequency block. There is no
-angular resampling error: the result equals shift-and-add with ideal band-limited
-(sinc) interpolation of each view, which is why this module doubles as the exact
-refocus of the benchmark.
+e^(-2 pi i fx alpha u_gk)`` (``g`` a row group of views sharing ``v``, ``k`` a view in
+it). On a rectilinear grid every row holds the same column offsets, so per horizontal
+frequency the inner sum for all rows and all depths is one complex matrix product
+(``depths x views-per-row`` phases times ``views-per-row x rows*Hp`` spectra); off the
+grid it is one smaller product per row group. There is no angular resampling error: the
+result equals shift-and-add with ideal band-limited (sinc) interpolation of each view.
+The flip side: content that is not band-limited (hard occlusion edges, aliased
+textures) rings, with an error decaying as 1 / distance from the edge.
 
 Each view is mirror-padded by the largest shift plus a taper margin and its deviation
 from its mean faded to zero across the margin, so the periodic FFT sees no jump at the
@@ -23,7 +25,7 @@ border; FFT sizes are odd 3-5-7-smooth numbers, so no Nyquist bin needs a conven
 The coverage map reports where mirror-extended samples were used.
 
 Cost: ``views`` real 2D FFTs per channel, then ``views x depths`` complex
-multiply-adds per frequency inside ``cgemm``, then ``depths`` inverse FFTs. Memory:
+multiply-adds per frequency inside BLAS ``cgemm``, then ``depths`` inverse FFTs. Memory:
 one channel's spectra (``views x Hp x Wp / 2`` complex64) plus the output stack.
 """
 

@@ -24,7 +24,7 @@ RESPONSES = ("srgb", "linear")
 
 
 def srgb_to_linear(values: np.ndarray) -> np.ndarray:
-    """Inverse sRGB transfer function (IEC 61966-2-1, eq. 1-2 of the annex).
+    """Inverse sRGB transfer function (IEC 61966-2-1).
 
     ``L = V / 12.92`` for ``V <= 0.04045``, else ``((V + 0.055) / 1.055) ** 2.4``.
     """

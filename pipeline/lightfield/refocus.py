@@ -2,7 +2,7 @@
 
 ``refocus(lf, alpha=...)`` or ``refocus(lf, depth_mm=...)`` gives one image;
 ``focal_stack(lf, n=32)`` gives many. Two methods compute the same thing,
-``E_alpha(p) = sum_v w_v L_v(p - alpha d_v)`` (Isaksen et al. 2000, eq. 2):
+``E_alpha(p) = sum_v w_v L_v(p - alpha d_v)`` (Isaksen et al. 2000):
 
 ``"shift-add"``
     image-domain B-spline shifts (:mod:`pipeline.lightfield.shift_add`); cheap for a

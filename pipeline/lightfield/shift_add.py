@@ -1,17 +1,18 @@
 """Shift-and-add refocusing in the image domain with B-spline interpolation.
 
 Implements ``E_alpha(p) = sum_v w_v L_v(p - alpha d_v)`` (Isaksen, McMillan & Gortler
-2000, eq. 2; synthetic aperture weights after Vaish et al. 2004). Sub-pixel shifts use
+2000; synthetic aperture weights after Vaish et al. 2004). Sub-pixel shifts use
 cardinal B-spline interpolation of order 3 (cubic) or 5 (Unser, Aldroubi & Eden 1991,
 "Fast B-spline transforms for continuous image representation and interpolation";
-Unser 1999, eq. 4-7): each view is prefiltered once into spline coefficients ``c``,
-then ``L(y) = sum_k c[k] beta_n(y - k)``. Unlike bilinear interpolation, whose gain at
-Nyquist is ``|1 - 2 t|`` (zero at a half-pixel shift, so views blur by different
-amounts), the spline's gain stays within a few percent up to half Nyquist for every
-shift. The shift is constant over an image, so each pass is a separable ``n + 1`` tap
-correlation; on a rectilinear grid the vertical pass runs once per grid row on the sum
-of that row's horizontally shifted views (interpolation is linear). Views outside the
-image are extended by mirror symmetry; the coverage map says where that happened.
+Unser 1999, "Splines: a perfect fit for signal and image processing"): each view is
+prefiltered once into spline coefficients ``c``, then ``L(y) = sum_k c[k] beta_n(y - k)``.
+Unlike bilinear interpolation, whose gain at Nyquist is ``|1 - 2 t|`` (zero at a
+half-pixel shift, so views blur by different amounts), the cubic spline's gain stays
+within 3 % up to half Nyquist for every shift. The shift is constant over an image, so
+each pass is a separable ``n + 1`` tap correlation; on a rectilinear grid the vertical
+pass runs once per grid row on the sum of that row's horizontally shifted views
+(interpolation is linear). Views outside the image are extended by mirror symmetry; the
+coverage map says where that happened.
 
 Cost: one prefilter per view, then ``views x depths`` horizontal passes and
 ``rows x depths`` vertical passes; memory ``2 x depths`` images. Best for a few depths;
@@ -31,7 +32,7 @@ ORDERS = (3, 5)
 
 
 def bspline(x: np.ndarray, order: int) -> np.ndarray:
-    """Centred cardinal B-spline ``beta_n(x)`` (Unser 1999, eq. 2), vectorised."""
+    """Centred cardinal B-spline ``beta_n(x)`` (Unser 1999), vectorised."""
     x = np.asarray(x, dtype=np.float64)
     n = order
     out = np.zeros_like(x)
