@@ -178,6 +178,8 @@ class GrblController:
         self._garbage_run = 0
         self._last_poll = -math.inf
         self._banners = 0
+        self._queries = 0  # '?' sent; each gets exactly one report (unless a byte is lost)
+        self._replies = 0
 
     # ------------------------------------------------------------------ low level
     def _send_line(self, line: str) -> None:
@@ -187,6 +189,7 @@ class GrblController:
     def _send_rt(self, byte: bytes) -> None:
         if byte == STATUS_QUERY:
             self.polls_total += 1
+            self._queries += 1
             self._last_poll = self.clock.now()
         self.link.write(byte)
 
@@ -214,6 +217,7 @@ class GrblController:
     def _absorb(self, msg: Message) -> None:
         """State changes every message causes, whoever is waiting for it."""
         if isinstance(msg, Status):
+            self._replies += 1
             if msg.wco is not None:
                 self._wco = msg.wco
             self.last_status = msg
@@ -229,6 +233,7 @@ class GrblController:
         elif isinstance(msg, Banner):
             self._banners += 1
             self._pending.clear()  # a reset discards every queued line
+            self._replies = self._queries  # and every unanswered status query
             self._wco = None
         elif isinstance(msg, Feedback):
             self.messages.append(f"[{msg.kind}:{msg.body}]")
@@ -392,6 +397,7 @@ class GrblController:
         """
         self.link.open()
         self._pending.clear()
+        self._replies = self._queries
         # what the controller says now replaces what we knew before (banner, [MSG:], status)
         self.needs_reset = False
         self.locked_reason = None
@@ -500,16 +506,22 @@ class GrblController:
 
     # ------------------------------------------------------------------ state
     def status(self) -> Status:
-        """Send ``?`` and return the report (retries a dropped reply twice)."""
+        """Send ``?`` and return the report that answers it (retries a lost reply twice).
+
+        Reports still in flight from earlier queries are read and skipped: the answer
+        to this query is the report after them.
+        """
         for _ in range(3):
             self._send_rt(STATUS_QUERY)
+            wanted = self._queries
             end = time.monotonic() + self.response_timeout / 3
             while (remaining := end - time.monotonic()) > 0:
                 msg = self._read(remaining)
-                if isinstance(msg, Status):
+                if isinstance(msg, Status) and self._replies >= wanted:
                     return msg
                 if isinstance(msg, Banner):
                     self._lose_position("the controller reset unexpectedly")
+            self._replies = self._queries  # the missing replies were lost: stop waiting
         raise DeviceTimeout(f"GRBL on {self.port} did not answer status queries ('?')")
 
     def _check_unlocked(self) -> None:

@@ -201,10 +201,15 @@ class SerialLink:
         """Close the port (idempotent)."""
         port, self._port = self._port, None
         if port is not None:
+            # pyserial's socket:// close() skips socket.close() when shutdown() fails on a
+            # connection the peer already dropped; close that socket ourselves
+            sock = getattr(port, "_socket", None)
             try:
                 port.close()
             except Exception:  # closing a dead port must not raise
                 log.debug("%s: close failed", self.url, exc_info=True)
+            if sock is not None and hasattr(sock, "close"):
+                sock.close()
             log.debug("%s closed", self.url)
 
     # ------------------------------------------------------------------ bytes

@@ -317,6 +317,12 @@ def test_socket_url(tmp_path) -> None:
         r = m.move_to({"x": 50, "y": 60})
         assert r.position == pytest.approx({"x": 50, "y": 60}, abs=0.02)
         assert r.settle.settled_at >= sim.stops[before].time
+        server.unplug()  # the network bridge drops the connection; the board powers off
+        with pytest.raises(Disconnected):
+            m.status()
+        server.replug()
+        assert m.reconnect(timeout=5).reset_on_open
+        assert m.controller.position_lost
         m.close()
     finally:
         server.close()
