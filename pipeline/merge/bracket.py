@@ -104,16 +104,14 @@ def _finish(
 def _deghost_params(deghost, sources, models, ref, shifts) -> DeghostParams | None:
     """Consistency-test parameters with per-frame noise scales measured on a subgrid.
 
-    The scales are measured where the frames are static in the bulk; when frames were
-    shifted (alignment) the subgrid comparison is skipped and the scales stay 1.
+    The scales come from the median disagreement over the whole frame, which is robust
+    to the few pixels a small (aligned) shift or a moving object changes.
     """
     if deghost != "auto" or len(sources) < 2:
         return None
-    scales = None
-    if all(s == (0.0, 0.0) for s in shifts):
-        values, variances, valid = sample_arrays(sources, models)
-        scales = noise_scales(values, variances, valid, ref)
-    return DeghostParams(reference=ref, scales=scales)
+    del shifts  # a sub-pixel residual does not move the median
+    values, variances, valid = sample_arrays(sources, models)
+    return DeghostParams(reference=ref, scales=noise_scales(values, variances, valid, ref))
 
 
 def _check_mode(name: str, value: str) -> None:
