@@ -83,8 +83,8 @@ def open_lightfield(
     hint = ""
     if (p / "session.json").exists():
         hint = (
-            " It looks like a capture session; loading grid sessions is not available in "
-            "this version: export the views as a Stanford-layout folder."
+            " It looks like a capture session: the pipeline does not read session "
+            "directories; `rig lightfield` does (rig.stages.session_lightfield)."
         )
     raise LightFieldError(
         f"{p}: not a light field this version can read (sources: {', '.join(SOURCES)}).{hint}"

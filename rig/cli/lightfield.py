@@ -6,9 +6,12 @@
     rig lightfield stack FOLDER --depths 32 -o STACK_DIR
     rig lightfield depth FOLDER -o depth.exr [--all-in-focus aif.exr]
 
-FOLDER is a Stanford Light Field Archive folder (``out_{row}_{col}_{y}_{x}[_].png``).
-Reading a captured grid session directly is not available yet. EXR outputs carry a
-``confidence`` channel; each command also writes a JSON sidecar saying what ran.
+FOLDER is a Stanford Light Field Archive folder (``out_{row}_{col}_{y}_{x}[_].png``) or
+a grid capture session (a directory with ``session.json``, as ``rig capture lightfield``
+writes): its merged views and journal positions are read by
+:func:`rig.stages.session_lightfield` (``--response`` and ``--units`` do not apply;
+``--focal-length-mm``/``--pixel-pitch-mm`` override the session's lens). EXR outputs
+carry a ``confidence`` channel; each command also writes a JSON sidecar saying what ran.
 """
 
 from __future__ import annotations
@@ -22,11 +25,13 @@ import typer
 from rig.errors import ConfigError
 
 lightfield_app = typer.Typer(
-    help="Refocus, focal stacks and depth from a light field (Stanford-layout folder).",
+    help="Refocus, focal stacks and depth from a light field (Stanford folder or grid session).",
     no_args_is_help=True,
 )
 
-Folder = Annotated[Path, typer.Argument(help="Light-field folder (Stanford layout).")]
+Folder = Annotated[
+    Path, typer.Argument(help="Stanford-layout folder, or a grid capture session directory.")
+]
 Response = Annotated[
     str,
     typer.Option(
@@ -77,6 +82,14 @@ def _load(folder: Path, response: str, units: str, focal: float | None, pitch: f
     if (focal is None) != (pitch is None):
         raise ConfigError("give both --focal-length-mm and --pixel-pitch-mm, or neither")
     geometry = None if focal is None else CameraGeometry(focal, pitch)  # type: ignore[arg-type]
+    if (folder / "session.json").is_file():
+        from rig.session import Session
+        from rig.stages import session_lightfield
+
+        lf = session_lightfield(Session(folder))
+        if geometry is not None:
+            lf.geometry = geometry
+        return lf
     return open_lightfield(folder, response=_response(response), units=units, geometry=geometry)
 
 

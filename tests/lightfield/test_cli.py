@@ -170,10 +170,12 @@ def test_errors_are_one_clean_line(folder, tmp_path, capsys, args, message):
     assert not (tmp_path / "x.exr").exists()
 
 
-def test_session_directory_is_refused(tmp_path, capsys):
+def test_broken_session_directory_is_one_clean_error(tmp_path, capsys):
     (tmp_path / "session.json").write_text("{}")
     rc = main(
         ["lightfield", "refocus", str(tmp_path), "--alpha", "1", "-o", str(tmp_path / "o.exr")]
     )
     assert rc == 2
-    assert "capture session" in " ".join(capsys.readouterr().err.split())
+    err = " ".join(capsys.readouterr().err.split())
+    assert "session.json" in err and "Traceback" not in err
+    assert not (tmp_path / "o.exr").exists()
