@@ -414,9 +414,15 @@ def _develop(
         planes[:, :, s] *= np.float32(wb[c])
         var[:, :, s] *= np.float32(wb[c] ** 2)
     rgb = demosaic(_planes_to_mosaic(planes), cfa)
-    v = demosaic(_planes_to_mosaic(var), cfa)
     np.maximum(rgb, 0.0, out=rgb)
-    np.maximum(v, 0.0, out=v)
+    # Variance per output channel: that colour's site variance (mean of the two green
+    # sites), repeated over each 2x2 cell; interpolated values are no noisier.
+    h, w = planes.shape[:2]
+    v = np.empty((2 * h, 2 * w, 3), np.float32)
+    for c in range(3):
+        sites = [s for s in range(4) if colour[s] == c]
+        plane = var[:, :, sites].mean(axis=2)
+        v[:, :, c] = np.repeat(np.repeat(plane, 2, axis=0), 2, axis=1)
     return rgb, v
 
 
