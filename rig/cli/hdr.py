@@ -92,9 +92,26 @@ def merge_command(
         meta = ImageMeta(make=raws[0].make, model=raws[0].model, iso=raws[0].iso,
                          f_number=raws[0].f_number)  # fmt: skip
     else:
-        frames, metas = _load_ldr(paths)
-        curve = response if response in ("auto", "linear") else load_response(response)
-        result = merge(frames, t, response=curve, weights=weights, align=align, deghost=deghost)
+        from pipeline.io import read_image as _read
+        from pipeline.merge import FileSource
+        from pipeline.response import recover_response
+
+        metas = [_read(p)[1] for p in paths]
+        if response == "auto" and not metas[0].is_float:
+            # The response needs samples, not whole frames: recover it from a 2x
+            # decimated copy, then stream the full-resolution merge from the files.
+            frames, _ = _load_ldr(paths)
+            curve = recover_response([f[::2, ::2] for f in frames], t)
+            del frames
+        else:
+            curve = response if response in ("auto", "linear") else load_response(response)
+        sources = [FileSource(p) for p in paths]
+        try:
+            result = merge(sources, t, response=curve, weights=weights, align=align,
+                           deghost=deghost)  # fmt: skip
+        finally:
+            for src in sources:
+                src.close()
         m0 = metas[0]
         meta = ImageMeta(make=m0.make, model=m0.model, iso=m0.iso, f_number=m0.f_number)
     write_image(output, result.radiance, meta=meta, half=half,

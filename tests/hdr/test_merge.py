@@ -181,3 +181,22 @@ def test_recovered_response_on_gamma_frames():
     z = np.arange(30, 240)
     d = np.log2(curve.lut(1)[z] / curve.lut(1)[128]) - np.log2((z / 128.0) ** GAMMA)
     assert np.abs(d).max() < 0.1
+
+
+def test_streaming_from_files_equals_in_memory(tmp_path):
+    from pipeline.io import write_image
+    from pipeline.merge import FileSource
+
+    rng = np.random.default_rng(5)
+    rad = ramp(h=300, w=64)  # taller than one strip: several forward reads
+    frames = [expose(rad, t, rng) for t in TIMES_G]
+    paths = []
+    for k, f in enumerate(frames):
+        paths.append(write_image(tmp_path / f"f{k}.png", f))
+    mem = merge(frames, TIMES_G, response=gamma_curve(), align="off", deghost="off")
+    sources = [FileSource(p) for p in paths]
+    streamed = merge(sources, TIMES_G, response=gamma_curve())
+    for s in sources:
+        s.close()
+    np.testing.assert_array_equal(streamed.flags, mem.flags)
+    np.testing.assert_allclose(streamed.radiance, mem.radiance, rtol=1e-6)
