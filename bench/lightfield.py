@@ -146,18 +146,20 @@ def psnr(test: np.ndarray, ref: np.ndarray, margin: int) -> float:
 
 
 def measure(fn, args, kwargs, repeats: int):
-    times, peak, out = [], 0, None
+    """Median wall and CPU seconds (CPU: all threads of this process), peak MiB, output."""
+    times, cpus, peak, out = [], [], 0, None
     for i in range(repeats):
         out = None
         tracemalloc.start()
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         out = fn(*args, **kwargs)
         times.append(time.perf_counter() - t0)
+        cpus.append(time.process_time() - c0)
         peak = max(peak, tracemalloc.get_traced_memory()[1])
         tracemalloc.stop()
         if i < repeats - 1:
             del out
-    return statistics.median(times), peak / 2**20, out
+    return (statistics.median(times), statistics.median(cpus)), peak / 2**20, out
 
 
 METHODS = (
@@ -211,7 +213,7 @@ def bench_size(size, n_views, n_depths, naive_depths, repeats, methods=None, nai
         picked = ", ".join(f"{a:.3g}" for a in alphas[sub])
         note = f"{views_note}ran alpha {picked} only; time x{n_depths / len(sub):g}"
     p_sub = psnr(out, naive_ref, margin)
-    yield (label, "naive ndimage.shift loop", t * scale, mem, p_sub, p_sub, note)
+    yield (label, "naive ndimage.shift loop", (t[0] * scale, t[1] * scale), mem, p_sub, p_sub, note)
     del out
     for name, fn, kwargs in METHODS:
         if methods and name not in methods:
@@ -244,8 +246,8 @@ def main(argv=None) -> int:
     naive = args.naive_depths or naive
     print(f"focal stack of {n_depths} depths, alpha {ALPHA_RANGE[0]}..{ALPHA_RANGE[1]} px/view")
     head = (
-        f"{'size':<20} {'method':<26} {'time s':>9} {'speed-up':>9} {'peak MiB':>9} "
-        f"{'PSNR dB':>8} {'PSNR@naive':>10}  note"
+        f"{'size':<20} {'method':<26} {'wall s':>9} {'cpu s':>9} {'speed-up':>9} "
+        f"{'peak MiB':>9} {'PSNR dB':>8} {'PSNR@naive':>10}  note"
     )
     print(head)
     print("-" * len(head), flush=True)
@@ -259,13 +261,14 @@ def main(argv=None) -> int:
             base = base or t
             p_txt = "" if name.startswith("naive") and note else f"{p:.2f}"
             print(
-                f"{label:<20} {name:<26} {t:9.3f} {base / t:8.1f}x {mem:9.0f} "
-                f"{p_txt:>8} {ps:10.2f}  {note}",
+                f"{label:<20} {name:<26} {t[0]:9.3f} {t[1]:9.3f} {base[1] / t[1]:8.1f}x "
+                f"{mem:9.0f} {p_txt:>8} {ps:10.2f}  {note}",
                 flush=True,
             )
     print(
         "PSNR dB: all depths, interior; PSNR@naive: the depths the naive loop ran. "
-        "speed-up: naive time / time."
+        "speed-up: naive CPU time / CPU time (CPU seconds of all threads: robust to a "
+        "shared, loaded machine; wall seconds are shown too)."
     )
     return 0
 
