@@ -77,24 +77,43 @@ def test_kill_minus_nine_then_resume(tmp_path: Path) -> None:
     )
     resume = _rig("resume", str(out), "--json")
     rng = random.Random(20261213)
+    # 25 kill points spread over the session's journal (about 3 records per frame), each
+    # a little after its record lands so some kills fall mid-download or mid-write; one
+    # in five falls during start-up instead, before anything is journaled.
+    points = sorted(rng.sample(range(2, 90), 25))
     kills = 0
     seen_progress = []
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
-    while kills < 25:
+    journal = out / "journal.jsonl"
+
+    def records() -> int:
+        try:
+            return journal.read_bytes().count(b"\n")
+        except FileNotFoundError:
+            return 0
+
+    for point in points:
         cmd = start if not (out / "session.json").exists() else resume
         proc = subprocess.Popen(
             cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env=env, cwd=tmp_path
         )
-        time.sleep(rng.uniform(0.5, 3.0))
+        if rng.random() < 0.2:
+            time.sleep(rng.uniform(0.2, 1.5))
+        else:
+            deadline = time.monotonic() + 60
+            while records() < point and proc.poll() is None and time.monotonic() < deadline:
+                time.sleep(0.005)
+            time.sleep(rng.uniform(0.0, 0.08))
         if proc.poll() is not None:
             err = proc.stderr.read().decode()
             assert proc.returncode == 0, err
-            break  # finished before the kill: nothing left to crash
+            proc.stderr.close()
+            break  # finished before this kill point: nothing left to crash
         os.kill(proc.pid, signal.SIGKILL)
         proc.wait()
         proc.stderr.close()
         kills += 1
-        if (out / "journal.jsonl").exists():
+        if journal.exists():
             seen_progress.append(len(_check_consistent(out)))
     final = subprocess.run(
         resume, capture_output=True, text=True, env=env, cwd=tmp_path, timeout=120, check=False
