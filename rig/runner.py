@@ -402,11 +402,16 @@ class Runner:
         self._moves = 0
         result.orphaned = self._replay()
         if estimate_bytes is not None:
+            # the estimate is for the whole plan: frames already saved and verified are
+            # on this disk, so a resume needs only the rest
+            saved = sum(int(f["size"]) for d in self._done.values() for f in d.files)
+            needed = max(0, int(estimate_bytes) - saved)
             free = free_bytes(self.dir.root)
-            if estimate_bytes * 1.1 > free:
+            if needed * 1.1 > free:
+                rest = " still" if saved else ""
                 raise StorageError(
                     28,
-                    f"the plan needs about {estimate_bytes / 1e6:.0f} MB but {self.dir.root} "
+                    f"the plan{rest} needs about {needed / 1e6:.0f} MB but {self.dir.root} "
                     f"has {free / 1e6:.0f} MB free; free space or choose another disk",
                 )
         self._log("started", resumed=resumed, done=len(self._done))

@@ -268,7 +268,17 @@ def test_disk_full_mid_session_then_grow_and_resume(tmp_path: Path) -> None:
             assert records[-1]["error"] == "StorageError"
         assert not any(p.name.endswith(".part") for p in (out / "frames").rglob("*"))
 
-        _remount(disk, "4m")
+        # grow the disk so the rest of the plan fits, but not the whole plan again:
+        # the preflight of a resume counts only what is still to be shot
+        usage = shutil.disk_usage(disk)
+        remaining = estimate - sum(
+            f["size"]
+            for r in Journal.open(out / "journal.jsonl").of_kind("saved")
+            for f in r["files"]
+        )
+        room = int(remaining * 1.1) + 64_000
+        assert room < estimate * 1.1
+        _remount(disk, f"{(usage.used + room) // 1024 + 1}k")
         result = resume(out, camera, rig, estimate_bytes=estimate)
         assert result.complete and result.skipped == len(done)
         _assert_complete(out, LF_SPEC)
