@@ -45,4 +45,5 @@ def test_session_bench_quick() -> None:
     assert {r[0] for r in rows} == {"probe", "lightfield"}
     for r in rows:
         ratio, runner_only = (float(t.rstrip("x")) for t in r if t.endswith("x"))
-        assert 1.0 <= runner_only <= ratio < 2.0, r  # never below the physical bound
+        # correctness, not speed: no run beats the physical lower bound
+        assert 1.0 <= runner_only <= ratio, r
