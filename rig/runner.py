@@ -60,6 +60,14 @@ class RunResult:
     orphaned: list[Path] = field(default_factory=list)
 
 
+@dataclass(frozen=True)
+class _Record:
+    """A journal record for the download worker to append in queue order."""
+
+    kind: str
+    data: dict[str, Any]
+
+
 @dataclass
 class _Done:
     files: list[dict[str, Any]]
@@ -169,6 +177,17 @@ class Runner:
         with self._journal_lock:
             return self.journal.append(kind, **data)
 
+    def _log_behind_downloads(self, kind: str, **data: Any) -> None:
+        """Journal a record after the downloads queued so far, off the critical path.
+
+        The download worker appends it in queue order, so the journal keeps the order
+        of events (a position's ``moved`` and ``metered`` records precede the ``saved``
+        records of its frames, which are queued later) while its fsync overlaps the
+        next step instead of delaying it. A crash before it lands loses nothing a
+        resume needs: no frame after it is journaled either.
+        """
+        self._downloads.put(_Record(kind, data))
+
     # ------------------------------------------------------------------ control
 
     def request_stop(self) -> None:
@@ -205,7 +224,9 @@ class Runner:
         self.position = position
         self._trust_position = True
         self._moves += 1
-        self._log("moved", position=position, target=dict(move.target), reached=reached)
+        self._log_behind_downloads(
+            "moved", position=position, target=dict(move.target), reached=reached
+        )
         self.emit({"event": "settled", "position": position, "reached": reached})
 
     # ------------------------------------------------------------------ downloads
@@ -215,6 +236,14 @@ class Runner:
             job = self._downloads.get()
             if job is None:
                 return
+            if isinstance(job, _Record):
+                try:
+                    self._log(job.kind, **job.data)
+                except BaseException as exc:  # handed to the main thread
+                    self._download_error = self._download_error or exc
+                finally:
+                    self._downloads.task_done()
+                continue
             released = False
 
             def release() -> None:
@@ -346,7 +375,7 @@ class Runner:
             if all(s.exposure_time != t for s in snapped):
                 snapped.append(Exposure(t, e.f_number, e.iso))
         snapped.sort(key=lambda e: e.exposure_time)
-        self._log(
+        self._log_behind_downloads(
             "metered",
             position=step.position,
             exposures=[e.as_json() for e in snapped],
