@@ -64,7 +64,7 @@ class FillOptions:
 
     camera_cone_deg: tuple[float, float] = (10.0, 22.0)
     rim_margin_deg: tuple[float, float] = (6.0, 40.0)
-    agreement_stops: tuple[float, float] = (0.25, 0.75)
+    agreement_stops: tuple[float, float] = (0.1, 0.3)
     feather_deg: float = 1.0
     search_deg: float = 3.0
     search_step_deg: float = 0.1
@@ -203,11 +203,16 @@ def _wrap_pad(img: np.ndarray, p: int) -> np.ndarray:
 
 
 def _feather(reject: np.ndarray, px: float) -> np.ndarray:
-    """Dilate and blur a rejection mask by ``px`` pixels, wrapping around in azimuth."""
+    """Feather a rejection mask outward by about ``3 px`` pixels, wrapping in azimuth.
+
+    The mask is dilated by ``3 px`` and then blurred with a Gaussian of ``px``, so it
+    stays at 1 (to 0.1 %) over every rejected pixel and fades to 0 beyond them: no part
+    of a rejected reflection leaks back in through the feather.
+    """
     if px <= 0:
         return reject
-    r = max(1, math.ceil(px))
-    p = 4 * r
+    r = max(1, math.ceil(3.0 * px))
+    p = 2 * r
     padded = _wrap_pad(reject.astype(np.float32), p)
     k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
     dil = cv2.dilate(padded, k, borderType=cv2.BORDER_REPLICATE)
