@@ -280,7 +280,7 @@ def run_session(
             _console.print(f"[yellow]stopped[/]; resume with: rig resume {out}")
             return 130
         except RigError as exc:
-            _console.print(f"[bold red]error:[/] {exc}", highlight=False)
+            _console.print(f"[bold red]error:[/] {exc}", highlight=False, soft_wrap=True)
             _console.print(f"the session is consistent; after fixing it run: rig resume {out}")
             return 2
     _console.print(
