@@ -32,13 +32,23 @@ def parse_times(text: str) -> list[Any]:
     items = [t.strip() for t in text.split(",") if t.strip()]
     if not items:
         raise ConfigError("--times needs at least one exposure time, e.g. 1/250,1/60,1/15")
-    return [parse_exposure_time(t) for t in items]
+    out = []
+    for t in items:
+        try:
+            out.append(parse_exposure_time(t))
+        except ConfigError as exc:
+            raise ConfigError(f"--times {text!r}: {exc}") from None
+    return out
 
 
 def _console() -> Any:
+    """Plain console: names and paths print as they are.
+
+    No rich markup (``[b]``) and no emoji codes (``:x:``) are read out of them.
+    """
     from rich.console import Console
 
-    return Console(highlight=False)
+    return Console(highlight=False, markup=False, emoji=False)
 
 
 def info_command(camera: str = _camera_option()) -> None:

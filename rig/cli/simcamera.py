@@ -57,6 +57,12 @@ def camera_command(
     width: int = typer.Option(1200, "--width", help="Frame width in pixels."),
     height: int = typer.Option(800, "--height", help="Frame height in pixels."),
     seed: int = typer.Option(0, "--seed", help="Seed of the scene and sensor noise."),
+    link_speed: float | None = typer.Option(
+        None,
+        "--link-speed",
+        help="Link bandwidth to model, MB/s (default 35, USB 2.0; Wi-Fi bodies move 1-5); "
+        "a slow link makes a pulled cable land mid-transfer.",
+    ),
 ) -> None:
     """Serve the simulated camera over PTP/IP until Ctrl-C."""
     from simulators.clock import Clock
@@ -68,6 +74,8 @@ def camera_command(
         raise ConfigError(f"--time-scale must be >= 0, got {time_scale}")
     if width < 16 or height < 16:
         raise ConfigError(f"--width/--height must be at least 16, got {width}x{height}")
+    if link_speed is not None and not link_speed > 0:
+        raise ConfigError(f"--link-speed must be > 0 MB/s, got {link_speed:g}")
     try:
         host, port = parse_hostport(ptpip)
     except ValueError as exc:
@@ -75,12 +83,14 @@ def camera_command(
     source = _frame_source(scene, width, height, seed)
     clock = Clock(time_scale)
     world = World(scene=getattr(source, "scene", None), clock=clock, seed=seed)
-    cam = SimulatedCamera(world, frame_source=source, clock=clock)
+    extra = {} if link_speed is None else {"link_bytes_per_s": link_speed * 1e6}
+    cam = SimulatedCamera(world, frame_source=source, clock=clock, **extra)
     server = PtpIpServer(cam, host, port)
     try:
         server.start()
     except OSError as exc:
-        raise ConfigError(str(exc)) from exc
+        # the server's OSError carries the whole sentence; drop the "[Errno N]" prefix
+        raise ConfigError(f"{exc.strerror or exc}; --ptpip 127.0.0.1:0 picks a free port") from exc
     host, port = server.address
     typer.echo(server.url, color=False)
     typer.echo(

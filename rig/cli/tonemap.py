@@ -103,11 +103,12 @@ def tonemap_command(
 
     from pipeline.tonemap import METHODS, operator_parameters, to_srgb8, tonemap
 
-    console = Console()
+    # file names print as they are: no rich markup ("[b]") or emoji codes (":x:") in them
+    console = Console(highlight=False, markup=False, emoji=False)
     if list_ops:
         for name in METHODS:
             defaults = ", ".join(f"{k}={v}" for k, v in operator_parameters(name).items())
-            console.print(f"[bold]{name}[/]  {defaults}", highlight=False)
+            console.print(f"{name}  {defaults}")
         return
     if input_path is None:
         raise ConfigError("give the HDR image to tone-map: rig tonemap IN.exr -o OUT.png")
