@@ -65,8 +65,11 @@ def _session(
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         motion.connect()
+    from rich.markup import escape
+
     for w in caught:
-        console.print(f"[yellow]warning:[/] {w.message}", highlight=False)
+        # escape: driver messages quote GRBL lines like "[MSG:...]" and profile "[homing]"
+        console.print(f"[yellow]warning:[/] {escape(str(w.message))}", highlight=False, emoji=False)
     try:
         yield motion
     except KeyboardInterrupt:
