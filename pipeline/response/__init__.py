@@ -142,13 +142,20 @@ def recover_response(
     test_idx = np.flatnonzero(~train)[:: max(1, (H * W) // 400_000)]
     tv = train[None] if valid is None else (np.asarray(valid, bool) & train[None])
     tv = np.broadcast_to(tv, (len(frames), H, W))
+    as_code_stack(frames, t, valid)  # bad input (sizes, dtype) fails here, clearly
     candidates = {}
+    failures = []
     for name in ("debevec1997", "robertson2003", "mitsunaga1999"):
         try:
             curve = METHODS[name](frames, t, valid=tv)
-        except (ResponseError, np.linalg.LinAlgError):
+        except (ResponseError, np.linalg.LinAlgError) as exc:
+            failures.append(f"{name}: {exc}")
             continue
         candidates[name] = heldout_error(curve, frames, t, pixels=test_idx, valid=valid)
+    if not candidates:
+        raise ResponseError(
+            "no response method could fit this bracket (" + "; ".join(failures) + ")"
+        )
     best = min(candidates, key=candidates.get)
     curve = METHODS[best](frames, t, valid=valid)
     curve.info["heldout_error"] = candidates
