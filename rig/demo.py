@@ -115,6 +115,7 @@ def capture(
             rig,
             devices={
                 "camera_url": "sim:",
+                "profile_data": DEMO_TURNTABLE,
                 "motion_url": "sim://grbl",
                 "lens": lens_info,
                 "time_scale": time_scale,

@@ -188,6 +188,15 @@ class MotionRig:
             "profile": self.profile.to_dict(),
         }
 
+    @property
+    def can_home(self) -> bool:
+        """Whether the profile says the rig has homing switches."""
+        return bool(self.profile.homing_enabled)
+
+    def position(self) -> dict[str, float]:
+        """Where the controller says the rig is (logical units)."""
+        return dict(self.motion.position())
+
     def check(self, target: Mapping[str, float]) -> None:
         """Refuse a target outside the profile's axes or soft limits (sends nothing)."""
         self.motion.check(dict(target))

@@ -244,6 +244,7 @@ def summarize(
     move_seconds=None,
     bytes_per_frame: int = 30_000_000,
     link_bytes_per_s: float = 35e6,
+    current_time: Fraction | None = None,
 ) -> PlanSummary:
     """Dry-run a plan without touching a device.
 
@@ -259,6 +260,8 @@ def summarize(
         Expected size of one shot's files.
     link_bytes_per_s : float
         Camera link bandwidth.
+    current_time : Fraction, optional
+        The camera's exposure time now: the base of EV brackets without one.
     """
     s = PlanSummary()
     here: Mapping[str, float] = {}
@@ -279,7 +282,7 @@ def summarize(
         elif isinstance(step, Meter):
             if step.position not in s.positions:
                 s.positions.append(step.position)
-            reply = resolve_static(step) or list(assume_bracket)
+            reply = resolve_static(step, current_time) or list(assume_bracket)
             s.metered = s.metered or isinstance(step.policy, Auto)
         elif isinstance(step, Expose):
             s.shots.append(step)

@@ -95,6 +95,12 @@ class Rig(Protocol):
         """Controller identity and profile for session.json."""
         ...
 
+    can_home: bool
+
+    def position(self) -> dict[str, float]:
+        """Where the controller says the rig is (logical units)."""
+        ...
+
     def check(self, target: Mapping[str, float]) -> None:
         """Refuse (LimitError) a target the rig cannot reach; sends nothing."""
         ...

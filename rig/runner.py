@@ -32,7 +32,7 @@ from fractions import Fraction
 from pathlib import Path
 from typing import Any
 
-from rig.errors import ConfigError, DataError, RigError, StorageError
+from rig.errors import ConfigError, DataError, DeviceError, RigError, StorageError
 from rig.exposure import NoiseModel, format_time, nearest, plan_bracket
 from rig.journal import CaptureDir, Journal, free_bytes, sha256_file
 from rig.metering import decode_jpeg_luma, meter_scene
@@ -45,6 +45,10 @@ EventSink = Callable[[Event], None]
 
 class Interrupted(RigError, KeyboardInterrupt):
     """The operator stopped the run; it is resumable."""
+
+
+class PositionUnknown(DeviceError):
+    """The rig's position contradicts the journal and the rig cannot home."""
 
 
 @dataclass
@@ -91,6 +95,9 @@ class Runner:
         Sensor noise for the auto bracket planner.
     delete_from_card : bool
         Delete each object from the card after it is saved.
+    accept_position : bool
+        On resume, trust the rig's reported position even where it contradicts the
+        journal (the operator has put the rig back by hand).
     """
 
     def __init__(
@@ -102,6 +109,7 @@ class Runner:
         on_event: EventSink | None = None,
         noise: NoiseModel | None = None,
         delete_from_card: bool = False,
+        accept_position: bool = False,
     ) -> None:
         self.dir = directory
         self.camera = camera
@@ -109,6 +117,8 @@ class Runner:
         self.emit = on_event or (lambda e: None)
         self.noise = noise or NoiseModel()
         self.delete_from_card = delete_from_card
+        self.accept_position = accept_position
+        self._locked: tuple[float | None, int | None] | None = None
         self.journal = Journal.open(directory.journal_file)
         self._journal_lock = threading.Lock()
         self._stop = threading.Event()
@@ -145,6 +155,9 @@ class Runner:
                     ok = False
             if ok:
                 self._done[key] = _Done(files, Exposure.from_json(rec["exposure"]))
+                if self._locked is None:
+                    first = Exposure.from_json(rec["exposure"])
+                    self._locked = (first.f_number, first.iso)
                 vouched.update((self.dir.root / f["file"]).resolve() for f in files)
             else:
                 self.emit(
@@ -203,6 +216,54 @@ class Runner:
             self._allowed = sorted(self.camera.allowed_exposure_times())
         return self._allowed
 
+    def _session_settings(self, exposure: Exposure) -> Exposure:
+        """The plan's exposure with the session's aperture and ISO where it leaves them.
+
+        Every frame of a session is shot at the f-number and ISO of its first frame
+        unless the plan says otherwise, so a resume on a camera that was reset (or
+        touched) between runs cannot change them half-way through a bracket.
+        """
+        if self._locked is None:
+            return exposure
+        f_number, iso = self._locked
+        return Exposure(
+            exposure.exposure_time,
+            exposure.f_number if exposure.f_number is not None else f_number,
+            exposure.iso if exposure.iso is not None else iso,
+        )
+
+    def _check_rig_position(self) -> None:
+        """Before a resumed run's first move, refuse a rig that contradicts the journal.
+
+        A rig that can home is homed per its profile before its first move. One that
+        cannot (a turntable without a switch) reports wherever its controller thinks it
+        is after a reset; if that is not where the journal last left it, every later
+        view would land at the wrong place, so nothing moves until the operator says
+        where the rig is.
+        """
+        moved = list(self.journal.of_kind("moved"))
+        if not moved or self.rig is None or self.accept_position:
+            return
+        if getattr(self.rig, "can_home", True):
+            return
+        last = moved[-1].get("reached") or moved[-1].get("target") or {}
+        try:
+            now = self.rig.position()
+        except RigError:
+            return
+        off = {
+            k: (now.get(k), v)
+            for k, v in last.items()
+            if k in now and abs(float(now[k]) - float(v)) > 0.5
+        }
+        if off:
+            said = ", ".join(f"{k}={a:g} (journal: {b:g})" for k, (a, b) in off.items())
+            raise PositionUnknown(
+                f"{self.rig.label} reports {said}: the controller lost its position since the "
+                "last run and this rig cannot home. Turn the rig to what the controller "
+                "reports, then run `rig resume DIR --accept-position`"
+            )
+
     def _ensure_at(self, position: str) -> None:
         move = self._pending
         if move is None or move.position != position:
@@ -214,6 +275,8 @@ class Runner:
             return
         if self._stop.is_set():
             raise Interrupted("stopped by the operator")
+        if not self._trust_position and self.rig is not None:
+            self._check_rig_position()  # first move of a resumed run
         if self.rig is None:
             raise ConfigError(
                 f"the plan moves to {position} ({dict(move.target)}) but no motion controller "
@@ -470,7 +533,9 @@ class Runner:
                         raise Interrupted("stopped by the operator")
                     self._ensure_at(step.position)
                     self._wait_transfers()
-                    applied = self.camera.apply(step.exposure)
+                    applied = self.camera.apply(self._session_settings(step.exposure))
+                    if self._locked is None:
+                        self._locked = (applied.f_number, applied.iso)
                     self.emit(
                         {
                             "event": "expose",

@@ -78,11 +78,34 @@ def merge_bracket(frames: list[Frame], *, weights: str = "noise") -> Any:
     return merge(codes, times, response="auto", weights=weights)
 
 
+def verify_frames(session: Session) -> None:
+    """Check every frame file against the hash its journal record vouches for.
+
+    A damaged or truncated frame is named with the next step (``rig resume`` reshoots
+    it) instead of reaching a decoder that would fail obscurely or, worse, not fail.
+    """
+    from rig.journal import sha256_file
+
+    for frame in session.frames():
+        for path, digest in zip(frame.files, frame.sha256, strict=True):
+            if not path.exists():
+                raise DataError(
+                    f"{path} is missing (the journal says it was saved); run "
+                    f"`rig resume {session.root}` to shoot it again"
+                )
+            if sha256_file(path) != digest:
+                raise DataError(
+                    f"{path} does not match the sha256 its journal record vouches for "
+                    f"(damaged or truncated?); run `rig resume {session.root}` to reshoot it"
+                )
+
+
 def stage_merge(session: Session) -> StageResult:
     """Merge every position's bracket to ``derived/merged/<position>.exr``."""
     from pipeline.io import write_image
 
     t0 = time.monotonic()
+    verify_frames(session)
     out_dir = session.dir.derived / "merged"
     out_dir.mkdir(parents=True, exist_ok=True)
     outputs: list[Path] = []

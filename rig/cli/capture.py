@@ -12,6 +12,7 @@ from typing import Any
 
 import typer
 from rich.console import Console
+from rich.markup import escape
 from rich.progress import (
     BarColumn,
     MofNCompleteColumn,
@@ -28,7 +29,7 @@ capture_app = typer.Typer(
     no_args_is_help=True,
 )
 
-_console = Console(stderr=True)
+_console = Console(stderr=True, emoji=False)
 
 
 def register(app: typer.Typer, sim: typer.Typer) -> None:
@@ -190,6 +191,7 @@ def run_session(
     as_json: bool = False,
     time_scale: float | None = None,
     sim_size: str | None = None,
+    accept_position: bool = False,
 ) -> int:
     """Start (``spec`` given) or resume (``spec`` None) a session; print the summary."""
     from rig import devices
@@ -200,6 +202,19 @@ def run_session(
 
     d = CaptureDir(out)
     resuming = spec is None
+    if not resuming and not dry_run:  # refuse a bad output before any device is touched
+        if out.exists() and not out.is_dir():
+            raise ConfigError(f"{out} is a file; give a directory for the new session")
+        if d.exists():
+            raise ConfigError(
+                f"{out} already holds a session; run `rig resume {out}` to finish it, or "
+                "choose another directory"
+            )
+        if out.exists() and any(out.iterdir()):
+            raise ConfigError(
+                f"{out} is not empty and holds no session; choose a new or empty directory"
+            )
+    profile_data = None
     if resuming:
         info = d.read_session()
         spec = info["plan"]
@@ -207,20 +222,28 @@ def run_session(
         camera_url = camera_url or recorded.get("camera_url")
         motion_url = motion_url or recorded.get("motion_url")
         profile = profile or (Path(recorded["profile"]) if recorded.get("profile") else None)
+        profile_data = recorded.get("profile_data")
         sim_size = sim_size or recorded.get("sim_size")
         if time_scale is None:
             time_scale = recorded.get("time_scale")
     if not camera_url:
         raise ConfigError("no camera: pass --camera URL (usb:, ptpip://HOST, sim:)")
+    rig_profile: Any = profile
+    if profile is None and profile_data:
+        from rig.profile import parse_profile
+
+        rig_profile = parse_profile(profile_data, "session.json profile")
     needs_motion = spec["name"] in ("probe", "lightfield")
-    if needs_motion and not (motion_url and profile):
-        raise ConfigError(f"a {spec['name']} needs --motion URL and --profile FILE")
+    if needs_motion and not motion_url:
+        raise ConfigError(f"a {spec['name']} needs --motion URL (and --profile FILE)")
+    if needs_motion and rig_profile is None:
+        raise ConfigError(f"a {spec['name']} needs --profile FILE for {motion_url}")
 
     size = parse_size(sim_size) if sim_size else (480, 320)
     with devices.connect(
         camera_url,
         motion_url,
-        profile,
+        rig_profile,
         time_scale=time_scale,
         scene_hint=spec["name"],
         sim_size=size,
@@ -236,6 +259,7 @@ def run_session(
             move_seconds=(rig.estimate_seconds if rig is not None else None),
             bytes_per_frame=devices.bytes_per_shot(camera),
             link_bytes_per_s=devices.link_bytes_per_s(camera),
+            current_time=camera.current_exposure_time(),
         )
         if rig is not None:
             for move in summary.moves:  # an impossible plan fails before anything moves
@@ -273,14 +297,16 @@ def run_session(
                             "software": _software(),
                         }
                     )
-                runner = Runner(d, camera, rig, on_event=display)
+                runner = Runner(d, camera, rig, on_event=display, accept_position=accept_position)
                 runner_ref.append(runner)
                 result = runner.run(build_plan(spec), estimate_bytes=summary.disk_bytes)
         except Interrupted:
             _console.print(f"[yellow]stopped[/]; resume with: rig resume {out}")
             return 130
         except RigError as exc:
-            _console.print(f"[bold red]error:[/] {exc}", highlight=False, soft_wrap=True)
+            _console.print(
+                f"[bold red]error:[/] {escape(str(exc))}", highlight=False, soft_wrap=True
+            )
             _console.print(f"the session is consistent; after fixing it run: rig resume {out}")
             return 2
     _console.print(
@@ -460,6 +486,12 @@ def resume_command(
     as_json: bool = _JSON,
     time_scale: float | None = _SCALE,
     sim_size: str | None = _SIMSIZE,
+    accept_position: bool = typer.Option(
+        False,
+        "--accept-position",
+        help="Trust the rig's reported position where it contradicts the journal (a rig "
+        "without homing that you put back by hand).",
+    ),
 ) -> None:
     """Re-verify what a session holds and shoot only what is missing."""
     raise typer.Exit(
@@ -472,5 +504,6 @@ def resume_command(
             as_json=as_json,
             time_scale=time_scale,
             sim_size=sim_size,
+            accept_position=accept_position,
         )
     )

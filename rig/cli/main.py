@@ -12,6 +12,7 @@ import sys
 
 import typer
 from rich.console import Console
+from rich.markup import escape
 
 from rig.errors import RigError
 
@@ -54,10 +55,14 @@ def main(argv: list[str] | None = None) -> int:
     try:
         rv = app(args=argv, standalone_mode=False)
     except RigError as exc:
-        Console(stderr=True).print(f"[bold red]error:[/] {exc}", highlight=False, soft_wrap=True)
+        Console(stderr=True, emoji=False).print(
+            f"[bold red]error:[/] {escape(str(exc))}", highlight=False, soft_wrap=True
+        )
         return 2
     except KeyboardInterrupt:
-        Console(stderr=True).print("interrupted")
+        Console(stderr=True).print(
+            "aborted: everything journaled so far is kept; `rig resume DIR` continues"
+        )
         return 130
     except SystemExit as exc:  # typer/click exit paths (--help, usage errors)
         return int(exc.code or 0)
@@ -69,6 +74,9 @@ def main(argv: list[str] | None = None) -> int:
             show()
             return code
         if type(exc).__name__ == "Abort":
+            Console(stderr=True).print(
+                "aborted: everything journaled so far is kept; `rig resume DIR` continues"
+            )
             return 130
         raise
     return rv if isinstance(rv, int) else 0

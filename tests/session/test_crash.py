@@ -77,10 +77,11 @@ def test_kill_minus_nine_then_resume(tmp_path: Path) -> None:
     )
     resume = _rig("resume", str(out), "--json")
     rng = random.Random(20261213)
-    # 25 kill points spread over the session's journal (about 3 records per frame), each
-    # a little after its record lands so some kills fall mid-download or mid-write; one
-    # in five falls during start-up instead, before anything is journaled.
-    points = sorted(rng.sample(range(2, 90), 25))
+    # 25 kills at random points of the session: each run is killed a random 0-3
+    # journal records after it started writing (about 3 records per frame), a little
+    # after the record lands so some kills fall mid-download or mid-write; one in five
+    # falls during start-up instead, before anything is journaled.
+    steps = [rng.randint(0, 3) for _ in range(25)]
     kills = 0
     seen_progress = []
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
@@ -92,13 +93,14 @@ def test_kill_minus_nine_then_resume(tmp_path: Path) -> None:
         except FileNotFoundError:
             return 0
 
-    for point in points:
+    for step in steps:
+        point = records() + 1 + step  # this run's own "started" record, then `step` more
         cmd = start if not (out / "session.json").exists() else resume
         proc = subprocess.Popen(
             cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env=env, cwd=tmp_path
         )
         if rng.random() < 0.2:
-            time.sleep(rng.uniform(0.2, 1.5))
+            time.sleep(rng.uniform(0.2, 0.8))
         else:
             deadline = time.monotonic() + 60
             while records() < point and proc.poll() is None and time.monotonic() < deadline:
@@ -108,7 +110,7 @@ def test_kill_minus_nine_then_resume(tmp_path: Path) -> None:
             err = proc.stderr.read().decode()
             assert proc.returncode == 0, err
             proc.stderr.close()
-            break  # finished before this kill point: nothing left to crash
+            break  # finished before this kill point: the assertion on `kills` reports it
         os.kill(proc.pid, signal.SIGKILL)
         proc.wait()
         proc.stderr.close()
