@@ -25,6 +25,7 @@ from typing import Any
 
 import numpy as np
 
+from rig.exposure import format_time
 from rig.session import Session
 
 _CSS = """
@@ -232,7 +233,10 @@ def _plan_vs_actual(session: Session) -> str:
     for pos, n in planned.items():
         got = len(saved.get(pos, []))
         cls = "ok" if got == n and n else "bad"
-        times = ", ".join(str(f.exposure.exposure_time) for f in saved.get(pos, []))
+        times = ", ".join(
+            f"{format_time(f.exposure.exposure_time)} ({f.exposure.exposure_time})"
+            for f in saved.get(pos, [])
+        )
         rows.append(
             f"<tr><td>{pos}</td><td>{n if pos in metered else '?'}</td>"
             f"<td class={cls}>{got}</td><td>{html.escape(times)}</td></tr>"

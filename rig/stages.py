@@ -58,7 +58,9 @@ class StageResult:
         }
 
 
-def merge_bracket(frames: list[Frame], *, weights: str = "noise") -> Any:
+def merge_bracket(
+    frames: list[Frame], *, weights: str = "noise", align: str = "auto", deghost: str = "auto"
+) -> Any:
     """Merge one position's bracket: raw in the mosaic domain when there is raw.
 
     Exposure times come from the journal (the camera's exact values), not from EXIF.
@@ -69,13 +71,15 @@ def merge_bracket(frames: list[Frame], *, weights: str = "noise") -> Any:
     times = [float(f.exposure.exposure_time) for f in frames]
     raws = [f.file(*RAW_EXTS) for f in frames]
     if all(p is not None for p in raws):
-        return merge_raw([read_raw(p) for p in raws], times, weights=weights)
+        return merge_raw(
+            [read_raw(p) for p in raws], times, weights=weights, align=align, deghost=deghost
+        )
     ldr = [f.file(*LDR_EXTS) for f in frames]
     if any(p is None for p in ldr):
         missing = [f"{f.position}/{f.index}" for f, p in zip(frames, ldr, strict=True) if p is None]
         raise DataError(f"no raw or image file to merge for {', '.join(missing)}")
     codes = [read_codes(p)[0] for p in ldr]
-    return merge(codes, times, response="auto", weights=weights)
+    return merge(codes, times, response="auto", weights=weights, align=align, deghost=deghost)
 
 
 def verify_frames(session: Session) -> None:

@@ -15,6 +15,42 @@ import typer
 from rig.errors import ConfigError, DataError
 
 
+def _merge_session(
+    session_dir: Path,
+    output: Path,
+    *,
+    weights: str,
+    align: str,
+    deghost: str,
+    half: bool,
+    confidence: bool,
+) -> None:
+    """Merge every bracket of a capture session; exposures come from its journal.
+
+    One position writes ``output``; several write ``output`` with ``_<position>``
+    before its suffix (``probe.exr`` -> ``probe_az000.exr``, ``probe_az090.exr``).
+    """
+    from pipeline.io import write_image
+    from rig.exposure import format_time
+    from rig.session import Session
+    from rig.stages import merge_bracket, verify_frames
+
+    session = Session(session_dir)
+    verify_frames(session)
+    brackets = session.brackets()
+    if not brackets:
+        raise ConfigError(f"{session_dir} holds no saved frames yet; run `rig resume` first")
+    for position, frames in brackets.items():
+        result = merge_bracket(frames, weights=weights, align=align, deghost=deghost)
+        path = output if len(brackets) == 1 else output.with_name(
+            f"{output.stem}_{position}{output.suffix}")  # fmt: skip
+        exr = path.suffix.lower() in (".exr", ".tif", ".tiff")
+        write_image(path, result.radiance, half=half,
+                    confidence=result.confidence if confidence and exr else None)  # fmt: skip
+        times = ", ".join(format_time(f.exposure.exposure_time) for f in frames)
+        typer.echo(f"{position}: merged {len(frames)} frames ({times} s) -> {path}")
+
+
 def _bracket_inputs(images: list[Path], times: str | None) -> tuple[list[Path], list[float]]:
     """Frame paths and exposure times from the arguments (EXIF, list file or --times)."""
     from pipeline.io import read_image, read_raw, resolve_times
@@ -25,8 +61,8 @@ def _bracket_inputs(images: list[Path], times: str | None) -> tuple[list[Path], 
     for p in images:
         if p.is_dir():
             raise ConfigError(
-                f"{p} is a directory; merging a capture session is not supported by this "
-                "version: pass the frame files (and --times) instead"
+                f"{p} is a directory but not a capture session (no session.json): pass a "
+                "session alone, or the frame files (and --times)"
             )
         if not p.is_file():
             raise ConfigError(f"{p}: no such file")
@@ -54,7 +90,10 @@ def _load_ldr(paths: list[Path]):
 
 
 def merge_command(
-    images: Annotated[list[Path], typer.Argument(help="Bracketed frames (JPEG/PNG/TIFF or raw).")],
+    images: Annotated[
+        list[Path],
+        typer.Argument(help="Bracketed frames (JPEG/PNG/TIFF or raw), or one capture session."),
+    ],
     output: Annotated[Path, typer.Option("-o", "--output", help="Output .exr, .hdr or .tif.")],
     times: Annotated[
         str | None,
@@ -82,6 +121,10 @@ def merge_command(
     from pipeline.merge import FLAG_NAMES, merge, merge_raw
     from pipeline.response import load_response
 
+    if len(images) == 1 and (images[0] / "session.json").is_file():
+        _merge_session(images[0], output, weights=weights, align=align, deghost=deghost,
+                       half=half, confidence=confidence)  # fmt: skip
+        return
     paths, t = _bracket_inputs(list(images), times)
     raw_flags = {is_raw(p) for p in paths}
     if len(raw_flags) != 1:
