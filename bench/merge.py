@@ -45,7 +45,17 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 TIMES5 = [1 / 1000, 1 / 250, 1 / 60, 1 / 15, 1 / 4]
 TIMES7 = [1 / 4000, 1 / 1000, 1 / 250, 1 / 60, 1 / 15, 1 / 4, 1.0]
-MEMORIAL = Path("/work/shared/data/memorial")
+MEMORIAL = next(
+    (
+        p
+        for p in (
+            Path(__file__).resolve().parents[2] / "shared" / "data" / "memorial",
+            Path("/work/shared/data/memorial"),
+        )
+        if p.is_dir()
+    ),
+    Path(__file__).resolve().parents[2] / "shared" / "data" / "memorial",
+)
 MU = 5000.0
 
 ROWS: list[dict] = []

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import shutil
+from pathlib import Path
 
 import pytest
 
@@ -37,3 +38,12 @@ def require_module(name: str, *, install: str) -> object:
             pytest.fail(f"CI=true but {message}", pytrace=False)
         pytest.skip(message)
         raise AssertionError("unreachable") from None
+
+
+def shared_dir(name: str) -> Path:
+    """A data set of the workplace's shared/ folder: beside the checkout (as CI lays it
+    out), else /work/shared; the first that exists (the checkout-relative one if none).
+    """
+    root = Path(__file__).resolve().parents[1]
+    candidates = [root.parent / "shared" / "data" / name, Path("/work/shared/data") / name]
+    return next((c for c in candidates if c.is_dir()), candidates[0])

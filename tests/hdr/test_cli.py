@@ -10,8 +10,9 @@ import pytest
 
 from pipeline.io import read_image, write_image
 from rig.cli.main import main
+from tests.support import shared_dir
 
-MEMORIAL = Path("/work/shared/data/memorial")
+MEMORIAL = shared_dir("memorial")
 
 
 @pytest.fixture

@@ -20,8 +20,9 @@ from pipeline.io import (
     resolve_times,
     write_image,
 )
+from tests.support import shared_dir
 
-MEMORIAL = Path("/work/shared/data/memorial")
+MEMORIAL = shared_dir("memorial")
 
 
 def test_exr_float_round_trip_keeps_metadata_and_confidence(tmp_path):

@@ -6,16 +6,15 @@ excluded). The bench (bench/merge.py) runs the full-resolution figure beside Ope
 here a 2x-decimated copy keeps the test fast.
 """
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 
 from pipeline.io import match_exposure_list, read_codes, read_exposure_list
 from pipeline.merge import merge
 from pipeline.response import recover_response
+from tests.support import shared_dir
 
-MEMORIAL = Path("/work/shared/data/memorial")
+MEMORIAL = shared_dir("memorial")
 OPENCV_DEFAULT_LEVELS = 3.85  # OpenCV CalibrateDebevec + MergeDebevec, defaults (issue 6)
 
 
