@@ -122,6 +122,14 @@ def _default_opener(url: str, **kwargs: Any) -> Any:
     return serial.serial_for_url(url, **kwargs)
 
 
+try:
+    import termios
+
+    _TERMIOS_ERRORS: tuple[type[BaseException], ...] = (termios.error,)
+except ImportError:  # not POSIX
+    _TERMIOS_ERRORS = ()
+
+
 class SerialLink:
     """A byte link over pyserial, with line reassembly and traffic logging.
 
@@ -194,6 +202,10 @@ class SerialLink:
         except ValueError as exc:  # pyserial: unknown URL scheme, bad option
             raise PortNotFound(
                 f"motion port {self.url!r} is not a valid port or URL: {exc}"
+            ) from exc
+        except _TERMIOS_ERRORS as exc:  # a tty that vanished between open and tcsetattr
+            raise PortNotFound(
+                f"motion port {self.url} went away while opening ({exc}); check the cable"
             ) from exc
         log.debug("%s opened", self.url)
 

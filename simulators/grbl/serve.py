@@ -59,6 +59,8 @@ class PtyPort:
         os.close(slave)  # the host's open is then visible as the end of POLLHUP
         os.set_blocking(master, False)
         self._master = master
+        # a replug may get the same fd number back: the serve loop tells ptys apart by this
+        self._generation = getattr(self, "_generation", 0) + 1
         if self.link_path:
             tmp = self.link_path + ".tmp"
             with contextlib.suppress(FileNotFoundError):
@@ -80,13 +82,14 @@ class PtyPort:
                 raise
 
     def _serve(self) -> None:
-        attached = False
+        # the master fd the firmware is attached to; a replug opens a new pty, and the
+        # firmware must attach to that one even if this loop never saw the gap
+        attached: int | None = None
         while not self._stop.is_set():
             with self._lock:
-                fd = self._master
+                fd, generation = self._master, getattr(self, "_generation", 0)
             if fd < 0:
-                if attached:
-                    attached = False
+                attached = None
                 self._stop.wait(0.01)
                 continue
             poller = select.poll()
@@ -98,15 +101,17 @@ class PtyPort:
             flags = 0
             for _, ev in events:
                 flags |= ev
+            if flags & select.POLLNVAL:
+                continue  # closed under us by unplug(): look at _master again
             if flags & (select.POLLHUP | select.POLLERR):
                 # no process has the slave open: the host closed (or never opened) it
-                if attached:
-                    attached = False
+                if attached is not None:
+                    attached = None
                     self.sim.detach()
                 self._stop.wait(0.005)
                 continue
-            if not attached:
-                attached = True  # the host opened the tty: DTR pulses, the board resets
+            if attached != generation:
+                attached = generation  # the host opened the tty: DTR pulses, board resets
                 self.sim.attach(self._write)
             if flags & select.POLLIN:
                 try:
