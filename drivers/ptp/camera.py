@@ -188,6 +188,13 @@ class DownloadedFile:
     info: ObjectInfo
 
 
+def _file_mode() -> int:
+    """Mode for new files: what ``open()`` would give under the process umask."""
+    mask = os.umask(0)
+    os.umask(mask)
+    return 0o666 & ~mask
+
+
 class _FileSink:
     """DataSink writing to a temporary file in the target directory, hashing as it goes."""
 
@@ -199,6 +206,7 @@ class _FileSink:
         self.count = 0
         self._hash = hashlib.sha256()
         fd, tmp = tempfile.mkstemp(dir=directory, prefix=f".{final_name}.", suffix=".part")
+        os.fchmod(fd, _file_mode())  # mkstemp's 0600 would hide frames from other users
         self.tmp = Path(tmp)
         self._file = os.fdopen(fd, "wb", buffering=0)
 

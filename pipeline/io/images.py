@@ -258,6 +258,13 @@ def _channel_names(nchannels: int) -> list[str]:
     )
 
 
+def _file_mode() -> int:
+    """Mode for new files: what ``open()`` would give under the process umask."""
+    mask = os.umask(0)
+    os.umask(mask)
+    return 0o666 & ~mask
+
+
 def write_image(
     path: str | os.PathLike[str],
     image: np.ndarray,
@@ -381,6 +388,7 @@ def write_image(
 
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp_name = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=ext, dir=path.parent)
+    os.fchmod(fd, _file_mode())  # mkstemp's 0600 would hide outputs from other users
     os.close(fd)
     tmp = Path(tmp_name)
     try:
