@@ -559,7 +559,12 @@ class Runner:
             self._log("interrupted", frames=len(self._done))
             raise
         except KeyboardInterrupt:
-            self._log("aborted", frames=len(self._done))
+            # second Ctrl-C: stop the axes now (feed hold keeps the position known)
+            if self.rig is not None:
+                with contextlib.suppress(Exception):
+                    self.rig.hold()
+            with contextlib.suppress(RigError):
+                self._log("aborted", frames=len(self._done))
             raise
         except RigError as exc:
             self._drain_quietly()
