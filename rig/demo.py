@@ -142,9 +142,10 @@ def describe_outputs(result: DemoResult) -> list[tuple[str, str, str, str]]:
     """Rows (stage, seconds, error, outputs) for the summary table."""
     rows = [("capture", f"{result.capture_seconds:.1f}", "", str(result.session))]
     for s in result.stages:
-        outs = ", ".join(str(p.relative_to(result.session.parent)) for p in s.outputs[:4])
-        if len(s.outputs) > 4:
-            outs += f", ... ({len(s.outputs)} files)"
+        # one folder per stage (file names do not fit a terminal); `ls` shows the rest
+        folders = sorted({str(p.parent.relative_to(result.session.parent)) for p in s.outputs})
+        n = len(s.outputs)
+        outs = ", ".join(f"{f}/" for f in folders) + f" ({n} file{'s' if n != 1 else ''})"
         rows.append((s.name, f"{s.seconds:.1f}", s.error or s.note, outs))
     return rows
 
