@@ -26,33 +26,24 @@ gets one or two shots; a fixed 2-EV ladder over the same range needs several tim
 from __future__ import annotations
 
 import math
-import re
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from fractions import Fraction
 
 from rig.errors import ConfigError, LimitError
 
-_FRACTION = re.compile(r"^\s*(\d+(?:\.\d+)?)\s*(?:/\s*(\d+(?:\.\d+)?))?\s*(s|sec)?\s*$")
-
 
 def parse_time(text: str | float | Fraction) -> Fraction:
-    """Parse an exposure time: ``1/250``, ``0.5``, ``2``, ``30s`` -> exact seconds."""
-    if isinstance(text, Fraction):
-        value = text
-    elif isinstance(text, (int, float)):
-        value = Fraction(text).limit_denominator(1_000_000)
-    else:
-        m = _FRACTION.match(str(text))
-        if not m:
-            raise ConfigError(f"{text!r} is not an exposure time; write it like 1/250, 0.5 or 2")
-        num = Fraction(m.group(1))
-        den = Fraction(m.group(2)) if m.group(2) else Fraction(1)
-        if den == 0:
-            raise ConfigError(f"{text!r}: division by zero")
-        value = num / den
-    if value <= 0:
-        raise ConfigError(f"exposure time must be positive, got {text!r}")
+    """Parse an exposure time: ``1/250``, ``0.5``, ``2``, ``30s`` -> exact seconds.
+
+    The camera driver's parser does the work (one grammar for the whole CLI); a
+    bracket cannot hold ``bulb``.
+    """
+    from drivers.ptp.vendors.generic import parse_exposure_time
+
+    value = parse_exposure_time(text)
+    if not isinstance(value, Fraction):
+        raise ConfigError(f"{text!r} cannot be part of a bracket; give a time like 1/250")
     return value
 
 
