@@ -15,7 +15,9 @@ PTP/IP on loopback. Columns:
   simulator's backend (``bulk_read`` is timed with ``time.thread_time``); for PTP/IP the
   responder runs in other threads, so the driver thread's own CPU time is used;
 - peak memory growth during the download (tracemalloc peak over the baseline, and
-  ru_maxrss growth; goal < 32 MB while streaming 100 MB). ru_maxrss is a high-water
+  ru_maxrss growth; goal < 32 MB while streaming 100 MB), from one extra download per
+  case. tracemalloc hooks every allocation in the process (the simulator's too) and
+  slows both sides, so the timed downloads run without it. ru_maxrss is a high-water
   mark the simulator's own copy of the object has already raised, so it shows only
   growth beyond that (the in-memory download does);
 - error against ground truth: the file's SHA-256 equals the simulator's record.
@@ -84,11 +86,14 @@ def rss_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # KiB on Linux
 
 
-def run_once(cam: Camera, sim: SimulatedCamera, out: Path, mode: str, timer) -> dict:
+def run_once(
+    cam: Camera, sim: SimulatedCamera, out: Path, mode: str, timer, *, trace_memory: bool
+) -> dict:
     handle = cam.trigger(timeout=120)[0]
     info = cam.session.get_object_info(handle)
     rec = next(r for r in sim.captured if r.handle == handle)
-    tracemalloc.start()
+    if trace_memory:
+        tracemalloc.start()
     base, _ = tracemalloc.get_traced_memory()
     rss0 = rss_mb()
     sim_cpu0 = timer.cpu if timer else 0.0
@@ -116,7 +121,8 @@ def run_once(cam: Camera, sim: SimulatedCamera, out: Path, mode: str, timer) -> 
     if timer:
         cpu -= timer.cpu - sim_cpu0
     _, peak = tracemalloc.get_traced_memory()
-    tracemalloc.stop()
+    if trace_memory:
+        tracemalloc.stop()
     cam.delete(handle)
     size = info.object_compressed_size
     return {
@@ -161,7 +167,10 @@ def bench(size: int, runs: int) -> list[dict]:
                 transport = PtpIpTransport(*server.address)
             cam = Camera.open(transport, timeouts=timeouts)
             try:
-                results = [run_once(cam, sim, out, mode, timer) for _ in range(runs)]
+                results = [
+                    run_once(cam, sim, out, mode, timer, trace_memory=False) for _ in range(runs)
+                ]
+                traced = run_once(cam, sim, out, mode, timer, trace_memory=True)
             finally:
                 cam.close()
                 if server is not None:
@@ -176,9 +185,9 @@ def bench(size: int, runs: int) -> list[dict]:
                     "mbps": size / wall / 1e6,
                     "link_pct": 100 * size / wall / LINK,
                     "cpu": statistics.median(r["cpu_per_100mb"] for r in results),
-                    "peak": max(r["peak_mb"] for r in results),
-                    "rss": max(r["rss_mb"] for r in results),
-                    "ok": all(r["ok"] for r in results),
+                    "peak": traced["peak_mb"],
+                    "rss": max(r["rss_mb"] for r in [*results, traced]),
+                    "ok": all(r["ok"] for r in [*results, traced]),
                 }
             )
     return rows
