@@ -171,7 +171,7 @@ def irradiance_map(
     *,
     out_kind: str = "latlong",
     size: int | tuple[int, int] = (64, 32),
-    method: str = "sh9",
+    method: str = "sh9-lights",
     layout: str | None = None,
     out_layout: str = "faces",
 ) -> np.ndarray:
@@ -188,8 +188,10 @@ def irradiance_map(
         direction (irradiance, radiance x sr; a white environment of 1 gives pi).
     size : int or (width, height)
         Result size (irradiance is smooth: small maps lose nothing).
-    method : {"sh9", "sh9-lights", "brute-force"}
-        See ``METHODS``.
+    method : {"sh9-lights", "sh9", "brute-force"}
+        See ``METHODS``. The default, ``"sh9-lights"``, meets 1 % mean / 5 % max
+        against brute force on skies with a sun and rooms with lamps, where the nine
+        coefficients alone ring (6 to 8 % mean, 35 to 91 % max, bench/probe.py).
     layout, out_layout : str
         Cube layouts of input and output.
     """

@@ -418,7 +418,14 @@ def irradiance_cmd(
     size: Annotated[
         str | None, typer.Option("--size", help="Lat-long H or WxH, or cube face N.")
     ] = None,
-    method: Annotated[str, typer.Option("--method", help="sh9 or brute-force.")] = "sh9",
+    method: Annotated[
+        str,
+        typer.Option(
+            "--method",
+            help="sh9-lights (SH9 of the map with its bright lights summed exactly), "
+            "sh9 (nine coefficients only: rings around a sun) or brute-force.",
+        ),
+    ] = "sh9-lights",
 ) -> None:
     """Diffuse irradiance (SH9, Ramamoorthi-Hanrahan 2001) of an environment map."""
     from pipeline.panorama import METHODS, irradiance_map, sh9_coefficients

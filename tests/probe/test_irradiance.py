@@ -79,6 +79,11 @@ def test_sh9_against_brute_force_on_sky(sky_map):
     mean, worst = _compare(sky_map, "sh9-lights")
     assert mean <= 0.01
     assert worst <= 0.05
+    # the default method is the one that meets the goal
+    np.testing.assert_array_equal(
+        irradiance_map(sky_map, size=(32, 16)),
+        irradiance_map(sky_map, size=(32, 16), method="sh9-lights"),
+    )
     # plain SH9 cannot hold the sun: its ringing is the documented failure
     mean9, _worst9 = _compare(sky_map, "sh9")
     assert mean9 > 0.02
