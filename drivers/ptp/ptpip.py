@@ -126,6 +126,7 @@ class PtpIpTransport:
         self._cmd: socket.socket | None = None
         self._evt: socket.socket | None = None
         self._evt_lock = threading.Lock()
+        self._last_head = b""
         self._buf = bytearray(CHUNK)
         self._view = memoryview(self._buf)
         self.connect()
@@ -137,7 +138,7 @@ class PtpIpTransport:
         self._cmd = self._dial(deadline)
         try:
             self._send(self._cmd, pk.InitCommandRequest(self.guid, self.friendly_name))
-            ack = self._read_control(self._cmd, deadline, "Init_Command_Ack")
+            ack = self._read_handshake(self._cmd, deadline, "Init_Command_Ack")
             if isinstance(ack, pk.InitFail):
                 raise self._refused(ack.reason)
             if not isinstance(ack, pk.InitCommandAck):
@@ -150,7 +151,7 @@ class PtpIpTransport:
             self.responder_name = ack.friendly_name
             self._evt = self._dial(deadline)
             self._send(self._evt, pk.InitEventRequest(self.connection_number))
-            ack2 = self._read_control(self._evt, deadline, "Init_Event_Ack")
+            ack2 = self._read_handshake(self._evt, deadline, "Init_Event_Ack")
             if isinstance(ack2, pk.InitFail):
                 raise self._refused(ack2.reason)
             if not isinstance(ack2, pk.InitEventAck):
@@ -161,6 +162,20 @@ class PtpIpTransport:
         except BaseException:
             self._close_sockets()
             raise
+
+    def _read_handshake(self, sock: socket.socket | None, deadline: Deadline, what: str) -> Any:
+        """Read a handshake answer; a peer that is not PTP/IP gets a plain-words error."""
+        self._last_head = b""
+        try:
+            return self._read_control(sock, deadline, what)
+        except PTPProtocolError as exc:
+            first = self._last_head
+            raise DeviceNotFound(
+                f"no PTP/IP camera answers at {self.url}: something listens there but its "
+                f"answer to the PTP/IP handshake is not {what} ({exc}; its first bytes: "
+                f"{first!r}); check the address and port (PTP/IP cameras listen on "
+                f"{DEFAULT_PORT})"
+            ) from exc
 
     def _refused(self, reason: int) -> Exception:
         return DeviceInUse(
@@ -231,6 +246,7 @@ class PtpIpTransport:
     def _read_header(self, sock: socket.socket | None, deadline: Deadline) -> tuple[int, int]:
         head = bytearray(pk.PACKET_HEADER_SIZE)
         self._recv_into(sock, memoryview(head), deadline)
+        self._last_head = bytes(head)
         return pk.read_header(head)
 
     def _read_body(self, sock: socket.socket | None, length: int, deadline: Deadline) -> bytes:

@@ -162,6 +162,26 @@ def test_nothing_listening_is_device_not_found() -> None:
         PtpIpTransport("127.0.0.1", port, connect_timeout=1)
 
 
+def test_a_server_that_is_not_ptpip_is_device_not_found_in_plain_words() -> None:
+    listener = socket.create_server(("127.0.0.1", 0))
+    port = listener.getsockname()[1]
+
+    def http_server() -> None:
+        conn, _ = listener.accept()
+        with conn:
+            conn.recv(1000)
+            conn.sendall(b"HTTP/1.1 400 Bad Request\r\nContent-Length: 0\r\n\r\n")
+
+    t = threading.Thread(target=http_server, daemon=True)
+    t.start()
+    try:
+        with pytest.raises(DeviceNotFound, match=r"not Init_Command_Ack.*HTTP/1\.1.*15740"):
+            PtpIpTransport("127.0.0.1", port, connect_timeout=2)
+    finally:
+        t.join(5)
+        listener.close()
+
+
 @pytest.mark.parametrize(
     ("text", "expected"),
     [
