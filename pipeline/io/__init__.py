@@ -9,6 +9,7 @@ from pipeline.io.errors import (
     ExposureListError,
     HalfOverflowWarning,
     ImageReadError,
+    ImageReadWarning,
     ImageWriteError,
 )
 from pipeline.io.exposures import (
@@ -36,6 +37,7 @@ __all__ = [
     "HalfOverflowWarning",
     "ImageMeta",
     "ImageReadError",
+    "ImageReadWarning",
     "ImageWriteError",
     "RawFrame",
     "is_raw",

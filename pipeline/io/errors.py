@@ -17,8 +17,18 @@ class ExposureListError(ConfigError):
     """An exposure list (file or ``--times``) is malformed or does not match the frames."""
 
 
+class ImageReadWarning(UserWarning):
+    """The decoder complained about an image it could still decode (named in the text)."""
+
+
 class HalfOverflowWarning(RuntimeWarning):
     """Values beyond the float16 range were clamped while writing a half-float file."""
 
 
-__all__ = ["ExposureListError", "HalfOverflowWarning", "ImageReadError", "ImageWriteError"]
+__all__ = [
+    "ExposureListError",
+    "HalfOverflowWarning",
+    "ImageReadError",
+    "ImageReadWarning",
+    "ImageWriteError",
+]

@@ -31,7 +31,12 @@ from typing import Any
 
 import numpy as np
 
-from pipeline.io.errors import HalfOverflowWarning, ImageReadError, ImageWriteError
+from pipeline.io.errors import (
+    HalfOverflowWarning,
+    ImageReadError,
+    ImageReadWarning,
+    ImageWriteError,
+)
 
 #: Largest finite float16 value.
 HALF_MAX = 65504.0
@@ -155,6 +160,23 @@ def _open_input(path: Path):
     return inp, ""
 
 
+#: decoder messages that mean pixels are missing (libjpeg fills them with grey, libpng and
+#: libtiff stop early): the image is refused rather than merged with invented data
+_TRUNCATED = ("premature end", "truncat", "unexpected end", "read error", "short read")
+
+
+def _check_decoder_complaints(path: Path, message: str) -> None:
+    """Refuse a truncated image; warn about a decodable one the decoder complained of."""
+    text = message.strip()
+    if not text:
+        return
+    if any(key in text.lower() for key in _TRUNCATED):
+        raise ImageReadError(
+            f"{path}: the file is truncated ({text}); copy it again from the card or camera"
+        )
+    warnings.warn(f"{path}: the decoder reported: {text}", ImageReadWarning, stacklevel=3)
+
+
 def _read_raw_pixels(path: Path, fmt: str) -> tuple[np.ndarray, ImageMeta]:
     """Read the first subimage at its native or requested sample format."""
     if path.suffix.lower() in (".hdr", ".rgbe", ".pic"):
@@ -171,6 +193,7 @@ def _read_raw_pixels(path: Path, fmt: str) -> tuple[np.ndarray, ImageMeta]:
         pixels = inp.read_image(0, 0, 0, spec.nchannels, fmt)
         if pixels is None:
             raise ImageReadError(f"{path}: truncated or corrupt image ({inp.geterror()})")
+        _check_decoder_complaints(path, inp.geterror())
     finally:
         inp.close()
     pixels = np.asarray(pixels)
