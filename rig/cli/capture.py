@@ -15,12 +15,15 @@ from rich.console import Console
 from rich.markup import escape
 from rich.progress import (
     BarColumn,
+    DownloadColumn,
     MofNCompleteColumn,
     Progress,
+    ProgressColumn,
     TextColumn,
     TimeElapsedColumn,
     TimeRemainingColumn,
 )
+from rich.text import Text
 
 from rig.errors import ConfigError, RigError
 
@@ -81,6 +84,19 @@ def parse_centre(text: str | None) -> list[float] | None:
     return [values.get("x", 0.0), values.get("y", 0.0)]
 
 
+class _CountColumn(ProgressColumn):
+    """``4/6`` for counted tasks, ``12.3/25.2 MB`` for the byte-counted download."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self._count = MofNCompleteColumn()
+        self._bytes = DownloadColumn()
+
+    def render(self, task: Any) -> Text:
+        column = self._bytes if task.fields.get("bytes") else self._count
+        return column.render(task)
+
+
 class _Display:
     """Turns runner events into rich progress bars, or JSON lines with ``--json``."""
 
@@ -97,7 +113,7 @@ class _Display:
             self.progress = Progress(
                 TextColumn("{task.description:<10}"),
                 BarColumn(),
-                MofNCompleteColumn(),
+                _CountColumn(),
                 TimeElapsedColumn(),
                 TimeRemainingColumn(),
                 TextColumn("{task.fields[note]}"),
@@ -107,7 +123,7 @@ class _Display:
             self.progress.__enter__()
             self.t_frames = self.progress.add_task("frames", total=self.shots_hint, note="")
             self.t_pos = self.progress.add_task("positions", total=self.total_positions, note="")
-            self.t_dl = self.progress.add_task("download", total=1, note="")
+            self.t_dl = self.progress.add_task("download", total=1, note="", bytes=True)
         return self
 
     def __exit__(self, exc_type: object, *exc: object) -> None:
