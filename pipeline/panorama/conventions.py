@@ -214,18 +214,33 @@ def cube_to_dir(face: np.ndarray, s: np.ndarray, t: np.ndarray) -> np.ndarray:
 def cube_directions_planar(
     size: int, dtype: type = np.float32
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """:func:`cube_directions` as three contiguous ``(6, size, size)`` arrays."""
-    d = cube_directions(size, dtype)
-    return tuple(np.ascontiguousarray(d[..., i]) for i in range(3))  # type: ignore[return-value]
+    """:func:`cube_directions` as three contiguous ``(6, size, size)`` arrays (same values).
+
+    Written face by face into planar arrays: no strided ``(..., 3)`` intermediate.
+    """
+    a, b, one = _cube_face_terms(size, dtype)
+    x = np.empty((6, size, size), dtype)
+    y = np.empty((6, size, size), dtype)
+    z = np.empty((6, size, size), dtype)
+    na, nb, none = -a, -b, -one
+    for k, (fx, fy, fz) in enumerate(
+        ((one, nb, na), (none, nb, a), (a, one, b), (a, none, nb), (a, nb, one), (na, nb, none))
+    ):
+        x[k], y[k], z[k] = fx, fy, fz
+    return x, y, z
+
+
+def _cube_face_terms(size: int, dtype: type) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``sc / r``, ``tc / r`` and ``1 / r`` at a face's texel centres, ``r = |(sc, tc, 1)|``."""
+    f = 2.0 * (np.arange(size, dtype=np.float64) + 0.5) / size - 1.0
+    sc, tc = np.meshgrid(f, f)
+    inv = 1.0 / np.sqrt(1.0 + sc * sc + tc * tc)
+    return (sc * inv).astype(dtype), (tc * inv).astype(dtype), inv.astype(dtype)
 
 
 def cube_directions(size: int, dtype: type = np.float32) -> np.ndarray:
     """Directions of every texel centre of the six faces, shape ``(6, size, size, 3)``."""
-    f = 2.0 * (np.arange(size, dtype=np.float64) + 0.5) / size - 1.0
-    sc, tc = np.meshgrid(f, f)
-    inv = 1.0 / np.sqrt(1.0 + sc * sc + tc * tc)
-    a, b = (sc * inv).astype(dtype), (tc * inv).astype(dtype)
-    one = inv.astype(dtype)
+    a, b, one = _cube_face_terms(size, dtype)
     out = np.empty((6, size, size, 3), dtype=dtype)
     # (x, y, z) of each face from (sc, tc), as in cube_to_dir
     for k, (x, y, z) in enumerate(
