@@ -10,9 +10,13 @@ inside the camera-reflection zones of the views, their cones of 20 degrees plus 
 direction the ray tracer saw the rig in; and elsewhere). Map rows: every conversion
 from the same input map (the sky point-sampled at the pixel centres), error against
 the sky at the output's pixel centres, with py360convert (the peer, equirect <-> cube
-only) on the same inputs. SH9 rows: error against a brute-force cosine convolution.
-Time is the median of the runs; peak memory is what tracemalloc sees (numpy arrays,
-OpenCV outputs).
+only; called as its docs show, its own map cache warm after the first call) on the same
+inputs, and for angular and ball maps, where py360convert has none, a naive per-call
+remap (:func:`naive_convert`). Ours and the peer run alternately in one process, so a
+load change hits both; the note gives the ratios (goal: >= 5x at equal or lower error).
+SH9 rows: error against a brute-force cosine convolution. "first s" is the first call
+(cold caches: read plans or coordinate maps computed), "median s" the median of all
+runs including it; peak memory is what tracemalloc sees (numpy arrays, OpenCV outputs).
 """
 
 from __future__ import annotations
@@ -52,6 +56,58 @@ def measure(fn, repeat, *, cold=None):
     peak = tracemalloc.get_traced_memory()[1]
     tracemalloc.stop()
     return out, statistics.median(times), peak / 2**20
+
+
+def measure_pair(fa, fb, repeat):
+    """:func:`measure` of two functions, their timed runs alternating (a, b, a, b, ...).
+
+    Returns ``((out_a, out_b), (median_a, median_b), (first_a, first_b), (mb_a, mb_b))``;
+    the first runs (cold caches) are ``a`` then ``b`` and count in the medians.
+    """
+    times = ([], [])
+    outs = [None, None]
+    for _ in range(repeat):
+        for k, fn in enumerate((fa, fb)):
+            t0 = time.perf_counter()
+            outs[k] = fn()
+            times[k].append(time.perf_counter() - t0)
+    peaks = []
+    for fn in (fa, fb):
+        tracemalloc.start()
+        fn()
+        peaks.append(tracemalloc.get_traced_memory()[1] / 2**20)
+        tracemalloc.stop()
+    return (
+        tuple(outs),
+        tuple(statistics.median(t) for t in times),
+        (times[0][0], times[1][0]),
+        tuple(peaks),
+    )
+
+
+def naive_convert(image, src, dst, size):
+    """The textbook conversion, the baseline where py360convert has no angular or ball maps.
+
+    Per call: the directions of every target pixel (:func:`conventions.map_directions`),
+    their source pixel coordinates, one :func:`cv2.remap` with float maps and the edge
+    replicated (no seam padding, no cache, no area filter); pixels outside a disc are 0.
+    """
+    import cv2
+
+    d, valid = cv.map_directions(dst, size)
+    if src == "latlong":
+        col, row = cv.dir_to_latlong_px(d, image.shape[1], image.shape[0])
+    else:
+        col, row = cv.dir_to_disc_px(d, image.shape[0], src)
+    out = cv2.remap(
+        image,
+        col.astype(np.float32),
+        row.astype(np.float32),
+        interpolation=cv2.INTER_LINEAR,
+        borderMode=cv2.BORDER_REPLICATE,
+    )
+    out[~valid] = 0.0
+    return out
 
 
 def stops(est, truth):
@@ -254,86 +310,72 @@ def map_rows(args, rows):
     truth_ll = src_ll
     truth_py_faces = [env.radiance(d) for d in py360_face_dirs(n)]
     truth_py_ll = env.radiance(py360_latlong_dirs(2 * H, H))
-    c_o, c_p = [], []
-    ours, t_o, m_o = measure(
-        lambda: convert(src_ll, "latlong", "cube", n, filter="bilinear"), repeat, cold=c_o
-    )
-    peer, t_p, m_p = measure(
+
+    def pair(label, size, ours_fn, peer_fn, e_ours, e_peer, peer_label, peer_note=None):
+        """Ours and the peer on the same input, alternating so load drifts hit both."""
+        (o, p), (to, tp), (fo, fp), (mo, mp) = measure_pair(ours_fn, peer_fn, repeat)
+        eo, ep = e_ours(o), e_peer(p)
+        verdict = "met" if tp / to >= 5.0 and eo <= ep else "missed"
+        rows.append(
+            (
+                label,
+                size,
+                fo,
+                to,
+                mo,
+                f"{eo:.5f}",
+                f"repeat {tp / to:.1f}x, first {fp / fo:.1f}x, "
+                f"error {'<=' if eo <= ep else '>'} peer: 5x goal {verdict}",
+            )
+        )
+        note = peer_note or "peer (its map cache warm)"
+        rows.append((peer_label, size, fp, tp, mp, f"{ep:.5f}", note))
+
+    pair(
+        "hdrig latlong->cube",
+        f"{2 * H}x{H} -> 6x{n}^2",
+        lambda: convert(src_ll, "latlong", "cube", n, filter="bilinear"),
         lambda: py360convert.e2c(src_ll, face_w=n, mode="bilinear", cube_format="list"),
-        repeat,
-        cold=c_p,
+        lambda out: stops(out, truth_cube).mean(),
+        lambda out: np.mean([stops(p, t).mean() for p, t in zip(out, truth_py_faces, strict=True)]),
+        "py360convert e2c",
     )
-    e_o = stops(ours, truth_cube).mean()
-    e_p = np.mean([stops(p, t).mean() for p, t in zip(peer, truth_py_faces, strict=True)])
-    rows.append(
-        (
-            "hdrig latlong->cube",
-            f"{2 * H}x{H} -> 6x{n}^2",
-            t_o,
-            m_o,
-            f"{e_o:.5f}",
-            f"{t_p / t_o:.1f}x faster (first call {c_p[0] / c_o[0]:.1f}x)",
-        )
-    )
-    rows.append(("py360convert e2c", f"{2 * H}x{H} -> 6x{n}^2", t_p, m_p, f"{e_p:.5f}", "peer"))
     py_in = truth_py_faces
-    c_o, c_p = [], []
-    ours, t_o, m_o = measure(
+    pair(
+        "hdrig cube->latlong",
+        f"6x{n}^2 -> {2 * H}x{H}",
         lambda: convert(src_cube, "cube", "latlong", (2 * H, H), filter="bilinear"),
-        repeat,
-        cold=c_o,
-    )
-    peer, t_p, m_p = measure(
         lambda: py360convert.c2e(py_in, H, 2 * H, mode="bilinear", cube_format="list"),
-        repeat,
-        cold=c_p,
+        lambda out: stops(out, truth_ll).mean(),
+        lambda out: stops(out, truth_py_ll).mean(),
+        "py360convert c2e",
     )
-    e_o = stops(ours, truth_ll).mean()
-    e_p = stops(peer, truth_py_ll).mean()
-    rows.append(
-        (
-            "hdrig cube->latlong",
-            f"6x{n}^2 -> {2 * H}x{H}",
-            t_o,
-            m_o,
-            f"{e_o:.5f}",
-            f"{t_p / t_o:.1f}x faster (first call {c_p[0] / c_o[0]:.1f}x)",
-        )
-    )
-    rows.append(("py360convert c2e", f"6x{n}^2 -> {2 * H}x{H}", t_p, m_p, f"{e_p:.5f}", "peer"))
     for dst in ("angular", "ball"):
         d, valid = cv.map_directions(dst, disc)
         truth = env.radiance(d.astype(np.float64))
         keep = valid & (d[..., 2] > -0.98)
-        out, t_o, m_o = measure(
-            lambda dst=dst: convert(src_ll, "latlong", dst, disc, filter="bilinear"), repeat
-        )
-        rows.append(
-            (
-                f"hdrig latlong->{dst}",
-                f"{2 * H}x{H} -> {disc}^2",
-                t_o,
-                m_o,
-                f"{stops(out[keep], truth[keep]).mean():.5f}",
-                "no peer in py360convert",
-            )
+        pair(
+            f"hdrig latlong->{dst}",
+            f"{2 * H}x{H} -> {disc}^2",
+            lambda dst=dst: convert(src_ll, "latlong", dst, disc, filter="bilinear"),
+            lambda dst=dst: naive_convert(src_ll, "latlong", dst, disc),
+            lambda out, t=truth, k=keep: stops(out[k], t[k]).mean(),
+            lambda out, t=truth, k=keep: stops(out[k], t[k]).mean(),
+            f"naive latlong->{dst}",
+            "naive remap, no cache (no py360convert peer)",
         )
         src_d = convert(src_ll, "latlong", dst, disc, filter="bilinear")
-        back, t_b, m_b = measure(
-            lambda s=src_d, dst=dst: convert(s, dst, "latlong", (2 * H, H), filter="bilinear"),
-            repeat,
-        )
         dd = cv.latlong_directions(2 * H, H)
         ok = dd[..., 2] > -0.7  # away from the disc's rim point (-Z)
-        rows.append(
-            (
-                f"hdrig {dst}->latlong",
-                f"{disc}^2 -> {2 * H}x{H}",
-                t_b,
-                m_b,
-                f"{stops(back[ok], truth_ll[ok]).mean():.5f}",
-                "round trip, z > -0.7",
-            )
+        pair(
+            f"hdrig {dst}->latlong",
+            f"{disc}^2 -> {2 * H}x{H}",
+            lambda s=src_d, dst=dst: convert(s, dst, "latlong", (2 * H, H), filter="bilinear"),
+            lambda s=src_d, dst=dst: naive_convert(s, dst, "latlong", (2 * H, H)),
+            lambda out, ok=ok: stops(out[ok], truth_ll[ok]).mean(),
+            lambda out, ok=ok: stops(out[ok], truth_ll[ok]).mean(),
+            f"naive {dst}->latlong",
+            "naive remap, no cache; z > -0.7",
         )
     shrink, t_s, m_s = measure(
         lambda: convert(src_ll, "latlong", "cube", n // 8, filter="area"), repeat
@@ -414,10 +456,15 @@ def main(argv=None):
         map_rows(args, rows)
     if args.only in (None, "probe"):
         probe_rows(args, rows)
-    head = ("method", "size", "median s", "peak MB", "error (stops | rel)", "note")
+    head = ("method", "size", "first s", "median s", "peak MB", "error (stops | rel)", "note")
+    rows = [r if len(r) == 7 else (*r[:2], float("nan"), *r[2:]) for r in rows]
+
+    def num(x, fmt):
+        return "-" if x != x else format(x, fmt)
+
     table = [head] + [
-        (m, s, "-" if t != t else f"{t:.3f}", "-" if mb != mb else f"{mb:.0f}", e, note)
-        for m, s, t, mb, e, note in rows
+        (m, s, num(t1, ".3f"), num(t, ".3f"), num(mb, ".0f"), e, note)
+        for m, s, t1, t, mb, e, note in rows
     ]
     widths = [max(len(str(r[i])) for r in table) for i in range(len(head))]
     for k, r in enumerate(table):

@@ -172,12 +172,7 @@ class SourceMap:
         image = _as_hwc(image)
         self.channels = image.shape[-1]
         if kind == "cube":
-            n = image.shape[1]
-            if n > _MAX_CUBE_FACE:
-                raise ConventionError(
-                    f"cube faces of {n} exceed the {_MAX_CUBE_FACE} OpenCV can read"
-                )
-            self._grid = _face_grid(n)
+            _face_grid(image.shape[1])  # refuses faces OpenCV cannot read
         # level sizes as successive halvings (cv2.resize to w // 2, h // 2)
         w, h = image.shape[1], image.shape[0]
         if kind == "cube":
@@ -273,7 +268,7 @@ class SourceMap:
             col = s * np.float32(w) - np.float32(0.5)
             row = t * np.float32(w) - np.float32(0.5)
             fix = (col < 0) | (col > w - 1) | (row < 0) | (row > w - 1)
-            per_col = self._grid
+            per_col = _face_grid(w)
             grow = row + ((face % per_col) * w).astype(np.float32)
             gcol = col + ((face // per_col) * w).astype(np.float32) if per_col < 6 else col
             return gcol, grow, face, col, row, fix
@@ -385,7 +380,7 @@ class SourceMap:
             idx[:, 0] = r * w + c
             return idx, wgt
         if self.kind == "cube":
-            per_col = self._grid
+            per_col = _face_grid(w)
             bw = (6 // per_col) * w
             inside = (tx >= 0) & (tx <= w - 1) & (ty >= 0) & (ty <= w - 1)
             f = face.astype(np.int64)
@@ -497,7 +492,6 @@ class SourceMap:
 _DISCS = ("ball", "angular")
 #: OpenCV's remap reads images and maps of fewer than 32767 rows and columns
 _SHRT = 32767
-_MAX_CUBE_FACE = (_SHRT - 1) // 2
 
 
 def _face_grid(n: int) -> int:
@@ -505,7 +499,8 @@ def _face_grid(n: int) -> int:
     for per_col in (6, 3, 2):
         if per_col * n < _SHRT and (6 // per_col) * n < _SHRT:
             return per_col
-    raise ConventionError(f"cube faces of {n} exceed the {_MAX_CUBE_FACE} OpenCV can read")
+    most = (_SHRT - 1) // 2
+    raise ConventionError(f"cube faces of {n} texels exceed the {most} OpenCV can read")
 
 
 @dataclass(frozen=True)
