@@ -714,6 +714,24 @@ def _plan_nbytes(plan: list[tuple]) -> int:
     return total
 
 
+def _never_shrinks(source: SourceMap, kind: str, size: int | tuple[int, int]) -> bool:
+    """True when no target pixel can reach past level 0 (the area plan is then bilinear).
+
+    Compares the largest target footprint with the smallest source footprint (both from
+    :func:`footprint`: lat-long ``pi / H``; cube ``2 / N`` at a face's centre and
+    ``2 / (N 3^0.75)`` at its corners; angular ``2 pi / S``; ball ``4 / S`` at the centre
+    and ``4 / (S c_min)`` at the rim) against the lod bias.
+    """
+    h = source.levels[0].size[1]
+    smallest = {"latlong": np.pi / h, "cube": 2.0 / (h * 3.0**0.75), "angular": 2.0 * np.pi / h,
+                "ball": 4.0 / h}[source.kind]  # fmt: skip
+    shape = _target_shape(kind, size)
+    n = shape[0] if kind == "latlong" else shape[-1]
+    largest = {"latlong": np.pi / n, "cube": 2.0 / n, "angular": 2.0 * np.pi / n,
+               "ball": 4.0 / (n * _BALL_RIM_COS)}[kind]  # fmt: skip
+    return np.log2(largest / smallest) - LOD_BIAS < -1e-6
+
+
 def _plan_for(
     source: SourceMap, kind: str, size: int | tuple[int, int], filter: str
 ) -> tuple[list[tuple], np.ndarray]:
@@ -728,7 +746,7 @@ def _plan_for(
     if hit is not None:
         _PLANS.move_to_end(key)
         return hit[0], hit[1]
-    if filter == "area" and len(source.levels) > 1:
+    if filter == "area" and len(source.levels) > 1 and not _never_shrinks(source, kind, size):
         d, valid, fp = _target_grid(kind, size)
         plan = source.plan(d, fp)
     else:
