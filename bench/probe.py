@@ -296,7 +296,7 @@ def map_rows(args, rows):
     H = 2048 if not args.quick else 256
     n = 1024 if not args.quick else 128
     disc = 2048 if not args.quick else 256
-    repeat = 5
+    repeat = 5 if args.quick else 9
     src_ll = env.latlong(2 * H, H)
     src_cube = env.radiance(cv.cube_directions(n).astype(np.float64))
     # each tool is fed and judged in its own pixel convention: check py360convert's

@@ -3,10 +3,14 @@
 Every conversion is "pull": the target's pixel centres are turned into world
 directions (:mod:`pipeline.panorama.conventions`), each direction into source pixel
 coordinates, and the source is read by bilinear interpolation with :func:`cv2.remap`
-(float32, HDR values untouched). Seams never see a border: each source level is padded
-by one pixel taken from across the seam (lat-long columns wrap, the rows beyond a pole
-are the pole rows turned by 180 degrees, cube faces get their neighbours' texels, disc
-maps are extended radially past the rim).
+(float32 maps and values, HDR values untouched; OpenCV 5 interpolates float maps
+exactly, where fixed-point ``CV_16SC2`` maps would snap reads to 1/32 pixel). Seams never
+see a border: a read behaves as if each source level were padded by one pixel taken
+from across the seam (lat-long columns wrap, the rows beyond a pole are the pole rows
+turned by 180 degrees, cube faces get their neighbours' texels, disc maps are extended
+radially past the rim). The padding is never built: the source is read in place (all
+channels in one remap), and the few reads whose texels cross a seam, a pole or a rim
+are recomputed from a sparse matrix of texel weights kept with the plan.
 
 Area filtering when shrinking is trilinear mip-mapping (Williams 1983, "Pyramidal
 parametrics"): the source is reduced by halves with :data:`cv2.INTER_AREA` (an exact box
@@ -15,10 +19,13 @@ filter for halving), and each target pixel reads the two levels around
 footprint is a pixel's largest angular extent at that place on the sphere. The bias of
 one half level keeps plain bilinear reads (whose tent already spans two texels) until a
 target pixel covers more than sqrt(2) source pixels, so same-size conversions stay sharp.
+Levels are only built when a plan reads them.
 
-The remap maps of the last ``PLAN_CACHE_SIZE`` conversions (keyed by source kind and
-level sizes, target kind and size, filter) are kept, as py360convert keeps its grids:
-converting many maps of one size pays the direction arithmetic once.
+The read plans (remap maps and fix-ups) of the last :data:`PLAN_CACHE_SIZE` conversions,
+at most :data:`PLAN_CACHE_BYTES` of them, are kept, keyed by source kind and level
+sizes, target kind and size, and filter, as py360convert keeps its grids: converting
+many maps of one size pays the direction arithmetic once. A bilinear plan costs 8 bytes
+per target pixel (a 4096 x 2048 lat-long 64 MiB, six 1024^2 faces 48 MiB).
 """
 
 from __future__ import annotations
