@@ -10,7 +10,7 @@ import numpy as np
 from pipeline.align.ward2003 import estimate_shifts
 from pipeline.deghost.consistency import DeghostParams, feather, find_ghosts, noise_scales
 from pipeline.io.raw import RawFrame
-from pipeline.merge.demosaic import demosaic
+from pipeline.merge import _kernels
 from pipeline.merge.engine import merge_strips, sample_arrays
 from pipeline.merge.result import DARK, GHOST, MergeResult
 from pipeline.merge.sources import ArraySource, FrameSource, MosaicSource
@@ -85,12 +85,14 @@ def _finish(
             flags = flags | np.where(mask, GHOST, 0).astype(np.uint8)
     info["deghost"] = deghost
     variance = parts["variance"]
-    # The engine keeps values finite; this guards the contract cheaply (isfinite is
-    # one pass, nan_to_num several).
-    for arr in (radiance, variance):
-        if not np.isfinite(arr).all():
-            np.nan_to_num(arr, copy=False, nan=0.0, posinf=0.0, neginf=0.0)
-    np.maximum(variance, 0.0, out=variance)
+    if not (parts.get("finite") and params is None):
+        # The numpy engine keeps values finite; this guards the contract cheaply
+        # (isfinite is one pass, nan_to_num several). The fused kernel guarantees it
+        # already (and no deghost blend ran), so its output skips these passes.
+        for arr in (radiance, variance):
+            if not np.isfinite(arr).all():
+                np.nan_to_num(arr, copy=False, nan=0.0, posinf=0.0, neginf=0.0)
+        np.maximum(variance, 0.0, out=variance)
     return MergeResult(
         radiance=np.ascontiguousarray(radiance, np.float32),
         variance=np.ascontiguousarray(variance, np.float32),
@@ -338,8 +340,12 @@ def merge_raw(
         raise BracketError("raw frames have different CFA layouts")
     t0 = _time.perf_counter()
     sources = [MosaicSource(r.mosaic) for r in raws]
-    code_max = int(max(int(r.white_level.max()) for r in raws))
-    code_max = max(code_max, int(max(int(r.mosaic.max()) for r in raws)))
+    dtype = np.result_type(*[r.mosaic.dtype for r in raws])
+    if dtype.kind == "u" and dtype.itemsize <= 2:
+        code_max = int(np.iinfo(dtype).max)  # tables over every code: no pass to size them
+    else:
+        code_max = int(max(int(r.white_level.max()) for r in raws))
+        code_max = max(code_max, int(max(int(r.mosaic.max()) for r in raws)))
     info: dict = {"weights": weights, "frames": len(raws), "response": "linear (raw)"}
     blacks = [r.black_level.reshape(4) for r in raws]
     whites = [r.white_level.reshape(4) for r in raws]
@@ -368,14 +374,14 @@ def merge_raw(
     )
     # Dark: below one read-noise sigma even in the longest frame.
     floor = np.sqrt(noise[1]) / t.max()
-    dark = (parts["radiance"] < floor).all(axis=2)
-    parts["flags"] = parts["flags"] | np.where(dark, DARK, 0).astype(np.uint8)
+    _kernels.mark_below(parts["radiance"], parts["flags"], np.float32(floor), np.uint8(DARK))
     result_planes = _finish(parts, deghost=deghost, params=params, shifts=list(shifts), info=info)
     wb = raws[ref].wb_multipliers if white_balance else np.ones(3)
-    rgb, var = _develop(result_planes, cfa, wb, t.min())
-    up = np.ones((2, 2), np.uint8)
-    flags = np.kron(result_planes.flags, up)
-    ghost = np.kron(result_planes.ghost_mask, up.astype(np.float32))
+    rgb, var, flags = _develop(result_planes, cfa, wb, t.min())
+    if info.get("motion_found"):
+        ghost = np.repeat(np.repeat(result_planes.ghost_mask, 2, axis=0), 2, axis=1)
+    else:
+        ghost = np.zeros(flags.shape, np.float32)
     info["seconds"] = _time.perf_counter() - t0
     return MergeResult(
         radiance=rgb, variance=var, flags=flags, ghost_mask=ghost,
@@ -388,42 +394,36 @@ def _green_sites(cfa: np.ndarray) -> tuple[int, int]:
     return (g[0], g[-1])
 
 
-def _planes_to_mosaic(planes: np.ndarray) -> np.ndarray:
-    h, w, _ = planes.shape
-    m = np.empty((2 * h, 2 * w), np.float32)
-    m[0::2, 0::2] = planes[:, :, 0]
-    m[0::2, 1::2] = planes[:, :, 1]
-    m[1::2, 0::2] = planes[:, :, 2]
-    m[1::2, 1::2] = planes[:, :, 3]
-    return m
-
-
 def _develop(
     res: MergeResult, cfa: np.ndarray, wb: np.ndarray, t_min: float
-) -> tuple[np.ndarray, np.ndarray]:
-    """Clip each CFA channel before white balance, white-balance, demosaic once."""
-    colour = np.asarray(cfa).reshape(4)
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Clip each CFA channel before white balance, white-balance, demosaic once.
+
+    Each site is clipped at the level where the first channel saturates in the
+    shortest frame (``1 / t_min`` scaled by the white-balance ratio), multiplied by
+    its colour's gain, and the mosaic demosaiced once (Malvar-He-Cutler). Variance
+    per output channel: that colour's site variance times the gain squared (mean of
+    the two green sites), repeated over each 2x2 cell; interpolated values are no
+    noisier. Returns (rgb, variance, flags) at full resolution.
+    """
+    colour = np.asarray(cfa).reshape(4).astype(np.int64)
     wb = np.asarray(wb, np.float64)
     top = 1.0 / t_min  # full scale of the shortest frame
-    planes = res.radiance.copy()
-    var = res.variance.copy()
-    for s in range(4):
-        c = colour[s]
-        cap = np.float32(top * wb.min() / wb[c])
-        np.minimum(planes[:, :, s], cap, out=planes[:, :, s])
-        planes[:, :, s] *= np.float32(wb[c])
-        var[:, :, s] *= np.float32(wb[c] ** 2)
-    rgb = demosaic(_planes_to_mosaic(planes), cfa)
-    np.maximum(rgb, 0.0, out=rgb)
-    # Variance per output channel: that colour's site variance (mean of the two green
-    # sites), repeated over each 2x2 cell; interpolated values are no noisier.
-    h, w = planes.shape[:2]
-    v = np.empty((2 * h, 2 * w, 3), np.float32)
-    for c in range(3):
-        sites = [s for s in range(4) if colour[s] == c]
-        plane = var[:, :, sites].mean(axis=2)
-        v[:, :, c] = np.repeat(np.repeat(plane, 2, axis=0), 2, axis=1)
-    return rgb, v
+    cap = np.array([top * wb.min() / wb[c] for c in colour], np.float32)
+    gain = np.array([wb[c] for c in colour], np.float32)
+    gain2 = np.array([wb[c] ** 2 for c in colour], np.float32)
+    h, w = res.radiance.shape[:2]
+    padded = np.empty((2 * h + 4, 2 * w + 4), np.float32)
+    _kernels.balance_to_mosaic(np.ascontiguousarray(res.radiance), cap, gain, padded)
+    _kernels.reflect_border(padded)
+    rgb = np.empty((2 * h, 2 * w, 3), np.float32)
+    _kernels.demosaic_padded(padded, colour, rgb, np.float32(0.0))
+    del padded
+    var = np.empty((2 * h, 2 * w, 3), np.float32)
+    flags = np.empty((2 * h, 2 * w), np.uint8)
+    _kernels.expand_sites(np.ascontiguousarray(res.variance), np.ascontiguousarray(res.flags),
+                          colour, gain2, var, flags)  # fmt: skip
+    return rgb, var, flags
 
 
 __all__ = ["BracketError", "estimate_raw_noise", "merge", "merge_raw"]

@@ -3,7 +3,9 @@
 H. S. Malvar, L.-W. He and R. Cutler, "High-quality linear interpolation for
 demosaicing of Bayer-patterned color images", ICASSP 2004, Fig. 2: bilinear
 interpolation corrected by the Laplacian of the channel present at the pixel
-(gains alpha = 1/2, beta = 5/8, gamma = 3/4), as four fixed 5x5 filters.
+(gains alpha = 1/2, beta = 5/8, gamma = 3/4), as four fixed 5x5 filters. The filters
+below document the method; the fused kernel
+(:func:`pipeline.merge._kernels.demosaic_padded`) evaluates only the two a site lacks.
 """
 
 from __future__ import annotations
@@ -41,31 +43,14 @@ def demosaic(mosaic: np.ndarray, cfa: np.ndarray) -> np.ndarray:
     -------
     ndarray, float32, shape (H, W, 3)
     """
-    import cv2
+    from pipeline.merge import _kernels
 
-    m = np.ascontiguousarray(mosaic, dtype=np.float32)
+    m = np.asarray(mosaic, dtype=np.float32)
     H, W = m.shape
-    conv = {
-        name: cv2.filter2D(m, -1, k, borderType=cv2.BORDER_REFLECT_101)
-        for name, k in (("g", _G_AT_RB), ("row", _RB_AT_G_ROW), ("col", _RB_AT_G_COL),
-                        ("diag", _RB_AT_BR))
-    }  # fmt: skip
+    padded = np.pad(m, 2, mode="reflect")  # numpy "reflect" is OpenCV's REFLECT_101
+    colour = np.asarray(cfa).reshape(4).astype(np.int64)
     out = np.empty((H, W, 3), np.float32)
-    cfa = np.asarray(cfa)
-    for sy in (0, 1):
-        for sx in (0, 1):
-            here = int(cfa[sy, sx])
-            ys, xs = slice(sy, None, 2), slice(sx, None, 2)
-            out[ys, xs, here] = m[ys, xs]
-            if here == 1:
-                # Green site: which colour shares this row?
-                row_colour = int(cfa[sy, 1 - sx])
-                col_colour = 2 - row_colour
-                out[ys, xs, row_colour] = conv["row"][ys, xs]
-                out[ys, xs, col_colour] = conv["col"][ys, xs]
-            else:
-                out[ys, xs, 1] = conv["g"][ys, xs]
-                out[ys, xs, 2 - here] = conv["diag"][ys, xs]
+    _kernels.demosaic_padded(padded, colour, out, np.float32(-np.inf))
     return out
 
 

@@ -27,7 +27,7 @@ import numpy as np
 
 from pipeline.deghost.consistency import DeghostParams
 from pipeline.merge.result import DARK, INVALID, SATURATED
-from pipeline.merge.sources import FrameSource
+from pipeline.merge.sources import FrameSource, MosaicSource
 
 #: Target bytes of one accumulator strip (fits in L2 with its temporaries).
 STRIP_BYTES = 1 << 19
@@ -107,62 +107,101 @@ def _shift(arr: np.ndarray, dy: float, dx: float, y_off: int, out_rows: int) -> 
     )  # fmt: skip
 
 
-def _merge_u8_lut(sources, models, want_variance: bool) -> dict[str, np.ndarray] | None:
-    """Fast path for 8-bit frames without shifts or deghosting: OpenCV's SIMD LUT.
+def _lut_table(models: Sequence[FrameModel], channels: int, want_variance: bool) -> np.ndarray:
+    """The frames' tables packed as (J, C, K, P) float32: (w X, w[, w^2 var])."""
+    K = len(models[0].weight[0])
+    P = 3 if want_variance else 2
+    lut = np.empty((len(models), channels, K, P), np.float32)
+    for j, m in enumerate(models):
+        for c in range(channels):
+            lut[j, c, :, 0] = m.weighted[c]
+            lut[j, c, :, 1] = m.weight[c]
+            if want_variance:
+                lut[j, c, :, 2] = m.wvar[c]
+    return lut
 
-    Per strip and frame, ``cv2.LUT`` maps all channels of the codes to the weighted
-    value, the weight and (hat weights) w^2 var in one pass each; numpy accumulates
-    in place. Returns None when the frames do not qualify.
+
+def _kernel_blocks(sources: Sequence[FrameSource], y0: int, y1: int, mosaic: bool) -> tuple:
+    """C-contiguous rows ``y0:y1`` of every frame (views where the frame allows)."""
+    if mosaic:
+        return tuple(np.ascontiguousarray(s.mosaic[2 * y0 : 2 * y1]) for s in sources)
+    out = []
+    for s in sources:
+        b = s.block(y0, y1) if hasattr(s, "block") else np.stack(s.channels(y0, y1), axis=-1)
+        out.append(np.ascontiguousarray(b))
+    return tuple(out)
+
+
+def _merge_kernel(sources, models, want_variance: bool) -> dict[str, np.ndarray] | None:
+    """Integer frames without shifts or deghosting: the fused kernel of ``_kernels``.
+
+    In-memory frames are merged in one call (no copy); streamed or strided frames in
+    strips, so memory still does not grow with the number of frames. Pixels with an
+    empty channel get the policies of :func:`_fill_empty`, on those pixels only.
+    Returns None when the frames do not qualify (float frames, mixed dtypes).
     """
-    import cv2
+    from pipeline.merge import _kernels
 
     H, W, C = sources[0].shape
-    if C > 4 or not all(hasattr(s, "block") and np.dtype(s.dtype) == np.uint8 for s in sources):
+    dtypes = {np.dtype(s.dtype) for s in sources}
+    if len(dtypes) != 1 or next(iter(dtypes)).kind not in "ui":
         return None
-    if any(m.value is None or len(m.weight[0]) != 256 for m in models):
+    if any(m.value is None for m in models):
         return None
-
-    def table(arrs):
-        return np.ascontiguousarray(np.stack(arrs, -1).reshape(1, 256, C), np.float32)
-
-    luts = [(table(m.weighted), table(m.weight), table(m.wvar) if want_variance else None)
-            for m in models]  # fmt: skip
+    mosaic = all(isinstance(s, MosaicSource) for s in sources)
+    if mosaic and C != 4:
+        return None
+    if len(models[0].weight[0]) <= int(np.iinfo(next(iter(dtypes))).max):
+        return None  # tables shorter than the dtype's range: the numpy path checks codes
+    lut = _lut_table(models, C, want_variance)
     radiance = np.empty((H, W, C), np.float32)
     variance = np.empty((H, W, C), np.float32)
-    flags = np.zeros((H, W), np.uint8)
-    rows = _strip_rows(W, C)
+    flags = np.empty((H, W), np.uint8)
+    whole = all(
+        (s.mosaic if mosaic else getattr(s, "array", None)) is not None
+        and (s.mosaic if mosaic else s.array).flags.c_contiguous
+        for s in sources
+    )
+    rows = H if whole else max(64, _strip_rows(W, C))
+    kernel = _kernels.merge_lut_mosaic if mosaic else _kernels.merge_lut
+    tiny = np.float32(np.finfo(np.float32).tiny)
     times = np.array([m.time for m in models])
     ends = (int(np.argmin(times)), int(np.argmax(times)))
-    tiny = np.float32(np.finfo(np.float32).tiny)
     for y0 in range(0, H, rows):
         y1 = min(H, y0 + rows)
-        h = y1 - y0
-        num = np.zeros((h, W, C), np.float32)
-        den = np.zeros((h, W, C), np.float32)
-        q = np.zeros((h, W, C), np.float32) if want_variance else None
-        edge = {}
-        for j, (src, (la, lw, lq)) in enumerate(zip(sources, luts, strict=True)):
-            z = np.ascontiguousarray(src.block(y0, y1))
-            if j in ends:  # views: only read again if some pixel has no valid frame
-                edge[j] = [z[:, :, c] for c in range(C)]
-            zz = z if C in (1, 3, 4) else z[:, :, :1]
-            num += cv2.LUT(zz, la).reshape(h, W, C)
-            den += cv2.LUT(zz, lw).reshape(h, W, C)
-            if q is not None:
-                q += cv2.LUT(zz, lq).reshape(h, W, C)
-        out = np.divide(num, np.maximum(den, tiny))
-        var = q / np.maximum(den * den, tiny) if q is not None else 1.0 / np.maximum(den, tiny)
-        empty = den <= 0
-        f = np.zeros((h, W), np.uint8)
-        if empty.any():
-            o, v, e = (np.moveaxis(a, -1, 0) for a in (out, var, empty))
-            o, v = o.copy(), v.copy()
-            _fill_empty(o, v, f, e, np.ones_like(e), models, edge, None, ends)
-            out, var = np.moveaxis(o, 0, -1), np.moveaxis(v, 0, -1)
-        radiance[y0:y1] = out
-        variance[y0:y1] = var
-        flags[y0:y1] = f
-    return {"radiance": radiance, "variance": variance, "flags": flags}
+        blocks = _kernel_blocks(sources, y0, y1, mosaic)
+        out, var, f = radiance[y0:y1], variance[y0:y1], flags[y0:y1]
+        if kernel(blocks, lut, out, var, f, tiny):
+            _fill_flagged(out, var, f, blocks, models, ends=ends, mosaic=mosaic)
+    return {"radiance": radiance, "variance": variance, "flags": flags, "finite": True}
+
+
+def _fill_flagged(out, var, flags, blocks, models, *, ends, mosaic: bool) -> None:
+    """Apply :func:`_fill_empty` to the pixels the kernel flagged, in place."""
+    from pipeline.merge._kernels import EMPTY_BIT
+
+    W, C = out.shape[1:]
+    idx = np.flatnonzero(flags)
+    iy, ix = np.divmod(idx, W)
+    empty = np.stack([(flags.ravel()[idx] & (EMPTY_BIT << c)) != 0 for c in range(C)])
+    edge = {}
+    for j in set(ends):
+        b = blocks[j]
+        if mosaic:
+            edge[j] = [b[2 * iy + (c >> 1), 2 * ix + (c & 1)][None] for c in range(C)]
+        else:
+            edge[j] = [b[iy, ix, c][None] for c in range(C)]
+    o = np.ascontiguousarray(out[iy, ix].T)[:, None, :]
+    v = np.ascontiguousarray(var[iy, ix].T)[:, None, :]
+    f = np.zeros((1, idx.size), np.uint8)
+    _fill_empty(o, v, f, empty[:, None, :], np.ones_like(empty[:, None, :]), models, edge,
+                None, ends)  # fmt: skip
+    np.nan_to_num(o, copy=False, nan=0.0, posinf=0.0, neginf=0.0)
+    np.nan_to_num(v, copy=False, nan=0.0, posinf=0.0, neginf=0.0)
+    np.maximum(v, 0.0, out=v)
+    out[iy, ix] = o[:, 0, :].T
+    var[iy, ix] = v[:, 0, :].T
+    flags[iy, ix] = f[0]
 
 
 def merge_strips(
@@ -172,6 +211,7 @@ def merge_strips(
     shifts: Sequence[tuple[float, float]] | None = None,
     deghost: DeghostParams | None = None,
     want_variance: bool = True,
+    kernel: bool = True,
 ) -> dict[str, np.ndarray]:
     """Merge frames strip by strip.
 
@@ -187,6 +227,10 @@ def merge_strips(
         Consistency-test parameters; None skips the test.
     want_variance : bool
         Accumulate sum w^2 var (hat weights); noise weights give var = 1 / sum w.
+    kernel : bool
+        Integer frames without shifts or deghosting go through the fused kernel of
+        :mod:`pipeline.merge._kernels` (one pass); False forces the general numpy
+        strip path, which gives the same values to float32 rounding.
 
     Returns
     -------
@@ -194,19 +238,18 @@ def merge_strips(
         ``radiance`` (H, W, C) float32, ``variance`` (H, W, C) float32, ``flags``
         (H, W) uint8, and with ``deghost``: ``consistent`` (H, W, C) float32 (the
         merge of the frames consistent with the reference) and ``ghost_count``
-        (H, W) uint8 (frames rejected per pixel).
+        (H, W) uint8 (frames rejected per pixel). ``finite`` True when the values
+        are already known finite with variance >= 0 (the kernel guarantees it).
     """
     H, W, C = sources[0].shape
-    moved0 = shifts is not None and any(dy != 0 or dx != 0 for dy, dx in shifts)
-    if not moved0 and deghost is None:
-        fast_u8 = _merge_u8_lut(sources, models, want_variance)
-        if fast_u8 is not None:
-            return fast_u8
+    moved = shifts is not None and any(dy != 0 or dx != 0 for dy, dx in shifts)
+    if not moved and deghost is None and kernel:
+        fused = _merge_kernel(sources, models, want_variance)
+        if fused is not None:
+            return fused
     times = np.array([m.time for m in models])
     j_short = int(np.argmin(times))
     j_long = int(np.argmax(times))
-    moved = shifts is not None and any(dy != 0 or dx != 0 for dy, dx in shifts)
-    fast = not moved and deghost is None and all(m.value is not None for m in models)
     radiance = np.empty((H, W, C), np.float32)
     variance = np.empty((H, W, C), np.float32)
     flags = np.zeros((H, W), np.uint8)
@@ -221,56 +264,39 @@ def merge_strips(
         den = np.zeros((C, h, W), np.float32)
         q = np.zeros((C, h, W), np.float32) if want_variance else None
         any_finite = np.zeros((C, h, W), bool)
-        tmp = np.empty((h, W), np.float32)
         edge: dict[int, list[np.ndarray]] = {}
-        if fast:
-            for j, (src, m) in enumerate(zip(sources, models, strict=True)):
+        per_frame = []
+        for j, (src, m) in enumerate(zip(sources, models, strict=True)):
+            dy, dx = shifts[j] if shifts is not None else (0.0, 0.0)
+            if dy or dx:
+                a = int(max(0, np.floor(y0 - dy) - 1))
+                b = int(min(H, np.ceil(y1 - dy) + 2))
+                if b <= a:  # the shift moved this frame entirely off the strip
+                    a, b = 0, 1
+                chans = src.channels(a, b)
+            else:
+                a = y0
                 chans = src.channels(y0, y1)
-                if j in (j_short, j_long):
-                    edge[j] = [np.array(ch) for ch in chans]
-                for c, z in enumerate(chans):
-                    np.take(m.weighted[c], z, out=tmp)
-                    num[c] += tmp
-                    np.take(m.weight[c], z, out=tmp)
-                    den[c] += tmp
-                    if q is not None:
-                        np.take(m.wvar[c], z, out=tmp)
-                        q[c] += tmp
-            any_finite[:] = True
-            per_frame = None
-        else:
-            per_frame = []
-            for j, (src, m) in enumerate(zip(sources, models, strict=True)):
-                dy, dx = shifts[j] if shifts is not None else (0.0, 0.0)
+            arrays = []
+            for c, z in enumerate(chans):
+                value, weight, var, high, low, finite = _channel_arrays(z, m, c)
+                if finite is None:
+                    finite = np.ones(z.shape, bool)
                 if dy or dx:
-                    a = int(max(0, np.floor(y0 - dy) - 1))
-                    b = int(min(H, np.ceil(y1 - dy) + 2))
-                    if b <= a:  # the shift moved this frame entirely off the strip
-                        a, b = 0, 1
-                    chans = src.channels(a, b)
-                else:
-                    a = y0
-                    chans = src.channels(y0, y1)
-                arrays = []
-                for c, z in enumerate(chans):
-                    value, weight, var, high, low, finite = _channel_arrays(z, m, c)
-                    if finite is None:
-                        finite = np.ones(z.shape, bool)
-                    if dy or dx:
-                        value = _shift(value, dy, dx, a - y0, h)
-                        weight = _shift(weight, dy, dx, a - y0, h)
-                        var = _shift(var, dy, dx, a - y0, h)
-                        high = _shift(high, dy, dx, a - y0, h).astype(bool)
-                        low = _shift(low, dy, dx, a - y0, h).astype(bool)
-                        finite = _shift(finite, dy, dx, a - y0, h).astype(bool)
-                    arrays.append((value, weight, var, high, low, finite))
-                per_frame.append(arrays)
-                for c, (value, weight, var, _, _, finite) in enumerate(arrays):
-                    num[c] += weight * value
-                    den[c] += weight
-                    if q is not None:
-                        q[c] += weight * weight * var
-                    any_finite[c] |= finite
+                    value = _shift(value, dy, dx, a - y0, h)
+                    weight = _shift(weight, dy, dx, a - y0, h)
+                    var = _shift(var, dy, dx, a - y0, h)
+                    high = _shift(high, dy, dx, a - y0, h).astype(bool)
+                    low = _shift(low, dy, dx, a - y0, h).astype(bool)
+                    finite = _shift(finite, dy, dx, a - y0, h).astype(bool)
+                arrays.append((value, weight, var, high, low, finite))
+            per_frame.append(arrays)
+            for c, (value, weight, var, _, _, finite) in enumerate(arrays):
+                num[c] += weight * value
+                den[c] += weight
+                if q is not None:
+                    q[c] += weight * weight * var
+                any_finite[c] |= finite
         out = num / np.maximum(den, tiny)
         var_out = q / np.maximum(den * den, tiny) if q is not None else 1.0 / np.maximum(den, tiny)
         f = np.zeros((h, W), np.uint8)
@@ -278,7 +304,7 @@ def merge_strips(
         if empty.any():
             _fill_empty(out, var_out, f, empty, any_finite, models, edge, per_frame,
                         (j_short, j_long))  # fmt: skip
-        if deghost is not None and per_frame is not None:
+        if deghost is not None:
             cons, gc = _consistency(per_frame, deghost, models, out)
             consistent[y0:y1] = np.moveaxis(cons, 0, -1)
             ghost_count[y0:y1] = gc

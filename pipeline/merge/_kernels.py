@@ -1,0 +1,280 @@
+"""Fused numba kernels of the merge: one pass over every frame per pixel.
+
+The merge of :mod:`pipeline.merge.engine` (Debevec & Malik 1997 eq. 6 in the linear
+domain; Granados et al. 2010 eq. 3 with w = 1 / var),
+
+    X = sum_j w_j X_j / sum_j w_j,     var(X) = sum_j w_j^2 var_j / (sum_j w_j)^2,
+
+evaluated from per-frame look-up tables ``lut[j, c, z] = (w X, w[, w^2 var])`` in one
+pass: each input byte is read once, the accumulators of a row stay in L1, radiance,
+variance and flags are written once. Sums run over the frames in input order in
+float32, as the numpy path does, so both give the same numbers to the last bit on
+pixels some frame can estimate. Pixels with no valid sample in a channel are not
+resolved here: they get :data:`EMPTY_BIT` ``<< c`` in ``flags`` and the caller applies
+the policies of :func:`pipeline.merge.engine._fill_empty` to those few pixels only.
+
+:func:`demosaic_padded` is Malvar, He & Cutler (ICASSP 2004, Fig. 2) evaluated only
+for the two colours missing at each site, on a mosaic padded by two pixels.
+
+Compiled code is cached on disk (``cache=True``) next to this module or, when that is
+not writable, in numba's user cache directory; no warning is raised either way.
+"""
+
+from __future__ import annotations
+
+import numba as nb
+import numpy as np
+
+#: Flags bit of "channel 0 has no valid sample"; channel c uses ``EMPTY_BIT << c``.
+EMPTY_BIT = 16
+
+#: Rows per parallel work item (a thread's accumulators are reused across them).
+_CHUNK = 8
+
+_JIT = {"parallel": True, "nogil": True, "error_model": "numpy"}
+
+#: False when no cache location was usable: the kernels then compile in each process.
+CACHED = True
+
+
+def _compiled(fn):
+    """``numba.njit(parallel, cache=True)``, or uncached where no cache dir is usable.
+
+    Numba looks for a writable ``__pycache__`` beside this file, then a user-wide cache
+    directory; when neither works it raises at decoration time. A read-only install
+    must still import and run (without a warning), so that case compiles uncached.
+    """
+    global CACHED
+    try:
+        return nb.njit(cache=True, **_JIT)(fn)
+    except RuntimeError:
+        CACHED = False
+        return nb.njit(cache=False, **_JIT)(fn)
+
+
+@nb.njit(inline="always")
+def _store(out, var, y, x, c, n, d, q, tiny, hat):  # noqa: PLR0917  # pragma: no cover
+    """Write X = n / d and its variance; returns the empty-channel bit (0 or 1)."""
+    o = n / max(d, tiny)
+    v = q / max(d * d, tiny) if hat else np.float32(1.0) / max(d, tiny)
+    if not np.isfinite(o):
+        o = np.float32(0.0)
+    if not (np.isfinite(v) and v >= 0):
+        v = np.float32(0.0)
+    out[y, x, c] = o
+    var[y, x, c] = v
+    return 1 if d <= 0 else 0
+
+
+@_compiled
+def merge_lut(frames, lut, out, var, flags, tiny):  # noqa: PLR0917  # pragma: no cover
+    """Merge (h, W, C) integer frames through ``lut`` (J, C, K, P) float32.
+
+    ``frames`` is a tuple of (h, W, C) arrays of one integer dtype (the tuple length
+    is a compile-time constant, so the loop over frames unrolls). ``P`` is 2
+    (weighted value, weight: var = 1 / sum w, noise weights) or 3 (plus w^2 var:
+    var = sum w^2 var / (sum w)^2, hat weights). Writes ``out``/``var`` (h, W, C)
+    float32 and ``flags`` (h, W) uint8 (0, or EMPTY_BIT << c bits). Non-finite
+    results (float32 overflow) become 0, as numpy's ``nan_to_num`` would make them,
+    and variances are clamped at 0. Returns the number of flagged pixels.
+    """
+    J = len(frames)
+    h, W, C = out.shape
+    hat = lut.shape[3] == 3
+    counts = np.zeros(h, np.int64)
+    for y in nb.prange(h):
+        n_flag = 0
+        for x in range(W):
+            f = 0
+            for c in range(C):
+                n = np.float32(0.0)
+                d = np.float32(0.0)
+                q = np.float32(0.0)
+                if hat:
+                    for j in range(J):
+                        z = frames[j][y, x, c]
+                        n += lut[j, c, z, 0]
+                        d += lut[j, c, z, 1]
+                        q += lut[j, c, z, 2]
+                else:
+                    for j in range(J):
+                        z = frames[j][y, x, c]
+                        n += lut[j, c, z, 0]
+                        d += lut[j, c, z, 1]
+                f |= _store(out, var, y, x, c, n, d, q, tiny, hat) << c
+            flags[y, x] = np.uint8(f * EMPTY_BIT)
+            n_flag += f != 0
+        counts[y] = n_flag
+    return counts.sum()
+
+
+@_compiled
+def merge_lut_mosaic(mosaics, lut, out, var, flags, tiny):  # noqa: PLR0917  # pragma: no cover
+    """:func:`merge_lut` for 2x2 CFA mosaics (2h, 2w) read as four site planes.
+
+    Site s = 2 sy + sx of plane pixel (y, x) is mosaic pixel (2y + sy, 2x + sx), the
+    channel order of :class:`pipeline.merge.sources.MosaicSource`; ``out`` is (h, w, 4).
+    """
+    J = len(mosaics)
+    h, W, _ = out.shape
+    hat = lut.shape[3] == 3
+    counts = np.zeros(h, np.int64)
+    for y in nb.prange(h):
+        n_flag = 0
+        for x in range(W):
+            f = 0
+            for s in range(4):
+                yy = 2 * y + (s >> 1)
+                xx = 2 * x + (s & 1)
+                n = np.float32(0.0)
+                d = np.float32(0.0)
+                q = np.float32(0.0)
+                if hat:
+                    for j in range(J):
+                        z = mosaics[j][yy, xx]
+                        n += lut[j, s, z, 0]
+                        d += lut[j, s, z, 1]
+                        q += lut[j, s, z, 2]
+                else:
+                    for j in range(J):
+                        z = mosaics[j][yy, xx]
+                        n += lut[j, s, z, 0]
+                        d += lut[j, s, z, 1]
+                f |= _store(out, var, y, x, s, n, d, q, tiny, hat) << s
+            flags[y, x] = np.uint8(f * EMPTY_BIT)
+            n_flag += f != 0
+        counts[y] = n_flag
+    return counts.sum()
+
+
+@_compiled
+def mark_below(planes, flags, floor, bit):  # pragma: no cover - compiled
+    """``flags |= bit`` where every channel of ``planes`` (h, w, C) is below ``floor``."""
+    h, w, C = planes.shape
+    for y in nb.prange(h):
+        for x in range(w):
+            below = True
+            for c in range(C):
+                below &= planes[y, x, c] < floor
+            if below:
+                flags[y, x] |= bit
+
+
+@_compiled
+def balance_to_mosaic(planes, cap, gain, padded):  # pragma: no cover - compiled
+    """Site planes (h, w, 4) -> mosaic min(p, cap_s) * gain_s inside a 2-pixel border.
+
+    ``padded`` is (2h + 4, 2w + 4) float32; only its interior is written (see
+    :func:`reflect_border`).
+    """
+    h, w, _ = planes.shape
+    for y in nb.prange(h):
+        for sy in range(2):
+            row = padded[2 + 2 * y + sy]
+            for x in range(w):
+                for sx in range(2):
+                    s = 2 * sy + sx
+                    row[2 + 2 * x + sx] = min(planes[y, x, s], cap[s]) * gain[s]
+
+
+def reflect_border(padded: np.ndarray) -> None:
+    """Fill the 2-pixel border of ``padded`` by reflection without the edge pixel.
+
+    That is OpenCV's BORDER_REFLECT_101 (row -1 is row 1, row -2 is row 2), numpy's
+    ``mode="reflect"``; tiny images (fewer than 3 rows or columns) go through numpy.
+    """
+    inner = padded[2:-2, 2:-2]
+    if min(inner.shape) < 3:
+        padded[:] = np.pad(inner.copy(), 2, mode="reflect")
+        return
+    padded[2:-2, 0] = padded[2:-2, 4]
+    padded[2:-2, 1] = padded[2:-2, 3]
+    padded[2:-2, -1] = padded[2:-2, -5]
+    padded[2:-2, -2] = padded[2:-2, -4]
+    padded[0] = padded[4]
+    padded[1] = padded[3]
+    padded[-1] = padded[-5]
+    padded[-2] = padded[-4]
+
+
+@_compiled
+def demosaic_padded(m, colour, rgb, lo):  # pragma: no cover - compiled
+    """Malvar-He-Cutler (2004, Fig. 2) demosaic of a mosaic padded by two pixels.
+
+    ``m`` (H + 4, W + 4) float32, ``colour`` (4,) the colour (0 R, 1 G, 2 B) of site
+    2 sy + sx, ``rgb`` (H, W, 3) float32 output, clamped below at ``lo`` (float32;
+    -inf for none). At each pixel only the
+    two missing colours are filtered (gains alpha = 1/2, beta = 5/8, gamma = 3/4; the
+    filters are the paper's, in units of 1/8):
+
+    * G at R/B: 4 C + 2 (N1 + S1 + W1 + E1) - (N2 + S2 + W2 + E2);
+    * R/B at G, colour of the row: 5 C + 4 (W1 + E1) - (W2 + E2) - (4 diagonals)
+      + (N2 + S2) / 2; colour of the column: the transpose;
+    * B/R at R/B: 6 C + 2 (4 diagonals) - 3/2 (N2 + S2 + W2 + E2).
+    """
+    H, W, _ = rgb.shape
+    eighth = np.float32(0.125)
+    half = np.float32(0.5)
+    for Y in nb.prange(H):
+        py = Y + 2
+        for X in range(W):
+            px = X + 2
+            s = 2 * (Y & 1) + (X & 1)
+            here = colour[s]
+            c0 = m[py, px]
+            n1, s1, w1, e1 = m[py - 1, px], m[py + 1, px], m[py, px - 1], m[py, px + 1]
+            n2, s2, w2, e2 = m[py - 2, px], m[py + 2, px], m[py, px - 2], m[py, px + 2]
+            diag = m[py - 1, px - 1] + m[py - 1, px + 1] + m[py + 1, px - 1] + m[py + 1, px + 1]
+            if here == 1:
+                row_c = colour[2 * (Y & 1) + 1 - (X & 1)]
+                a = (5 * c0 + 4 * (w1 + e1) - (w2 + e2) - diag + half * (n2 + s2)) * eighth
+                b = (5 * c0 + 4 * (n1 + s1) - (n2 + s2) - diag + half * (w2 + e2)) * eighth
+                rgb[Y, X, 1] = max(c0, lo)
+                rgb[Y, X, row_c] = max(a, lo)
+                rgb[Y, X, 2 - row_c] = max(b, lo)
+            else:
+                g = (4 * c0 + 2 * (n1 + s1 + w1 + e1) - (n2 + s2 + w2 + e2)) * eighth
+                o = (6 * c0 + 2 * diag - np.float32(1.5) * (n2 + s2 + w2 + e2)) * eighth
+                rgb[Y, X, here] = max(c0, lo)
+                rgb[Y, X, 1] = max(g, lo)
+                rgb[Y, X, 2 - here] = max(o, lo)
+
+
+@_compiled
+def expand_sites(var_planes, flags, colour, gain2, var_out, flags_out):  # noqa: PLR0917  # pragma: no cover
+    """Per-pixel variance and flags of the demosaiced image from the site planes.
+
+    Output channel c of every pixel of a 2x2 cell gets the mean over the cell's sites
+    of colour c of ``gain2_s * var_s`` (white balance squared); flags repeat per cell.
+    """
+    h, w, _ = var_planes.shape
+    for y in nb.prange(h):
+        for x in range(w):
+            acc0 = np.float32(0.0)
+            acc1 = np.float32(0.0)
+            acc2 = np.float32(0.0)
+            n0 = 0
+            n1 = 0
+            n2 = 0
+            for s in range(4):
+                v = var_planes[y, x, s] * gain2[s]
+                c = colour[s]
+                if c == 0:
+                    acc0 += v
+                    n0 += 1
+                elif c == 1:
+                    acc1 += v
+                    n1 += 1
+                else:
+                    acc2 += v
+                    n2 += 1
+            v0 = acc0 / np.float32(max(n0, 1))
+            v1 = acc1 / np.float32(max(n1, 1))
+            v2 = acc2 / np.float32(max(n2, 1))
+            f = flags[y, x]
+            for sy in range(2):
+                for sx in range(2):
+                    var_out[2 * y + sy, 2 * x + sx, 0] = v0
+                    var_out[2 * y + sy, 2 * x + sx, 1] = v1
+                    var_out[2 * y + sy, 2 * x + sx, 2] = v2
+                    flags_out[2 * y + sy, 2 * x + sx] = f
