@@ -6,9 +6,18 @@
 * ``"robertson2003"``: Robertson, Borman & Stevenson 2003, iterative;
 * ``"mitsunaga1999"``: Mitsunaga & Nayar 1999 polynomial, 2-4 parameters, for scarce
   data (few frames, small images);
-* ``"auto"``: fit every candidate on half of the pixels and keep the one with the
+* ``"auto"``: fit every candidate on half of the samples and keep the one with the
   lowest leave-one-frame-out re-exposure error on the other half
   (:func:`heldout_error`).
+
+Samples are real pixel locations by default (``sampling="pixels"``,
+:func:`pipeline.response.samples.select_samples`). ``sampling="histogram"`` uses
+quantile-matched virtual pixels instead (Grossberg & Nayar 2003,
+:func:`pipeline.response.samples.histogram_frames`): they need no pixel
+correspondence, so camera shake and moving objects do not bend the curve, and on
+Debevec's Memorial frames they predict held-out frames better (bench/merge.py). They
+are not the default yet: the better curve tightens the deghost consistency test, which
+then flags film's halation and grain as motion on a static scene.
 """
 
 from __future__ import annotations
@@ -26,6 +35,7 @@ from pipeline.response.curve import (
     load_response,
     save_response,
 )
+from pipeline.response.samples import DEFAULT_QUANTILES, histogram_frames
 
 #: Response recovery methods by name.
 METHODS = {
@@ -106,6 +116,8 @@ def recover_response(
     *,
     method: str = "auto",
     valid: np.ndarray | None = None,
+    sampling: str = "pixels",
+    quantiles: int = DEFAULT_QUANTILES,
     **options,
 ) -> ResponseCurve:
     """Recover the inverse response of an LDR bracket.
@@ -120,21 +132,52 @@ def recover_response(
         A key of :data:`METHODS` or ``"auto"``.
     valid : ndarray of bool, optional
         (P, H, W), False for pixels to ignore in a frame (markers, borders).
+    sampling : {"pixels", "histogram"}
+        Real pixel locations, or quantile-matched virtual pixels (robust to shake and
+        motion).
+    quantiles : int
+        Virtual pixels per channel for ``sampling="histogram"``.
     **options
         Passed to the chosen method.
 
     Raises
     ------
     ResponseError
-        Unknown method, fewer than two distinct times, or unusable frames.
+        Unknown method or sampling, fewer than two distinct times, or unusable frames.
     """
     t = np.asarray(times, dtype=np.float64)
     if np.unique(t).size < 2:
         raise ResponseError("response recovery needs at least two distinct exposure times")
+    if sampling not in ("histogram", "pixels"):
+        raise ResponseError(f"sampling must be 'histogram' or 'pixels', not {sampling!r}")
+    if method != "auto" and method not in METHODS:
+        raise ResponseError(f"unknown response method {method!r}; one of {sorted(METHODS)}")
+    per_method: dict[str, dict] = {name: {} for name in METHODS}
+    if sampling == "histogram":
+        as_code_stack(frames, t, valid)  # bad input (sizes, dtype) fails here, clearly
+        frames = histogram_frames(list(frames), valid, quantiles=quantiles)
+        valid = None
+        # every virtual pixel is used; their noise is averaged over a whole frame, so
+        # the Debevec curve needs less smoothing (bench/merge.py, Memorial sweep)
+        per_method = {
+            "debevec1997": {"samples": quantiles, "smoothness": HISTOGRAM_SMOOTHNESS},
+            "robertson2003": {"pixels": quantiles},
+            "mitsunaga1999": {"samples": quantiles},
+        }
     if method != "auto":
-        if method not in METHODS:
-            raise ResponseError(f"unknown response method {method!r}; one of {sorted(METHODS)}")
-        return METHODS[method](frames, t, valid=valid, **options)
+        per_method = {method: {**per_method[method], **options}}
+    curve = _recover(frames, t, method, valid, per_method)
+    curve.info["sampling"] = sampling
+    return curve
+
+
+#: Relative smoothness of Debevec's curve on quantile samples (pixel samples: 10).
+HISTOGRAM_SMOOTHNESS = 3.0
+
+
+def _recover(frames, t, method, valid, per_method: dict[str, dict]) -> ResponseCurve:
+    if method != "auto":
+        return METHODS[method](frames, t, valid=valid, **per_method[method])
     H, W = np.asarray(frames[0]).shape[:2]
     # Held-out split: alternate 16-pixel column bands.
     cols = (np.arange(W) // 16) % 2
@@ -147,7 +190,7 @@ def recover_response(
     failures = []
     for name in ("debevec1997", "robertson2003", "mitsunaga1999"):
         try:
-            curve = METHODS[name](frames, t, valid=tv)
+            curve = METHODS[name](frames, t, valid=tv, **per_method[name])
         except (ResponseError, np.linalg.LinAlgError) as exc:
             failures.append(f"{name}: {exc}")
             continue
@@ -157,12 +200,13 @@ def recover_response(
             "no response method could fit this bracket (" + "; ".join(failures) + ")"
         )
     best = min(candidates, key=candidates.get)
-    curve = METHODS[best](frames, t, valid=valid)
+    curve = METHODS[best](frames, t, valid=valid, **per_method[best])
     curve.info["heldout_error"] = candidates
     return curve
 
 
 __all__ = [
+    "HISTOGRAM_SMOOTHNESS",
     "METHODS",
     "ResponseCurve",
     "ResponseError",

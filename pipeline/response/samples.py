@@ -12,6 +12,15 @@ one frame's code does, and biases the toe and shoulder of the curve: regression 
 the mean). Within each stratum the flattest pixels are preferred (a sample on an edge
 mixes two radiances when registration is imperfect). A final pass adds pixels for any
 observed level the strata missed, so every level that occurs in the stack is covered.
+
+:func:`histogram_frames` replaces pixel correspondence altogether: M. D. Grossberg and
+S. K. Nayar, "Determining the camera response from images: what is knowable?", IEEE
+PAMI 25(11), 2003, show that the brightness transfer function between two exposures
+of one scene follows from their histograms alone, ``T = H_B^-1 o H_A`` (H the
+cumulative histograms), whenever the scene's distribution of radiance is the same in
+both, which holds under camera shake and small moving objects where pixel
+correspondence fails. The p-th quantile of every frame is one "virtual pixel" seen at
+P exposures; any of the solvers takes these as its samples.
 """
 
 from __future__ import annotations
@@ -110,4 +119,53 @@ def select_samples(
     return cand[np.unique(chosen)].astype(np.int64)
 
 
-__all__ = ["select_samples"]
+#: Virtual pixels (quantiles) per channel that :func:`histogram_frames` makes by default.
+DEFAULT_QUANTILES = 2048
+
+
+def histogram_frames(
+    frames: list[np.ndarray],
+    valid: np.ndarray | None = None,
+    *,
+    quantiles: int = DEFAULT_QUANTILES,
+) -> list[np.ndarray]:
+    """Quantile-matched virtual pixels of a bracket (Grossberg & Nayar 2003).
+
+    Parameters
+    ----------
+    frames : list of ndarray, uint8/uint16, shape (H, W, C)
+        The bracket.
+    valid : ndarray of bool, shape (P, H, W), optional
+        False where a frame's pixel must be ignored; the histograms count only pixels
+        valid in every frame, so all frames describe the same part of the scene.
+    quantiles : int
+        Number of virtual pixels Q (quantile levels ``(i + 1/2) / Q``).
+
+    Returns
+    -------
+    list of ndarray, shape (1, Q, C), the frames' dtype
+        Frame j's code at each quantile, per channel: pixel i of every returned frame
+        is one scene radiance (the i-th quantile's) seen at every exposure.
+    """
+    if quantiles < 2:
+        raise ValueError(f"quantiles must be at least 2, got {quantiles}")
+    arrs = [np.asarray(f) if np.ndim(f) == 3 else np.asarray(f)[:, :, None] for f in frames]
+    H, W, C = arrs[0].shape
+    common = None if valid is None else np.asarray(valid, bool).reshape(-1, H, W).all(0)
+    code_max = int(np.iinfo(arrs[0].dtype).max)
+    q = (np.arange(quantiles, dtype=np.float64) + 0.5) / quantiles
+    out = []
+    for f in arrs:
+        virtual = np.zeros((1, quantiles, C), f.dtype)
+        for c in range(C):
+            ch = f[:, :, c] if common is None else f[:, :, c][common]
+            hist = np.bincount(np.ravel(ch), minlength=code_max + 1)
+            cdf = np.cumsum(hist, dtype=np.int64)
+            if cdf[-1] == 0:
+                continue
+            virtual[0, :, c] = np.searchsorted(cdf, q * cdf[-1], side="left")
+        out.append(virtual)
+    return out
+
+
+__all__ = ["DEFAULT_QUANTILES", "histogram_frames", "select_samples"]

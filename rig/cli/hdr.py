@@ -89,6 +89,11 @@ def _load_ldr(paths: list[Path]):
     return frames, metas
 
 
+def _check_sampling(sampling: str) -> None:
+    if sampling not in ("pixels", "histogram"):
+        raise ConfigError(f"--sampling {sampling!r}: expected 'pixels' or 'histogram'")
+
+
 def merge_command(
     images: Annotated[
         list[Path],
@@ -102,6 +107,14 @@ def merge_command(
     response: Annotated[
         str, typer.Option("--response", help="Response CSV, 'auto' (recover) or 'linear'.")
     ] = "auto",
+    sampling: Annotated[
+        str,
+        typer.Option(
+            "--sampling",
+            help="Response samples: 'pixels' (pixel locations) or 'histogram' (quantiles of "
+            "each frame, Grossberg & Nayar 2003: not bent by shake or moving objects).",
+        ),
+    ] = "pixels",
     weights: Annotated[str, typer.Option("--weights", help="'noise' or 'hat'.")] = "noise",
     align: Annotated[str, typer.Option("--align", help="'auto' or 'off'.")] = "auto",
     deghost: Annotated[str, typer.Option("--deghost", help="'auto' or 'off'.")] = "auto",
@@ -116,6 +129,7 @@ def merge_command(
     """Merge a bracket into one HDR image."""
     import numpy as np
 
+    _check_sampling(sampling)
     from pipeline.io import ImageMeta, read_raw, write_image
     from pipeline.io.raw import is_raw
     from pipeline.merge import FLAG_NAMES, merge, merge_raw
@@ -143,8 +157,10 @@ def merge_command(
         if response == "auto" and not metas[0].is_float:
             # The response needs samples, not whole frames: recover it from a 2x
             # decimated copy, then stream the full-resolution merge from the files.
+            # (Histogram samples are counted over every pixel: no decimation needed.)
             frames, _ = _load_ldr(paths)
-            curve = recover_response([f[::2, ::2] for f in frames], t)
+            step = 1 if sampling == "histogram" else 2
+            curve = recover_response([f[::step, ::step] for f in frames], t, sampling=sampling)
             del frames
         else:
             curve = response if response in ("auto", "linear") else load_response(response)
@@ -188,17 +204,26 @@ def response_command(
         str, typer.Option("--method", help="auto, debevec1997, robertson2003, mitsunaga1999.")
     ] = "auto",
     plot: Annotated[Path | None, typer.Option("--plot", help="Also plot the curve (PNG).")] = None,
+    sampling: Annotated[
+        str,
+        typer.Option(
+            "--sampling",
+            help="Response samples: 'pixels' (pixel locations) or 'histogram' (quantiles of "
+            "each frame, Grossberg & Nayar 2003: not bent by shake or moving objects).",
+        ),
+    ] = "pixels",
 ) -> None:
     """Recover the camera response of a bracket and save it as CSV."""
     import numpy as np
 
+    _check_sampling(sampling)
     from pipeline.response import heldout_error, recover_response, save_response
 
     paths, t = _bracket_inputs(list(images), times)
     frames, metas = _load_ldr(paths)
     if any(m.is_float for m in metas):
         raise ConfigError("response recovery needs 8- or 16-bit frames (float data is linear)")
-    curve = recover_response(frames, t, method=method)
+    curve = recover_response(frames, t, method=method, sampling=sampling)
     save_response(output, curve)
     err = heldout_error(curve, frames, t)
     typer.echo(
