@@ -5,7 +5,7 @@ domain; Granados et al. 2010 eq. 3 with w = 1 / var),
 
     X = sum_j w_j X_j / sum_j w_j,     var(X) = sum_j w_j^2 var_j / (sum_j w_j)^2,
 
-evaluated from per-frame look-up tables ``lut[j, c, z] = (w X, w[, w^2 var])`` in one
+evaluated from per-frame look-up tables of (w X, w[, w^2 var]) over code values z in one
 pass: each input byte is read once, the accumulators of a row stay in L1, radiance,
 variance and flags are written once. Sums run over the frames in input order in
 float32, as the numpy path does, so both give the same numbers to the last bit on
@@ -67,41 +67,40 @@ def _store(out, var, y, x, c, n, d, q, tiny, hat):  # noqa: PLR0917  # pragma: n
 
 
 @_compiled
-def merge_lut(frames, lut, out, var, flags, tiny):  # noqa: PLR0917  # pragma: no cover
-    """Merge (h, W, C) integer frames through ``lut`` (J, C, K, P) float32.
+def merge_lut(frames, wl, ql, out, var, flags, tiny):  # noqa: PLR0917  # pragma: no cover
+    """Merge (h, W, C) integer frames through per-frame look-up tables.
 
     ``frames`` is a tuple of (h, W, C) arrays of one integer dtype (the tuple length
-    is a compile-time constant, so the loop over frames unrolls). ``P`` is 2
-    (weighted value, weight: var = 1 / sum w, noise weights) or 3 (plus w^2 var:
-    var = sum w^2 var / (sum w)^2, hat weights). Writes ``out``/``var`` (h, W, C)
-    float32 and ``flags`` (h, W) uint8 (0, or EMPTY_BIT << c bits). Non-finite
-    results (float32 overflow) become 0, as numpy's ``nan_to_num`` would make them,
-    and variances are clamped at 0. Returns the number of flagged pixels.
+    is a compile-time constant, so the loop over frames unrolls). ``wl`` (J, C, K)
+    complex64 packs (w X, w) as (real, imaginary), so one 8-byte load and one
+    two-lane add serve both sums (complex addition adds the parts separately, so the
+    rounding is that of two float32 sums). ``ql`` (J, C, K) float32 holds w^2 var
+    for hat weights (var = sum w^2 var / (sum w)^2); with shape (J, C, 0) the
+    variance is 1 / sum w (noise weights). Writes ``out``/``var`` (h, W, C) float32
+    and ``flags`` (h, W) uint8 (0, or EMPTY_BIT << c bits). Non-finite results
+    (float32 overflow) become 0, as numpy's ``nan_to_num`` would make them, and
+    variances are clamped at 0. Returns the number of flagged pixels.
     """
     J = len(frames)
     h, W, C = out.shape
-    hat = lut.shape[3] == 3
+    hat = ql.shape[2] > 0
     counts = np.zeros(h, np.int64)
     for y in nb.prange(h):
         n_flag = 0
         for x in range(W):
             f = 0
             for c in range(C):
-                n = np.float32(0.0)
-                d = np.float32(0.0)
+                a = np.complex64(0.0)
                 q = np.float32(0.0)
                 if hat:
                     for j in range(J):
                         z = frames[j][y, x, c]
-                        n += lut[j, c, z, 0]
-                        d += lut[j, c, z, 1]
-                        q += lut[j, c, z, 2]
+                        a += wl[j, c, z]
+                        q += ql[j, c, z]
                 else:
                     for j in range(J):
-                        z = frames[j][y, x, c]
-                        n += lut[j, c, z, 0]
-                        d += lut[j, c, z, 1]
-                f |= _store(out, var, y, x, c, n, d, q, tiny, hat) << c
+                        a += wl[j, c, frames[j][y, x, c]]
+                f |= _store(out, var, y, x, c, a.real, a.imag, q, tiny, hat) << c
             flags[y, x] = np.uint8(f * EMPTY_BIT)
             n_flag += f != 0
         counts[y] = n_flag
@@ -109,7 +108,7 @@ def merge_lut(frames, lut, out, var, flags, tiny):  # noqa: PLR0917  # pragma: n
 
 
 @_compiled
-def merge_lut_mosaic(mosaics, lut, out, var, flags, tiny):  # noqa: PLR0917  # pragma: no cover
+def merge_lut_mosaic(mosaics, wl, ql, out, var, flags, tiny):  # noqa: PLR0917  # pragma: no cover
     """:func:`merge_lut` for 2x2 CFA mosaics (2h, 2w) read as four site planes.
 
     Site s = 2 sy + sx of plane pixel (y, x) is mosaic pixel (2y + sy, 2x + sx), the
@@ -117,7 +116,7 @@ def merge_lut_mosaic(mosaics, lut, out, var, flags, tiny):  # noqa: PLR0917  # p
     """
     J = len(mosaics)
     h, W, _ = out.shape
-    hat = lut.shape[3] == 3
+    hat = ql.shape[2] > 0
     counts = np.zeros(h, np.int64)
     for y in nb.prange(h):
         n_flag = 0
@@ -126,21 +125,17 @@ def merge_lut_mosaic(mosaics, lut, out, var, flags, tiny):  # noqa: PLR0917  # p
             for s in range(4):
                 yy = 2 * y + (s >> 1)
                 xx = 2 * x + (s & 1)
-                n = np.float32(0.0)
-                d = np.float32(0.0)
+                a = np.complex64(0.0)
                 q = np.float32(0.0)
                 if hat:
                     for j in range(J):
                         z = mosaics[j][yy, xx]
-                        n += lut[j, s, z, 0]
-                        d += lut[j, s, z, 1]
-                        q += lut[j, s, z, 2]
+                        a += wl[j, s, z]
+                        q += ql[j, s, z]
                 else:
                     for j in range(J):
-                        z = mosaics[j][yy, xx]
-                        n += lut[j, s, z, 0]
-                        d += lut[j, s, z, 1]
-                f |= _store(out, var, y, x, s, n, d, q, tiny, hat) << s
+                        a += wl[j, s, mosaics[j][yy, xx]]
+                f |= _store(out, var, y, x, s, a.real, a.imag, q, tiny, hat) << s
             flags[y, x] = np.uint8(f * EMPTY_BIT)
             n_flag += f != 0
         counts[y] = n_flag

@@ -226,8 +226,9 @@ def test_no_writable_cache_compiles_without_a_warning(tmp_path):
         assert not _kernels.CACHED
         f = np.zeros((2, 3, 1), np.uint8)
         out = np.empty((2, 3, 1), np.float32)
-        lut = np.ones((1, 1, 256, 2), np.float32)
-        n = _kernels.merge_lut((f,), lut, out, out.copy(), np.empty((2, 3), np.uint8),
+        wl = np.full((1, 1, 256), 1 + 1j, np.complex64)
+        ql = np.zeros((1, 1, 0), np.float32)
+        n = _kernels.merge_lut((f,), wl, ql, out, out.copy(), np.empty((2, 3), np.uint8),
                                np.float32(1e-38))
         assert n == 0 and (out == 1).all()
         print("ok")
