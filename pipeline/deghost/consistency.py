@@ -10,9 +10,23 @@ with the variances from the response slope and noise model (as in the noise-opti
 weights) and ``rel`` absorbing response error. This is the variance-based test of
 Granados, Kim, Tompkin, Kautz and Theobalt, "Automatic noise modeling for ghost-free
 HDR reconstruction", SIGGRAPH Asia 2013 (Sec. 4), reduced to a single reference.
-The per-strip test runs inside the merge (:mod:`pipeline.merge.engine`), which has
-every frame at hand; this module decides whether motion was found, cleans the mask
-and feathers it.
+
+A clipped (or dark) reference sample is a censored observation, not a missing one: it
+says the radiance at the reference's instant was at least (at most) the value of the
+clipping code. A frame whose estimate lies below ``bound_factor`` times that lower
+bound (above ``1 / bound_factor`` times the upper one), beyond its noise, saw
+something else there: a bright object that moved in front of the background is
+found even though the reference itself cannot measure it. Where every valid frame
+contradicts the bound, the consistent value is the bound itself (flagged saturated).
+
+The per-strip test (:func:`consistency_test`) runs inside the merge
+(:mod:`pipeline.merge.engine`), which has every frame at hand; :func:`find_ghosts`
+decides on whole regions whether motion was found: bound violations must survive an
+opening by a disc ``bound_open_px`` wide (film halation and blooming leave thin
+violating lines inside clipped areas, a moving object leaves a blob), and regions of
+tolerance rejections must disagree by a median of ``min_excess`` times the tolerance
+(grain, residual misregistration and response error exceed it marginally, motion by
+far).
 """
 
 from __future__ import annotations
@@ -33,6 +47,9 @@ class DeghostParams:
     min_area: int = 16  # connected ghost regions smaller than this (pixels) are noise
     feather_px: float = 4.0
     scales: tuple[float, ...] | None = None  # per-frame noise scale (see noise_scales)
+    bound_factor: float = 0.5  # a frame below this x a clipped reference's bound is a ghost
+    bound_open_px: int = 7  # bound violations must survive an opening this wide
+    min_excess: float = 3.0  # median disagreement / tolerance a rejected region needs
 
 
 def noise_scales(
@@ -60,24 +77,158 @@ def noise_scales(
     return tuple(out)
 
 
-def find_ghosts(ghost_count: np.ndarray, params: DeghostParams) -> np.ndarray | None:
+def consistency_test(
+    per_frame: list[list[tuple[np.ndarray, ...]]],
+    params: DeghostParams,
+    models: list,
+    out: np.ndarray,
+) -> dict[str, np.ndarray]:
+    """Merge of the frames consistent with the reference, for one strip.
+
+    Parameters
+    ----------
+    per_frame : list over frames of list over channels of arrays
+        ``(value, weight, var, high, low, finite)`` per channel, each (h, W): the
+        frame's radiance estimate, merge weight (0 = unusable), variance, and its
+        clipped / dark / finite masks.
+    params : DeghostParams
+        The test's parameters.
+    models : list of FrameModel
+        The frames' models (exposure ``time``; ``value`` and ``low`` tables of LDR
+        and raw frames give the upper bound of a dark reference code).
+    out : ndarray, float32, shape (C, h, W)
+        The merge of all frames (the fallback where no frame is consistent).
+
+    Returns
+    -------
+    dict
+        ``consistent`` (C, h, W) float32; ``count`` (h, W) uint8 frames rejected by
+        the tolerance test; ``excess`` (h, W) float32 their largest disagreement over
+        the tolerance; ``violation`` (h, W) bool some frame contradicts a censored
+        reference; ``bound_only`` (h, W) bool the consistent value is that bound.
+    """
+    C, h, W = out.shape
+    times = np.array([m.time for m in models])
+    r = params.reference
+    lower = np.zeros((C, h, W), np.float32)
+    upper = np.full((C, h, W), np.inf, np.float32)
+    mr = models[r]
+    for c in range(C):
+        value, _w, _v, high, low, _f = per_frame[r][c]
+        lower[c] = np.where(high, value, 0.0)
+        if mr.low is not None and mr.value is not None:
+            dark_codes = np.flatnonzero(mr.low[c])
+            if dark_codes.size and dark_codes[-1] + 1 < len(mr.value[c]):
+                upper[c] = np.where(low, mr.value[c][dark_codes[-1] + 1], np.inf)
+
+    def scale(j: int) -> float:
+        return params.scales[j] if params.scales is not None else 1.0
+
+    violates = []
+    for j in range(len(per_frame)):
+        bad = np.zeros((h, W), bool)
+        if j != r:
+            for c in range(C):
+                value, weight, var, *_ = per_frame[j][c]
+                k = params.k_sigma * scale(j) * np.sqrt(var)
+                ok = weight > 0
+                bad |= ok & (value < lower[c] * params.bound_factor - k)
+                bad |= ok & (value > upper[c] / params.bound_factor + k)
+        violates.append(bad)
+    # The reference, or where it is clipped or dark the valid frame nearest to it in
+    # exposure time that does not contradict its bound.
+    order = np.argsort(np.abs(np.log(times) - np.log(times[r])), kind="stable")
+    ref_v = np.zeros((C, h, W), np.float32)
+    ref_var = np.zeros((C, h, W), np.float32)
+    have = np.zeros((h, W), bool)
+    for j in order:
+        valid_all = np.ones((h, W), bool)
+        for c in range(C):
+            valid_all &= per_frame[j][c][1] > 0
+        take = valid_all & ~have & ~violates[j]
+        if take.any():
+            for c in range(C):
+                ref_v[c][take] = per_frame[j][c][0][take]
+                ref_var[c][take] = per_frame[j][c][2][take]
+            have |= take
+    num = np.zeros((C, h, W), np.float32)
+    den = np.zeros((C, h, W), np.float32)
+    count = np.zeros((h, W), np.uint8)
+    excess = np.zeros((h, W), np.float32)
+    violation = np.zeros((h, W), bool)
+    for j in range(len(per_frame)):
+        bad = np.zeros((h, W), bool)
+        valid = np.ones((h, W), bool)
+        usable = np.zeros((h, W), bool)
+        for c in range(C):
+            value, weight, var, *_ = per_frame[j][c]
+            valid &= weight > 0
+            usable |= weight > 0
+            tol = params.k_sigma * scale(j) * np.sqrt(var + ref_var[c])
+            tol += params.rel_tol * ref_v[c]
+            ratio = np.abs(value - ref_v[c]) / np.maximum(tol, np.float32(1e-30))
+            bad |= ratio > 1.0
+            np.maximum(excess, np.where((weight > 0) & have, ratio, 0.0), out=excess)
+        bad &= valid & have
+        count += bad.astype(np.uint8)
+        viol = violates[j] & usable
+        violation |= viol
+        keep = ~(bad | viol)
+        for c in range(C):
+            value, weight, *_ = per_frame[j][c]
+            w = np.where(keep, weight, 0.0)
+            num[c] += w * value
+            den[c] += w
+    none = den <= 0
+    bound_only = none.any(0) & violation & (lower > 0).any(0)
+    fallback = np.where(bound_only[None] & (lower > 0), np.maximum(out, lower), out)
+    cons = np.where(none, fallback, num / np.maximum(den, np.finfo(np.float32).tiny))
+    return {
+        "consistent": cons.astype(np.float32),
+        "count": count,
+        "excess": np.where(count > 0, excess, 0.0).astype(np.float32),
+        "violation": violation,
+        "bound_only": bound_only,
+    }
+
+
+def find_ghosts(
+    ghost_count: np.ndarray,
+    params: DeghostParams,
+    *,
+    excess: np.ndarray | None = None,
+    violation: np.ndarray | None = None,
+) -> np.ndarray | None:
     """Cleaned binary ghost mask, or None when no motion is found.
 
-    A pixel is a ghost when at least one frame was rejected there; a 3x3 opening
-    and then removal of components smaller than ``min_area`` drop isolated noise
-    rejections, and a dilation by ``feather_px`` covers the motion's soft edges.
+    Tolerance rejections (``ghost_count > 0``): a 3x3 opening, then components
+    smaller than ``min_area`` or with a median ``excess`` below ``min_excess`` are
+    dropped (noise, grain and misregistration). Bound violations (``violation``):
+    kept where they survive an opening by a disc ``bound_open_px`` wide. A dilation
+    by ``feather_px`` then covers the motion's soft edges.
     """
     import cv2
 
     raw = (ghost_count > 0).astype(np.uint8)
-    if raw.sum() < params.min_fraction * raw.size:
+    viol = np.zeros_like(raw) if violation is None else violation.astype(np.uint8)
+    if (raw | viol).sum() < params.min_fraction * raw.size:
         return None
     k = np.ones((3, 3), np.uint8)
     m = cv2.morphologyEx(raw, cv2.MORPH_OPEN, k)
     n, labels, stats, _ = cv2.connectedComponentsWithStats(m, connectivity=8)
     keep = np.zeros(n, bool)
     keep[1:] = stats[1:, cv2.CC_STAT_AREA] >= params.min_area
+    if excess is not None and params.min_excess > 0 and keep.any():
+        from scipy import ndimage
+
+        idx = np.flatnonzero(keep)
+        med = np.asarray(ndimage.median(excess, labels, idx), np.float64)
+        keep[idx] = med >= params.min_excess
     m = keep[labels].astype(np.uint8)
+    if viol.any():
+        d = max(1, int(params.bound_open_px))
+        disc = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (d, d))
+        m |= cv2.morphologyEx(viol, cv2.MORPH_OPEN, disc)
     if m.sum() < params.min_fraction * m.size:
         return None
     r = max(1, round(params.feather_px))
@@ -99,4 +250,4 @@ def feather(mask: np.ndarray, radius_px: float) -> np.ndarray:
     return np.clip(np.maximum(soft * 2.0, m), 0.0, 1.0).astype(np.float32)
 
 
-__all__ = ["DeghostParams", "feather", "find_ghosts", "noise_scales"]
+__all__ = ["DeghostParams", "consistency_test", "feather", "find_ghosts", "noise_scales"]

@@ -12,7 +12,7 @@ from pipeline.deghost.consistency import DeghostParams, feather, find_ghosts, no
 from pipeline.io.raw import RawFrame
 from pipeline.merge import _kernels
 from pipeline.merge.engine import merge_strips, sample_arrays
-from pipeline.merge.result import DARK, GHOST, MergeResult
+from pipeline.merge.result import DARK, GHOST, SATURATED, MergeResult
 from pipeline.merge.sources import ArraySource, FrameSource, MosaicSource
 from pipeline.merge.weights import WEIGHTS, float_model, ldr_model, raw_model
 from pipeline.response.curve import ResponseCurve, ResponseError
@@ -76,13 +76,17 @@ def _finish(
     flags = parts["flags"]
     ghost_alpha = np.zeros(flags.shape, np.float32)
     if params is not None:
-        mask = find_ghosts(parts["ghost_count"], params)
+        mask = find_ghosts(parts["ghost_count"], params, excess=parts.get("ghost_excess"),
+                           violation=parts.get("ghost_violation"))  # fmt: skip
         info["motion_found"] = mask is not None
         if mask is not None:
             ghost_alpha = feather(mask, params.feather_px)
             a = ghost_alpha[:, :, None]
             radiance = radiance + a * (parts["consistent"] - radiance)
             flags = flags | np.where(mask, GHOST, 0).astype(np.uint8)
+            bound = parts.get("ghost_bound_only")
+            if bound is not None:  # only a lower bound survived there
+                flags = flags | np.where(mask & bound, SATURATED, 0).astype(np.uint8)
     info["deghost"] = deghost
     variance = parts["variance"]
     if not (parts.get("finite") and params is None):

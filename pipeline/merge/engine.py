@@ -25,7 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pipeline.deghost.consistency import DeghostParams
+from pipeline.deghost.consistency import DeghostParams, consistency_test
 from pipeline.merge.result import DARK, INVALID, SATURATED
 from pipeline.merge.sources import FrameSource, MosaicSource
 
@@ -243,8 +243,10 @@ def merge_strips(
     dict
         ``radiance`` (H, W, C) float32, ``variance`` (H, W, C) float32, ``flags``
         (H, W) uint8, and with ``deghost``: ``consistent`` (H, W, C) float32 (the
-        merge of the frames consistent with the reference) and ``ghost_count``
-        (H, W) uint8 (frames rejected per pixel). ``finite`` True when the values
+        merge of the frames consistent with the reference), ``ghost_count`` (H, W)
+        uint8 (frames rejected per pixel), ``ghost_excess`` (H, W) float32,
+        ``ghost_violation`` and ``ghost_bound_only`` (H, W) bool (see
+        :func:`pipeline.deghost.consistency.consistency_test`). ``finite`` True when the values
         are already known finite with variance >= 0 (the kernel guarantees it).
     """
     H, W, C = sources[0].shape
@@ -259,8 +261,15 @@ def merge_strips(
     radiance = np.empty((H, W, C), np.float32)
     variance = np.empty((H, W, C), np.float32)
     flags = np.zeros((H, W), np.uint8)
-    consistent = np.empty((H, W, C), np.float32) if deghost is not None else None
-    ghost_count = np.zeros((H, W), np.uint8) if deghost is not None else None
+    ghost: dict[str, np.ndarray] = {}
+    if deghost is not None:
+        ghost = {
+            "consistent": np.empty((H, W, C), np.float32),
+            "ghost_count": np.zeros((H, W), np.uint8),
+            "ghost_excess": np.zeros((H, W), np.float32),
+            "ghost_violation": np.zeros((H, W), bool),
+            "ghost_bound_only": np.zeros((H, W), bool),
+        }
     rows = _strip_rows(W, C)
     tiny = np.float32(np.finfo(np.float32).tiny)
     for y0 in range(0, H, rows):
@@ -311,16 +320,17 @@ def merge_strips(
             _fill_empty(out, var_out, f, empty, any_finite, models, edge, per_frame,
                         (j_short, j_long))  # fmt: skip
         if deghost is not None:
-            cons, gc = _consistency(per_frame, deghost, models, out)
-            consistent[y0:y1] = np.moveaxis(cons, 0, -1)
-            ghost_count[y0:y1] = gc
+            test = consistency_test(per_frame, deghost, models, out)
+            ghost["consistent"][y0:y1] = np.moveaxis(test["consistent"], 0, -1)
+            ghost["ghost_count"][y0:y1] = test["count"]
+            ghost["ghost_excess"][y0:y1] = test["excess"]
+            ghost["ghost_violation"][y0:y1] = test["violation"]
+            ghost["ghost_bound_only"][y0:y1] = test["bound_only"]
         radiance[y0:y1] = np.moveaxis(out, 0, -1)
         variance[y0:y1] = np.moveaxis(var_out, 0, -1)
         flags[y0:y1] = f
     result = {"radiance": radiance, "variance": variance, "flags": flags}
-    if deghost is not None:
-        result["consistent"] = consistent
-        result["ghost_count"] = ghost_count
+    result.update(ghost)
     return result
 
 
@@ -367,55 +377,6 @@ def _fill_empty(out, var_out, f, empty, any_finite, models, edge, per_frame, end
         f[dark] |= DARK
         f[gap & ~invalid] |= SATURATED | DARK
         f[invalid] |= INVALID
-
-
-def _consistency(per_frame, params, models, out):
-    """Merge of the frames consistent with the (local) reference exposure.
-
-    The reference is ``params.reference``; where it is clipped or dark, the valid frame
-    nearest to it in exposure time stands in. Frame j is inconsistent at a pixel when
-    any channel differs from the reference by more than k sigma (from both frames'
-    variances) plus ``rel_tol`` of the reference value.
-    """
-    C, h, W = out.shape
-    times = np.array([m.time for m in models])
-    r = params.reference
-    order = np.argsort(np.abs(np.log(times) - np.log(times[r])), kind="stable")
-    ref_v = np.zeros((C, h, W), np.float32)
-    ref_var = np.zeros((C, h, W), np.float32)
-    have = np.zeros((h, W), bool)
-    for j in order:
-        valid_all = np.ones((h, W), bool)
-        for c in range(C):
-            valid_all &= per_frame[j][c][1] > 0
-        take = valid_all & ~have
-        if take.any():
-            for c in range(C):
-                ref_v[c][take] = per_frame[j][c][0][take]
-                ref_var[c][take] = per_frame[j][c][2][take]
-            have |= take
-    num = np.zeros((C, h, W), np.float32)
-    den = np.zeros((C, h, W), np.float32)
-    ghost = np.zeros((h, W), np.uint8)
-    for j in range(len(per_frame)):
-        bad = np.zeros((h, W), bool)
-        valid = np.ones((h, W), bool)
-        for c in range(C):
-            value, weight, var, *_ = per_frame[j][c]
-            valid &= weight > 0
-            scale = params.scales[j] if params.scales is not None else 1.0
-            tol = params.k_sigma * scale * np.sqrt(var + ref_var[c]) + params.rel_tol * ref_v[c]
-            bad |= np.abs(value - ref_v[c]) > tol
-        bad &= valid & have
-        ghost += bad.astype(np.uint8)
-        keep = ~bad
-        for c in range(C):
-            value, weight, *_ = per_frame[j][c]
-            w = np.where(keep, weight, 0.0)
-            num[c] += w * value
-            den[c] += w
-    cons = np.where(den > 0, num / np.maximum(den, np.finfo(np.float32).tiny), out)
-    return cons.astype(np.float32), ghost
 
 
 def sample_arrays(

@@ -10,14 +10,12 @@
   lowest leave-one-frame-out re-exposure error on the other half
   (:func:`heldout_error`).
 
-Samples are real pixel locations by default (``sampling="pixels"``,
-:func:`pipeline.response.samples.select_samples`). ``sampling="histogram"`` uses
-quantile-matched virtual pixels instead (Grossberg & Nayar 2003,
-:func:`pipeline.response.samples.histogram_frames`): they need no pixel
-correspondence, so camera shake and moving objects do not bend the curve, and on
-Debevec's Memorial frames they predict held-out frames better (bench/merge.py). They
-are not the default yet: the better curve tightens the deghost consistency test, which
-then flags film's halation and grain as motion on a static scene.
+Samples are, by default, quantile-matched virtual pixels (``sampling="histogram"``,
+Grossberg & Nayar 2003, :func:`pipeline.response.samples.histogram_frames`): they need
+no pixel correspondence, so camera shake and moving objects do not bend the curve, and
+on Debevec's Memorial frames they predict held-out frames better than pixel samples
+(bench/merge.py). ``sampling="pixels"`` picks real pixel locations
+(:func:`pipeline.response.samples.select_samples`) instead.
 """
 
 from __future__ import annotations
@@ -116,7 +114,7 @@ def recover_response(
     *,
     method: str = "auto",
     valid: np.ndarray | None = None,
-    sampling: str = "pixels",
+    sampling: str = "histogram",
     quantiles: int = DEFAULT_QUANTILES,
     **options,
 ) -> ResponseCurve:
@@ -132,9 +130,9 @@ def recover_response(
         A key of :data:`METHODS` or ``"auto"``.
     valid : ndarray of bool, optional
         (P, H, W), False for pixels to ignore in a frame (markers, borders).
-    sampling : {"pixels", "histogram"}
-        Real pixel locations, or quantile-matched virtual pixels (robust to shake and
-        motion).
+    sampling : {"histogram", "pixels"}
+        Quantile-matched virtual pixels (robust to shake and motion; the default), or
+        real pixel locations.
     quantiles : int
         Virtual pixels per channel for ``sampling="histogram"``.
     **options

@@ -111,10 +111,10 @@ def merge_command(
         str,
         typer.Option(
             "--sampling",
-            help="Response samples: 'pixels' (pixel locations) or 'histogram' (quantiles of "
-            "each frame, Grossberg & Nayar 2003: not bent by shake or moving objects).",
+            help="Response samples: 'histogram' (quantiles of each frame, Grossberg & Nayar "
+            "2003: not bent by shake or moving objects) or 'pixels' (pixel locations).",
         ),
-    ] = "pixels",
+    ] = "histogram",
     weights: Annotated[str, typer.Option("--weights", help="'noise' or 'hat'.")] = "noise",
     align: Annotated[str, typer.Option("--align", help="'auto' or 'off'.")] = "auto",
     deghost: Annotated[str, typer.Option("--deghost", help="'auto' or 'off'.")] = "auto",
@@ -208,10 +208,10 @@ def response_command(
         str,
         typer.Option(
             "--sampling",
-            help="Response samples: 'pixels' (pixel locations) or 'histogram' (quantiles of "
-            "each frame, Grossberg & Nayar 2003: not bent by shake or moving objects).",
+            help="Response samples: 'histogram' (quantiles of each frame, Grossberg & Nayar "
+            "2003: not bent by shake or moving objects) or 'pixels' (pixel locations).",
         ),
-    ] = "pixels",
+    ] = "histogram",
 ) -> None:
     """Recover the camera response of a bracket and save it as CSV."""
     import numpy as np

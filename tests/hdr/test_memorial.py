@@ -61,10 +61,32 @@ def test_memorial_leave_one_out_beats_opencv(default_error):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("setting", [{"smoothness": 20.0}, {"smoothness": 30.0},
-                                     {"samples": 500}, {"samples": 5000}])  # fmt: skip
+@pytest.mark.parametrize("setting", [{"smoothness": 1.0}, {"smoothness": 10.0},
+                                     {"quantiles": 512}, {"quantiles": 8192}])  # fmt: skip
 def test_memorial_is_stable_across_samples_and_smoothness(memorial, default_error, setting):
-    # Within 10% of the better of the two (the default is the best setting measured).
+    # Histogram samples (the default: 2048 quantiles, smoothness 3): within 10% of the
+    # better of the two over a decade of smoothness and 16x the number of samples.
     other = leave_one_out(*memorial, **setting)
     best = min(other, default_error)
     assert max(other, default_error) <= 1.1 * best, (setting, other, default_error)
+
+
+@pytest.fixture(scope="module")
+def pixel_error(memorial):
+    return leave_one_out(*memorial, sampling="pixels")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("setting", [{"smoothness": 20.0}, {"smoothness": 30.0},
+                                     {"samples": 500}, {"samples": 5000}])  # fmt: skip
+def test_memorial_pixel_samples_are_stable_too(memorial, pixel_error, setting):
+    # Pixel samples (smoothness 10, 2000 samples by default) beat OpenCV as well.
+    assert pixel_error < 0.9 * OPENCV_DEFAULT_LEVELS
+    other = leave_one_out(*memorial, sampling="pixels", **setting)
+    best = min(other, pixel_error)
+    assert max(other, pixel_error) <= 1.1 * best, (setting, other, pixel_error)
+
+
+@pytest.mark.slow
+def test_memorial_histogram_samples_beat_pixel_samples(default_error, pixel_error):
+    assert default_error < 0.8 * pixel_error, (default_error, pixel_error)

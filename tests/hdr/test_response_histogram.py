@@ -84,29 +84,6 @@ def test_bad_sampling_and_quantiles_are_clear_errors(sky_bracket):
         recover_response([frames[0], frames[1][:-1]], TIMES[:2], sampling="histogram")
 
 
-@pytest.fixture(scope="module")
-def memorial_half():
-    from .test_memorial import load
-
-    return load(step=2)
-
-
-@pytest.mark.slow
-def test_memorial_histogram_samples_predict_held_out_frames_better(memorial_half):
-    from .test_memorial import leave_one_out
-
-    hist = leave_one_out(*memorial_half, sampling="histogram")
-    pixels = leave_one_out(*memorial_half, sampling="pixels")
-    assert hist < 0.8 * pixels, (hist, pixels)
-    # stable within 10 % of the best over a decade of smoothness and 16x the quantiles
-    runs = [hist] + [
-        leave_one_out(*memorial_half, sampling="histogram", **kw)
-        for kw in ({"smoothness": 1.0}, {"smoothness": 10.0}, {"quantiles": 512},
-                   {"quantiles": 8192})
-    ]  # fmt: skip
-    assert max(runs) <= 1.1 * min(runs), runs
-
-
 def test_cli_sampling_option(tmp_path, sky_bracket, capsys):
     from pipeline.io import write_image
     from pipeline.response import load_response
