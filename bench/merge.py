@@ -15,8 +15,12 @@ Rows (one table):
   on rawpy's linear 16-bit development of each frame).
 * ``speed``: 7 frames of a synthetic 1e4:1 scene, 8-bit (given the true response to
   every method: merge only) and 14-bit raw mosaics. Median time, peak RSS growth, error;
-  the memory-bandwidth floor (one read of every input byte + one write of the output)
-  and rawpy's decode of the same frames are measured in the same run; ratios printed.
+  the memory-bandwidth floor (one read of every input byte + one write of the radiance
+  output) and rawpy's decode of the same frames are measured in the same run; ratios
+  printed. hdrig also returns a variance image and flags: a second floor row writes
+  those too (shown beside the radiance-only floor, which stays the goal's reference).
+  hdrig's merge kernels are numba-compiled and cached on disk; the note gives the first
+  call of the process (loading them), the median includes it as one of the runs.
 * ``memorial``: leave-one-out re-exposure error on Debevec's Memorial Church (16 film
   frames), 8-bit levels on pixels 8..247 (blue border markers excluded), ours beside
   OpenCV CalibrateDebevec defaults and (samples=1000, lambda=10), + MergeDebevec.
@@ -59,6 +63,8 @@ MEMORIAL = next(
 MU = 5000.0
 
 ROWS: list[dict] = []
+#: Seconds of each run of the last :func:`measure` call, in order.
+LAST_TIMES: list[float] = []
 
 
 # ----------------------------------------------------------------------------- metrics
@@ -100,6 +106,7 @@ def measure(fn, runs: int):
         out = fn()
         times.append(time.perf_counter() - t0)
         peaks.append(max(0, _peak_kb() - base) / 1024.0)
+    LAST_TIMES[:] = times
     return statistics.median(times), max(peaks), out
 
 
@@ -324,6 +331,28 @@ def bandwidth_floor(inputs, out_shape, runs: int) -> float:
     return t
 
 
+def bandwidth_floor_all_outputs(inputs, out_shape, runs: int) -> float:
+    """:func:`bandwidth_floor` writing every output hdrig returns, not only radiance.
+
+    hdrig also returns a per-pixel variance (same shape as the radiance) and uint8
+    flags (H, W); this floor reads the inputs once and writes all three once. It is
+    shown beside the radiance-only floor (the goal's definition), not instead of it.
+    """
+    outs = [np.empty(out_shape, np.float32), np.empty(out_shape, np.float32),
+            np.empty(out_shape[:2], np.uint8)]  # fmt: skip
+    for o in outs:
+        o.fill(0)
+
+    def run():
+        for f in inputs:
+            f.max()
+        for o in outs:
+            o.fill(1)
+
+    t, _, _ = measure(run, runs)
+    return t
+
+
 def dng_bytes(raws) -> list[bytes]:
     from simulators.dng import encode_dng
     from simulators.frames import ExposureSettings
@@ -363,17 +392,22 @@ def speed_ldr(label, w, h, runs, rng, curve, cv_resp) -> None:
     frames = gamma_frames(rad, TIMES7, rng)
     size = f"{label} 8-bit x7"
     floor = bandwidth_floor(frames, (h, w, 3), runs)
-    add("speed 8-bit", "bandwidth floor", size, floor, None, None, "1 read in + 1 write out")
+    add("speed 8-bit", "bandwidth floor", size, floor, None, None,
+        "1 read in + 1 write of the radiance only")  # fmt: skip
+    floor_all = bandwidth_floor_all_outputs(frames, (h, w, 3), runs)
+    add("speed 8-bit", "bandwidth floor, all hdrig outputs", size, floor_all, None, None,
+        "1 read in + 1 write of radiance, variance, flags")  # fmt: skip
     t, p, r = measure(lambda: merge(frames, TIMES7, response=curve, align="off",
                                     deghost="off"), runs)  # fmt: skip
-    ours = t
+    ours, first = t, LAST_TIMES[0]
     add("speed 8-bit", "hdrig noise (merge only)", size, t, p, errors(r.radiance, truth),
-        f"{t / floor:.1f}x floor")  # fmt: skip
+        f"{t / floor:.1f}x floor ({t / floor_all:.1f}x all-outputs floor); "
+        f"+ variance, flags; 1st call {first:.2f} s")  # fmt: skip
     r = None
     t, p, r = measure(lambda: merge(frames, TIMES7, response=curve, weights="hat",
                                     align="off", deghost="off"), runs)  # fmt: skip
     add("speed 8-bit", "hdrig hat (merge only)", size, t, p, errors(r.radiance, truth),
-        f"{t / floor:.1f}x floor")  # fmt: skip
+        f"{t / floor:.1f}x floor ({t / floor_all:.1f}x all-outputs floor)")  # fmt: skip
     r = None
     t, p, r = measure(lambda: merge(frames, TIMES7, response=curve), runs)
     add("speed 8-bit", "hdrig noise + align/deghost auto", size, t, p,
@@ -384,7 +418,7 @@ def speed_ldr(label, w, h, runs, rng, curve, cv_resp) -> None:
     mdeb = cv2.createMergeDebevec()
     t, p, r = measure(lambda: mdeb.process(bgr, tt, cv_resp), runs)
     add("speed 8-bit", "OpenCV MergeDebevec", size, t, p, errors(r[..., ::-1], truth),
-        f"hdrig noise is {t / ours:.1f}x faster")  # fmt: skip
+        f"hdrig noise is {t / ours:.1f}x faster; radiance only")  # fmt: skip
 
 
 def speed_raw(label, w, h, runs, rng) -> None:
@@ -395,13 +429,18 @@ def speed_raw(label, w, h, runs, rng) -> None:
     raws = raw_frames(rad, TIMES7, rng)
     size = f"{label} 14-bit raw x7"
     floor = bandwidth_floor([r_.mosaic for r_ in raws], (h, w, 3), runs)
-    add("speed raw", "bandwidth floor", size, floor, None, None, "1 read in + 1 write out")
+    add("speed raw", "bandwidth floor", size, floor, None, None,
+        "1 read in + 1 write of the radiance only")  # fmt: skip
+    floor_all = bandwidth_floor_all_outputs([r_.mosaic for r_ in raws], (h, w, 3), runs)
+    add("speed raw", "bandwidth floor, all hdrig outputs", size, floor_all, None, None,
+        "1 read in + 1 write of radiance, variance, flags")  # fmt: skip
     noise = (1.0 / 20000.0 * (16383 - 512) / 16383, (2.0 / (16383 - 512)) ** 2)
     t, p, r = measure(lambda: merge_raw(raws, TIMES7, white_balance=False, align="off",
                                         deghost="off", noise=noise), runs)  # fmt: skip
-    ours = t
+    ours, first = t, LAST_TIMES[0]
     add("speed raw", "hdrig raw (merge + demosaic)", size, t, p, errors(r.radiance, truth),
-        f"{t / floor:.1f}x floor")  # fmt: skip
+        f"{t / floor:.1f}x floor ({t / floor_all:.1f}x all-outputs floor); "
+        f"+ variance, flags; 1st call {first:.2f} s")  # fmt: skip
     r = None
     t, p, r = measure(lambda: merge_raw(raws, TIMES7, white_balance=False), runs)
     add("speed raw", "hdrig raw, noise est + align/deghost auto", size, t, p,
