@@ -365,7 +365,12 @@ _BRACKET = typer.Option("auto", "--bracket", help="auto, or EV steps like -4,-2,
 _TIMES = typer.Option(None, "--times", help="Explicit times like 1/1000,1/60,1/4.")
 _DRY = typer.Option(False, "--dry-run", help="Print shots, time and disk; move nothing.")
 _JSON = typer.Option(False, "--json", help="Print progress events as JSON lines.")
-_SCALE = typer.Option(None, "--time-scale", help="Simulated devices only: time scale.")
+_SCALE = typer.Option(
+    None,
+    "--time-scale",
+    help="Simulated devices only: wall seconds per simulated second (1 = real timings, "
+    "0.1 = ten times faster, 0 = instant).",
+)
 _SIMSIZE = typer.Option(None, "--sim-size", help="Simulated camera only: frame size WxH.")
 
 

@@ -17,7 +17,10 @@ def register(app: typer.Typer, sim: typer.Typer) -> None:
 def demo_command(
     out: Path = typer.Argument(Path("hdrig-demo"), help="Output directory."),
     time_scale: float = typer.Option(
-        0.1, "--time-scale", help="Simulated time per real second (1 = real device timings)."
+        0.1,
+        "--time-scale",
+        help="Wall seconds per simulated second (1 = real timings, 0.1 = ten times faster, "
+        "0 = instant).",
     ),
     size: str = typer.Option("640x480", "--size", help="Simulated frame size WxH."),
     as_json: bool = typer.Option(False, "--json", help="Progress events as JSON lines."),

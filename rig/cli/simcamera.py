@@ -52,7 +52,10 @@ def camera_command(
         "pattern", "--scene", help="pattern, probe, lightfield, wedge, sky or a .hdr/.exr file."
     ),
     time_scale: float = typer.Option(
-        1.0, "--time-scale", help="Wall seconds per simulated second (0.1: ten times faster)."
+        1.0,
+        "--time-scale",
+        help="Wall seconds per simulated second (1 = real timings, 0.1 = ten times "
+        "faster, 0 = instant).",
     ),
     width: int = typer.Option(1200, "--width", help="Frame width in pixels."),
     height: int = typer.Option(800, "--height", help="Frame height in pixels."),

@@ -57,7 +57,8 @@ def register(app: typer.Typer, sim: typer.Typer) -> None:
             typer.Option(
                 "--time-scale",
                 "--scale",
-                help="Wall seconds per simulated second (0.1: ten times faster).",
+                help="Wall seconds per simulated second (1 = real timings, 0.1 = ten times "
+                "faster, 0 = instant).",
             ),
         ] = 1.0,
         no_reset: Annotated[
