@@ -89,6 +89,17 @@ def _load_ldr(paths: list[Path]):
     return frames, metas
 
 
+#: ``--sampling`` of ``rig merge`` and ``rig response``
+_Sampling = Annotated[
+    str,
+    typer.Option(
+        "--sampling",
+        help="Response samples: 'histogram' (quantiles of each frame, Grossberg & Nayar "
+        "2003: not bent by shake or moving objects) or 'pixels' (pixel locations).",
+    ),
+]
+
+
 def _check_sampling(sampling: str) -> None:
     if sampling not in ("pixels", "histogram"):
         raise ConfigError(f"--sampling {sampling!r}: expected 'pixels' or 'histogram'")
@@ -107,14 +118,7 @@ def merge_command(
     response: Annotated[
         str, typer.Option("--response", help="Response CSV, 'auto' (recover) or 'linear'.")
     ] = "auto",
-    sampling: Annotated[
-        str,
-        typer.Option(
-            "--sampling",
-            help="Response samples: 'histogram' (quantiles of each frame, Grossberg & Nayar "
-            "2003: not bent by shake or moving objects) or 'pixels' (pixel locations).",
-        ),
-    ] = "histogram",
+    sampling: _Sampling = "histogram",
     weights: Annotated[str, typer.Option("--weights", help="'noise' or 'hat'.")] = "noise",
     align: Annotated[str, typer.Option("--align", help="'auto' or 'off'.")] = "auto",
     deghost: Annotated[str, typer.Option("--deghost", help="'auto' or 'off'.")] = "auto",
@@ -204,14 +208,7 @@ def response_command(
         str, typer.Option("--method", help="auto, debevec1997, robertson2003, mitsunaga1999.")
     ] = "auto",
     plot: Annotated[Path | None, typer.Option("--plot", help="Also plot the curve (PNG).")] = None,
-    sampling: Annotated[
-        str,
-        typer.Option(
-            "--sampling",
-            help="Response samples: 'histogram' (quantiles of each frame, Grossberg & Nayar "
-            "2003: not bent by shake or moving objects) or 'pixels' (pixel locations).",
-        ),
-    ] = "histogram",
+    sampling: _Sampling = "histogram",
 ) -> None:
     """Recover the camera response of a bracket and save it as CSV."""
     import numpy as np
