@@ -6,10 +6,12 @@ domain; Granados et al. 2010 eq. 3 with w = 1 / var),
     X = sum_j w_j X_j / sum_j w_j,     var(X) = sum_j w_j^2 var_j / (sum_j w_j)^2,
 
 evaluated from per-frame look-up tables of (w X, w[, w^2 var]) over code values z in one
-pass: each input byte is read once, the accumulators of a row stay in L1, radiance,
-variance and flags are written once. Sums run over the frames in input order in
-float32, as the numpy path does, so both give the same numbers to the last bit on
-pixels some frame can estimate. Pixels with no valid sample in a channel are not
+pass: each input byte is read once, the sums of a sample stay in registers while the
+loop over frames (unrolled: the frame count is a compile-time constant) visits every
+frame, radiance, variance and flags are written once. Sums run over the frames in
+input order in float32 from the same float32 tables as numpy's ``np.take`` path, so
+they agree to float32 rounding with the general numpy path (which forms w X from w and
+X per sample). Pixels with no valid sample in a channel are not
 resolved here: they get :data:`EMPTY_BIT` ``<< c`` in ``flags`` and the caller applies
 the policies of :func:`pipeline.merge.engine._fill_empty` to those few pixels only.
 
@@ -17,7 +19,9 @@ the policies of :func:`pipeline.merge.engine._fill_empty` to those few pixels on
 for the two colours missing at each site, on a mosaic padded by two pixels.
 
 Compiled code is cached on disk (``cache=True``) next to this module or, when that is
-not writable, in numba's user cache directory; no warning is raised either way.
+not writable, in numba's user cache directory; with neither usable the kernels compile
+in each process (:data:`CACHED` False). No warning is raised in any case. Loading the
+cached code costs about 0.4 s once per process (numba's runtime start-up).
 """
 
 from __future__ import annotations
@@ -27,9 +31,6 @@ import numpy as np
 
 #: Flags bit of "channel 0 has no valid sample"; channel c uses ``EMPTY_BIT << c``.
 EMPTY_BIT = 16
-
-#: Rows per parallel work item (a thread's accumulators are reused across them).
-_CHUNK = 8
 
 _JIT = {"parallel": True, "nogil": True, "error_model": "numpy"}
 
