@@ -207,6 +207,12 @@ def demosaic_padded(m, colour, rgb, lo):  # pragma: no cover - compiled
     * R/B at G, colour of the row: 5 C + 4 (W1 + E1) - (W2 + E2) - (4 diagonals)
       + (N2 + S2) / 2; colour of the column: the transpose;
     * B/R at R/B: 6 C + 2 (4 diagonals) - 3/2 (N2 + S2 + W2 + E2).
+
+    Each result is then clamped to the range of the samples of its colour that bilinear
+    interpolation would average (the 2 row or column neighbours, the 4 axial greens or
+    the 4 diagonals): the Laplacian correction keeps its sharpening inside that range
+    but cannot ring across an edge of 1e4:1 (a sun, a window), where unclamped Malvar
+    overshoots by stops.
     """
     H, W, _ = rgb.shape
     eighth = np.float32(0.125)
@@ -225,12 +231,19 @@ def demosaic_padded(m, colour, rgb, lo):  # pragma: no cover - compiled
                 row_c = colour[2 * (Y & 1) + 1 - (X & 1)]
                 a = (5 * c0 + 4 * (w1 + e1) - (w2 + e2) - diag + half * (n2 + s2)) * eighth
                 b = (5 * c0 + 4 * (n1 + s1) - (n2 + s2) - diag + half * (w2 + e2)) * eighth
+                # clamp to the samples bilinear would average: no over/undershoot rings
+                a = min(max(a, min(w1, e1)), max(w1, e1))
+                b = min(max(b, min(n1, s1)), max(n1, s1))
                 rgb[Y, X, 1] = max(c0, lo)
                 rgb[Y, X, row_c] = max(a, lo)
                 rgb[Y, X, 2 - row_c] = max(b, lo)
             else:
                 g = (4 * c0 + 2 * (n1 + s1 + w1 + e1) - (n2 + s2 + w2 + e2)) * eighth
                 o = (6 * c0 + 2 * diag - np.float32(1.5) * (n2 + s2 + w2 + e2)) * eighth
+                g = min(max(g, min(n1, s1, w1, e1)), max(n1, s1, w1, e1))
+                d1, d2 = m[py - 1, px - 1], m[py - 1, px + 1]
+                d3, d4 = m[py + 1, px - 1], m[py + 1, px + 1]
+                o = min(max(o, min(d1, d2, d3, d4)), max(d1, d2, d3, d4))
                 rgb[Y, X, here] = max(c0, lo)
                 rgb[Y, X, 1] = max(g, lo)
                 rgb[Y, X, 2 - here] = max(o, lo)

@@ -126,14 +126,25 @@ def test_raw_mosaic_kernel_equals_numpy_path(weights, n):
 
 
 def _filter2d_demosaic(mosaic, cfa):
-    """Reference: the paper's four 5x5 filters through OpenCV (the former implementation)."""
+    """Reference: the paper's four 5x5 filters through OpenCV, then the range clamp."""
     import cv2
 
     m = np.ascontiguousarray(mosaic, np.float32)
     conv = {k: cv2.filter2D(m, -1, f, borderType=cv2.BORDER_REFLECT_101)
             for k, f in (("g", _G_AT_RB), ("row", _RB_AT_G_ROW), ("col", _RB_AT_G_COL),
                          ("diag", _RB_AT_BR))}  # fmt: skip
-    out = np.empty((*m.shape, 3), np.float32)
+    # ... each clamped to the range of the samples bilinear would average
+    p = np.pad(m, 1, mode="reflect")
+    H, W = m.shape
+    n, s_, w, e = p[:-2, 1:-1], p[2:, 1:-1], p[1:-1, :-2], p[1:-1, 2:]
+    d = [p[:-2, :-2], p[:-2, 2:], p[2:, :-2], p[2:, 2:]]
+
+    def clamp(v, *nb):
+        return np.clip(v, np.minimum.reduce(nb), np.maximum.reduce(nb))
+
+    conv = {"g": clamp(conv["g"], n, s_, w, e), "row": clamp(conv["row"], w, e),
+            "col": clamp(conv["col"], n, s_), "diag": clamp(conv["diag"], *d)}  # fmt: skip
+    out = np.empty((H, W, 3), np.float32)
     for sy in (0, 1):
         for sx in (0, 1):
             here = int(cfa[sy, sx])
