@@ -106,7 +106,7 @@ def verify_frames(session: Session) -> None:
 
 def stage_merge(session: Session) -> StageResult:
     """Merge every position's bracket to ``derived/merged/<position>.exr``."""
-    from pipeline.io import write_image
+    from pipeline.io import ImageMeta, write_image
 
     t0 = time.monotonic()
     verify_frames(session)
@@ -117,7 +117,9 @@ def stage_merge(session: Session) -> StageResult:
     for position, frames in session.brackets().items():
         result = merge_bracket(frames)
         path = out_dir / f"{position}.exr"
-        write_image(path, result.radiance, confidence=result.confidence)
+        chroma = result.info.get("chromaticities")
+        write_image(path, result.radiance, confidence=result.confidence,
+                    meta=ImageMeta(chromaticities=chroma) if chroma else None)  # fmt: skip
         outputs.append(path)
         info[position] = {
             "frames": len(frames),

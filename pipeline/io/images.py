@@ -44,6 +44,15 @@ HALF_MAX = 65504.0
 #: Rec. 709 / sRGB primaries and D65 white: (xr, yr, xg, yg, xb, yb, xw, yw).
 REC709_CHROMATICITIES = (0.64, 0.33, 0.30, 0.60, 0.15, 0.06, 0.3127, 0.3290)
 
+#: linear Rec. 709 / sRGB (D65) -> CIE XYZ, IEC 61966-2-1:1999
+XYZ_FROM_REC709 = np.array(
+    [
+        [0.4124564, 0.3575761, 0.1804375],
+        [0.2126729, 0.7151522, 0.0721750],
+        [0.0193339, 0.1191920, 0.9503041],
+    ]
+)
+
 _FLOAT_EXT = {".exr", ".hdr", ".rgbe", ".pic", ".tif", ".tiff", ".pfm"}
 _INT_EXT = {".png", ".jpg", ".jpeg", ".tif", ".tiff", ".ppm", ".pgm", ".bmp"}
 _WRITE_EXT = {".exr", ".hdr", ".rgbe", ".tif", ".tiff", ".png", ".jpg", ".jpeg"}
@@ -456,6 +465,7 @@ def _apply_meta(spec: Any, meta: ImageMeta | None, oiio: Any, *, exr: bool) -> N
 __all__ = [
     "HALF_MAX",
     "REC709_CHROMATICITIES",
+    "XYZ_FROM_REC709",
     "ImageMeta",
     "read_codes",
     "read_image",

@@ -79,6 +79,26 @@ def is_raw(path: str | os.PathLike[str]) -> bool:
     return Path(path).suffix.lower() in RAW_EXTENSIONS
 
 
+def _xyz_to_camera(raw) -> np.ndarray:
+    """XYZ (D65) -> camera matrix of a raw file.
+
+    LibRaw's ``rgb_xyz_matrix``, or for files where it is empty (LibRaw leaves it so
+    for DNGs) the inverse of its camera -> sRGB matrix ``color_matrix`` taken back
+    through sRGB -> XYZ (equal up to the row scaling that
+    :func:`pipeline.merge.colour.rec709_from_camera` normalises anyway). The identity
+    when the file has neither: colour stays in camera RGB.
+    """
+    from pipeline.io.images import XYZ_FROM_REC709
+
+    cm = np.asarray(raw.rgb_xyz_matrix, dtype=np.float64)[:3, :3]
+    if np.any(cm) and np.all(np.isfinite(cm)):
+        return cm
+    rgb_cam = np.asarray(raw.color_matrix, dtype=np.float64)[:3, :3]
+    if np.all(np.isfinite(rgb_cam)) and abs(np.linalg.det(rgb_cam)) > 1e-9:
+        return np.linalg.inv(rgb_cam) @ np.linalg.inv(XYZ_FROM_REC709)
+    return np.eye(3)
+
+
 def _positive(value: Any) -> float | None:
     try:
         v = float(value)
@@ -132,9 +152,7 @@ def read_raw(path: str | os.PathLike[str] | bytes) -> RawFrame:
         if not np.all(np.isfinite(wb)) or np.any(wb <= 0):
             wb = np.ones(3)
         wb = wb / wb[1]
-        cm = np.asarray(raw.rgb_xyz_matrix, dtype=np.float64)[:3, :3]
-        if not np.any(cm):
-            cm = np.eye(3)
+        cm = _xyz_to_camera(raw)
         other = getattr(raw, "other", None)
         exposure = (
             _positive(getattr(other, "shutter_speed", getattr(other, "shutter", None)))

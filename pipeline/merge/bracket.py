@@ -9,8 +9,10 @@ import numpy as np
 
 from pipeline.align.ward2003 import estimate_shifts
 from pipeline.deghost.consistency import DeghostParams, feather, find_ghosts, noise_scales
+from pipeline.io.images import REC709_CHROMATICITIES
 from pipeline.io.raw import RawFrame
 from pipeline.merge import _kernels
+from pipeline.merge.colour import apply_matrix, camera_chromaticities, rec709_from_camera
 from pipeline.merge.engine import merge_strips, sample_arrays
 from pipeline.merge.result import DARK, GHOST, SATURATED, MergeResult
 from pipeline.merge.sources import ArraySource, FrameSource, MosaicSource
@@ -296,6 +298,7 @@ def merge_raw(
     deghost: str = "auto",
     noise: tuple[float, float] | None = None,
     white_balance: bool = True,
+    colour: str | None = None,
 ) -> MergeResult:
     """Merge raw frames in the mosaic domain, then demosaic once.
 
@@ -315,19 +318,28 @@ def merge_raw(
         default: estimated from the stack (:func:`estimate_raw_noise`).
     white_balance : bool
         Apply the as-shot multipliers of the reference frame after the merge.
+    colour : {"rec709", "camera"}, optional
+        Output primaries. ``"rec709"``: linear Rec. 709 / sRGB (D65) through the raw
+        file's colour matrix (:mod:`pipeline.merge.colour`); ``"camera"``: the
+        camera's own RGB. Default: Rec. 709 when white-balancing and the file carries
+        a colour matrix, camera RGB otherwise. ``info["colour_space"]`` and
+        ``info["chromaticities"]`` say which (the EXR writers record the latter).
 
     Returns
     -------
     MergeResult
-        Camera RGB radiance (white-balanced unless ``white_balance=False``), in units
-        of white-level fractions per second. Each CFA channel is clipped, before white
-        balance, at the level where the first channel saturates in the shortest
-        frame: saturated highlights come out neutral, not magenta.
+        Radiance in units of white-level fractions per second (white-balanced unless
+        ``white_balance=False``). Each CFA channel is clipped, before white balance,
+        at the level where the first channel saturates in the shortest frame:
+        saturated highlights come out neutral, not magenta. Colours outside the
+        Rec. 709 gamut are clipped at zero, as in dcraw.
     """
     if weights not in WEIGHTS:
         raise BracketError(f"weights must be one of {WEIGHTS}, not {weights!r}")
     _check_mode("align", align)
     _check_mode("deghost", deghost)
+    if colour not in (None, "rec709", "camera"):
+        raise BracketError(f"colour must be 'rec709' or 'camera', not {colour!r}")
     if len(raws) == 0:
         raise BracketError("no frames to merge")
     if times is None:
@@ -382,6 +394,9 @@ def merge_raw(
     result_planes = _finish(parts, deghost=deghost, params=params, shifts=list(shifts), info=info)
     wb = raws[ref].wb_multipliers if white_balance else np.ones(3)
     rgb, var, flags = _develop(result_planes, cfa, wb, t.min())
+    rgb, var = _to_output_colour(
+        rgb, var, raws[ref].color_matrix, colour, white_balance=white_balance, info=info
+    )
     if info.get("motion_found"):
         ghost = np.repeat(np.repeat(result_planes.ghost_mask, 2, axis=0), 2, axis=1)
     else:
@@ -391,6 +406,29 @@ def merge_raw(
         radiance=rgb, variance=var, flags=flags, ghost_mask=ghost,
         shifts=[(2 * dy, 2 * dx) for dy, dx in result_planes.shifts], info=info,
     )  # fmt: skip
+
+
+def _to_output_colour(rgb, var, color_matrix, colour, *, white_balance, info):
+    """Camera RGB to the output primaries (see ``merge_raw``'s ``colour``)."""
+    cm = np.asarray(color_matrix, np.float64)
+    known = cm.shape == (3, 3) and np.all(np.isfinite(cm)) and not np.allclose(cm, np.eye(3))
+    if colour is None:
+        colour = "rec709" if white_balance and known else "camera"
+    if colour == "rec709":
+        if not white_balance:
+            raise BracketError("colour='rec709' needs white_balance=True (the matrix assumes it)")
+        if not known:
+            raise BracketError("the raw files carry no colour matrix: use colour='camera'")
+        m = rec709_from_camera(cm)
+        rgb = apply_matrix(rgb, m)
+        np.maximum(rgb, 0.0, out=rgb)
+        var = apply_matrix(var, m * m)  # channels independent: var(sum a x) = sum a^2 var
+        info["colour_space"] = "rec709"
+        info["chromaticities"] = REC709_CHROMATICITIES
+    else:
+        info["colour_space"] = "camera"
+        info["chromaticities"] = camera_chromaticities(cm) if known else None
+    return rgb, var
 
 
 def _green_sites(cfa: np.ndarray) -> tuple[int, int]:

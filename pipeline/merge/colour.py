@@ -20,16 +20,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from pipeline.io.images import XYZ_FROM_REC709
 from rig.errors import DataError
-
-#: linear Rec. 709 / sRGB (D65) -> CIE XYZ, IEC 61966-2-1:1999
-XYZ_FROM_REC709 = np.array(
-    [
-        [0.4124564, 0.3575761, 0.1804375],
-        [0.2126729, 0.7151522, 0.0721750],
-        [0.0193339, 0.1191920, 0.9503041],
-    ]
-)
 
 #: D65 white point, CIE 1931 xy
 D65_XY = (0.3127, 0.3290)

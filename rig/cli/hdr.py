@@ -151,7 +151,8 @@ def merge_command(
         raws = [read_raw(p) for p in paths]
         result = merge_raw(raws, t, weights=weights, align=align, deghost=deghost)
         meta = ImageMeta(make=raws[0].make, model=raws[0].model, iso=raws[0].iso,
-                         f_number=raws[0].f_number)  # fmt: skip
+                         f_number=raws[0].f_number,
+                         chromaticities=result.info.get("chromaticities"))  # fmt: skip
     else:
         from pipeline.io import read_image as _read
         from pipeline.merge import FileSource
@@ -184,8 +185,11 @@ def merge_command(
         write_image(ghost_mask, result.ghost_mask)
     counts = ", ".join(f"{name} {result.count(bit)}" for bit, name in FLAG_NAMES.items())
     moved = [f"{dy:+.2f},{dx:+.2f}" for dy, dx in result.shifts if (dy, dx) != (0.0, 0.0)]
+    space = {"rec709": ", Rec. 709 primaries", "camera": ", camera RGB primaries"}.get(
+        result.info.get("colour_space", ""), ""
+    )
     typer.echo(
-        f"merged {len(paths)} frames ({result.info.get('response')}, {weights} weights) "
+        f"merged {len(paths)} frames ({result.info.get('response')}, {weights} weights{space}) "
         f"-> {output}  [{result.radiance.shape[1]}x{result.radiance.shape[0]}]"
     )
     typer.echo(f"flagged pixels: {counts}")

@@ -54,3 +54,41 @@ def test_camera_primaries_of_a_real_matrix_are_wider_than_rec709():
 def test_bad_matrices_are_clear_errors(bad):
     with pytest.raises(ColourMatrixError):
         rec709_from_camera(bad)
+
+
+def test_merge_raw_outputs_rec709_by_default_and_writes_its_chromaticities(tmp_path):
+    from pipeline.io import ImageMeta, read_image, read_raw, write_image
+    from pipeline.merge import merge_raw
+    from simulators.scenes import SkyEnvironment
+    from simulators.shoot import shoot_bracket
+
+    times = [1 / 1000, 1 / 250, 1 / 60, 1 / 15]
+    b = shoot_bracket(SkyEnvironment(seed=0), times, width=96, height=64, seed=1)
+    raws = [read_raw(f.dng) for f in b.frames]
+    res = merge_raw(raws, times, align="off", deghost="off")
+    cam = merge_raw(raws, times, align="off", deghost="off", colour="camera")
+    assert res.info["colour_space"] == "rec709"
+    assert res.info["chromaticities"] == REC709_CHROMATICITIES
+    assert cam.info["colour_space"] == "camera"
+    assert cam.info["chromaticities"] != REC709_CHROMATICITIES
+    # against the simulator's scene radiance (linear Rec. 709), after one gain per
+    # channel (white balance is a diagonal matrix; the colour matrix is not)
+    ref = 2
+    truth_cam = b.truth.per_frame[ref].radiance.astype(np.float64)
+    scene = truth_cam @ np.linalg.inv(np.asarray(b.truth.camera_from_scene)).T
+    ok = (scene > 0).all(2) & (res.flags == 0) & (cam.flags == 0)
+
+    def stops(img, truth):
+        d = np.log2(np.maximum(img[ok], 1e-12)) - np.log2(truth[ok])
+        return float(np.abs(d - np.median(d, axis=0)).mean())
+
+    floor = stops(cam.radiance, truth_cam)  # the merge's own error, in camera space
+    converted, unconverted = stops(res.radiance, scene), stops(cam.radiance, scene)
+    # (the matrix's negative lobes amplify noise a little: 1.2x on this small bracket)
+    assert converted < 1.25 * floor and converted < 0.8 * unconverted, (
+        floor, converted, unconverted)  # fmt: skip
+    out = tmp_path / "m.exr"
+    write_image(out, res.radiance, meta=ImageMeta(chromaticities=res.info["chromaticities"]))
+    assert read_image(out)[1].chromaticities == pytest.approx(REC709_CHROMATICITIES, abs=1e-6)
+    with pytest.raises(Exception, match="white_balance"):
+        merge_raw(raws, times, white_balance=False, colour="rec709")
