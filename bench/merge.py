@@ -524,10 +524,16 @@ def memorial(step: int, folds) -> None:
         return fit
 
     variants = [
-        ("hdrig Debevec (defaults)", ours()),
+        ("hdrig Debevec (defaults: histogram samples)", ours()),
+        ("hdrig Debevec smoothness 1", ours(smoothness=1.0)),
+        ("hdrig Debevec smoothness 10", ours(smoothness=10.0)),
         ("hdrig Debevec smoothness 30", ours(smoothness=30.0)),
-        ("hdrig Debevec samples 500", ours(samples=500)),
-        ("hdrig Debevec samples 5000", ours(samples=5000)),
+        ("hdrig Debevec 512 quantiles", ours(quantiles=512)),
+        ("hdrig Debevec 8192 quantiles", ours(quantiles=8192)),
+        ("hdrig Debevec pixel samples", ours(sampling="pixels")),
+        ("hdrig Debevec pixel samples, smoothness 30", ours(sampling="pixels", smoothness=30.0)),
+        ("hdrig Debevec pixel samples 500", ours(sampling="pixels", samples=500)),
+        ("hdrig Debevec pixel samples 5000", ours(sampling="pixels", samples=5000)),
         ("OpenCV Debevec defaults", cv(70, 10.0)),
         ("OpenCV Debevec 1000 samples, lambda 10", cv(1000, 10.0)),
     ]
