@@ -410,8 +410,14 @@ def speed_ldr(label, w, h, runs, rng, curve, cv_resp) -> None:
         f"{t / floor:.1f}x floor ({t / floor_all:.1f}x all-outputs floor)")  # fmt: skip
     r = None
     t, p, r = measure(lambda: merge(frames, TIMES7, response=curve), runs)
+    moved = any(dy or dx for dy, dx in r.shifts)
     add("speed 8-bit", "hdrig noise + align/deghost auto", size, t, p,
-        errors(r.radiance, truth), f"{t / floor:.1f}x floor")  # fmt: skip
+        errors(r.radiance, truth), f"{t / floor:.1f}x floor; shifts found: {moved} "
+        f"({'numpy' if moved else 'kernel'} deghost path)")  # fmt: skip
+    r = None
+    t, p, r = measure(lambda: merge(frames, TIMES7, response=curve, align="off"), runs)
+    add("speed 8-bit", "hdrig noise + deghost auto (align off)", size, t, p,
+        errors(r.radiance, truth), f"{t / floor:.1f}x floor; fused consistency kernel")  # fmt: skip
     r = None
     bgr = [np.ascontiguousarray(f[..., ::-1]) for f in frames]
     tt = np.asarray(TIMES7, np.float32)
@@ -443,8 +449,10 @@ def speed_raw(label, w, h, runs, rng) -> None:
         f"+ variance, flags; 1st call {first:.2f} s")  # fmt: skip
     r = None
     t, p, r = measure(lambda: merge_raw(raws, TIMES7, white_balance=False), runs)
+    moved = any(dy or dx for dy, dx in r.shifts)
     add("speed raw", "hdrig raw, noise est + align/deghost auto", size, t, p,
-        errors(r.radiance, truth), f"{t / floor:.1f}x floor")  # fmt: skip
+        errors(r.radiance, truth), f"{t / floor:.1f}x floor; shifts found: {moved} "
+        f"({'numpy' if moved else 'kernel'} deghost path)")  # fmt: skip
     r = None
     dngs = dng_bytes(raws)
     raws = None

@@ -287,3 +287,168 @@ def expand_sites(var_planes, flags, colour, gain2, var_out, flags_out):  # noqa:
                     var_out[2 * y + sy, 2 * x + sx, 1] = v1
                     var_out[2 * y + sy, 2 * x + sx, 2] = v2
                     flags_out[2 * y + sy, 2 * x + sx] = f
+
+
+@nb.njit(inline="always")
+def _consist_px(codes, tab, ref_hl, upper_c, r, order, ksig, p, scratch):  # noqa: PLR0917  # pragma: no cover
+    """Consistency test of one pixel over its frames' codes ``codes`` (J, C).
+
+    ``scratch`` (C, 6) float32 holds lower, upper, ref_v, ref_var, num, den per channel;
+    ``ksig`` (J,) float32 is k_sigma * scale_j; ``p`` (3,) float32 is (bound_factor,
+    rel_tol, 1e-30). Returns (count, excess, violation, any lower bound > 0).
+    """
+    J, C = codes.shape
+    bf = p[0]
+    rel = p[1]
+    floor = p[2]
+    any_lower = False
+    for c in range(C):
+        z = codes[r, c]
+        hl = ref_hl[c, z]
+        lower = tab[r, c, z, 0] if hl & 1 else np.float32(0.0)
+        scratch[c, 0] = lower
+        scratch[c, 1] = upper_c[c] if hl & 2 else np.float32(np.inf)
+        scratch[c, 4] = np.float32(0.0)
+        scratch[c, 5] = np.float32(0.0)
+        any_lower |= lower > 0
+    # Bound violations per frame (bit j), then the stand-in reference: the first frame
+    # in time order valid in every channel that does not contradict the bounds.
+    viol_bits = 0
+    for j in range(J):
+        if j == r:
+            continue
+        bad = False
+        for c in range(C):
+            z = codes[j, c]
+            if tab[j, c, z, 1] > 0:
+                value = tab[j, c, z, 0]
+                k = ksig[j] * tab[j, c, z, 3]
+                bad |= value < scratch[c, 0] * bf - k
+                bad |= value > scratch[c, 1] / bf + k
+        if bad:
+            viol_bits |= 1 << j
+    have = False
+    for i in range(J):
+        j = order[i]
+        if viol_bits >> j & 1:
+            continue
+        valid_all = True
+        for c in range(C):
+            valid_all &= tab[j, c, codes[j, c], 1] > 0
+        if valid_all:
+            for c in range(C):
+                z = codes[j, c]
+                scratch[c, 2] = tab[j, c, z, 0]
+                scratch[c, 3] = tab[j, c, z, 2]
+            have = True
+            break
+    count = 0
+    excess = np.float32(0.0)
+    for j in range(J):
+        viol = viol_bits >> j & 1 != 0
+        ratio_bad = False
+        valid = True
+        for c in range(C):
+            z = codes[j, c]
+            value = tab[j, c, z, 0]
+            weight = tab[j, c, z, 1]
+            valid &= weight > 0
+            if have:
+                tol = ksig[j] * np.sqrt(tab[j, c, z, 2] + scratch[c, 3])
+                tol += rel * scratch[c, 2]
+                dev = np.abs(value - scratch[c, 2])
+                tol = max(tol, floor)
+                # fl(dev / tol) > 1 exactly when dev > tol (tol > 0); ratios <= 1 never
+                # reach ``excess`` (it is kept only where a valid frame has one > 1).
+                if dev > tol:
+                    ratio_bad = True
+                    if weight > 0:
+                        excess = max(excess, dev / tol)
+        bad = ratio_bad and valid and have
+        count += bad
+        if not (bad or viol):
+            for c in range(C):
+                z = codes[j, c]
+                w = tab[j, c, z, 1]
+                scratch[c, 4] += w * tab[j, c, z, 0]
+                scratch[c, 5] += w
+    return count, excess, viol_bits != 0, any_lower
+
+
+@nb.njit(inline="always")
+def _consist_store(cons, y, x, scratch, out, violation, any_lower, tiny):  # noqa: PLR0917  # pragma: no cover
+    """Consistent value per channel: the kept frames' merge, else ``out`` (or the bound)."""
+    C = scratch.shape[0]
+    none_any = False
+    for c in range(C):
+        none_any |= scratch[c, 5] <= 0
+    bound_only = none_any and violation and any_lower
+    for c in range(C):
+        den = scratch[c, 5]
+        if den <= 0:
+            o = out[y, x, c]
+            lower = scratch[c, 0]
+            if bound_only and lower > 0:
+                o = max(o, lower)
+            cons[y, x, c] = o
+        else:
+            cons[y, x, c] = scratch[c, 4] / max(den, tiny)
+    return bound_only
+
+
+@_compiled
+def consistency_lut(  # noqa: PLR0917  # pragma: no cover
+    frames, tab, ref_hl, upper, ref, order, ksig, p, out, cons, count, excess, viol, bound
+):
+    """:func:`pipeline.deghost.consistency.consistency_test` fused, for (h, W, C) codes.
+
+    ``tab`` (J, C, K, 4) float32 holds each frame's (X, w, var, sqrt var) tables; ``ref_hl``
+    (C, K) uint8 the reference's clipped (1) / dark (2) codes; ``upper`` (C,) the
+    reference's value at the first code above its dark codes (inf if none); ``ref``
+    the reference frame, ``order`` the frames by |log t_j - log t_r| (stable);
+    ``ksig`` (J,) k_sigma times each frame's noise scale; ``p`` (bound_factor, rel_tol,
+    1e-30, tiny) float32.
+    ``out`` (h, W, C) is the merge of all frames. Writes ``cons`` (h, W, C) float32,
+    ``count`` uint8, ``excess`` float32, ``viol``/``bound`` bool, all (h, W).
+    """
+    J = len(frames)
+    h, W, C = out.shape
+    tiny = p[3]
+    for y in nb.prange(h):
+        codes = np.empty((J, C), np.int64)
+        scratch = np.empty((C, 6), np.float32)
+        for x in range(W):
+            for j in range(J):
+                for c in range(C):
+                    codes[j, c] = frames[j][y, x, c]
+            n, e, v, low = _consist_px(codes, tab, ref_hl, upper, ref, order, ksig, p, scratch)
+            count[y, x] = n
+            excess[y, x] = e if n > 0 else np.float32(0.0)
+            viol[y, x] = v
+            bound[y, x] = _consist_store(cons, y, x, scratch, out, v, low, tiny)
+
+
+@_compiled
+def consistency_lut_mosaic(  # noqa: PLR0917  # pragma: no cover
+    mosaics, tab, ref_hl, upper, ref, order, ksig, p, out, cons, count, excess, viol, bound
+):
+    """:func:`consistency_lut` for 2x2 CFA mosaics (2h, 2w), site s a channel.
+
+    Site s = 2 sy + sx of plane pixel (y, x) is mosaic pixel (2y + sy, 2x + sx), as in
+    :func:`merge_lut_mosaic`; ``out`` and ``cons`` are (h, w, 4).
+    """
+    J = len(mosaics)
+    h, W, _ = out.shape
+    tiny = p[3]
+    for y in nb.prange(h):
+        codes = np.empty((J, 4), np.int64)
+        scratch = np.empty((4, 6), np.float32)
+        for x in range(W):
+            for j in range(J):
+                for s in range(4):
+                    codes[j, s] = mosaics[j][2 * y + (s >> 1), 2 * x + (s & 1)]
+            n, e, v, low = _consist_px(codes, tab, ref_hl, upper, ref, order, ksig, p, scratch)
+            count[y, x] = n
+            excess[y, x] = e if n > 0 else np.float32(0.0)
+            viol[y, x] = v
+            bound[y, x] = _consist_store(cons, y, x, scratch, out, v, low, tiny)

@@ -138,12 +138,53 @@ def _kernel_blocks(sources: Sequence[FrameSource], y0: int, y1: int, mosaic: boo
     return tuple(out)
 
 
-def _merge_kernel(sources, models, want_variance: bool) -> dict[str, np.ndarray] | None:
-    """Integer frames without shifts or deghosting: the fused kernel of ``_kernels``.
+def _consistency_tables(models, params: DeghostParams, channels: int) -> tuple:
+    """Arguments of ``_kernels.consistency_lut`` after the frames, the merge and outputs.
+
+    (X, w, var, sqrt var) tables (J, C, K, 4), the reference's clipped/dark code bits (C, K), the
+    upper bound of a dark reference code per channel (the reference's value at the
+    code after its last dark code, as :func:`consistency_test`; inf if none), the
+    reference, the frames by |log t_j - log t_r| (stable), k_sigma times each frame's
+    noise scale (float32, as numpy rounds the product), and (bound_factor, rel_tol,
+    1e-30, tiny) float32.
+    """
+    K = len(models[0].value[0])
+    J = len(models)
+    tab = np.empty((J, channels, K, 4), np.float32)
+    for j, m in enumerate(models):
+        for c in range(channels):
+            tab[j, c, :, 0] = m.value[c]
+            tab[j, c, :, 1] = m.weight[c]
+            tab[j, c, :, 2] = m.var[c]
+            tab[j, c, :, 3] = np.sqrt(tab[j, c, :, 2])  # float32, as numpy's sqrt(var)
+    r = params.reference
+    mr = models[r]
+    ref_hl = np.empty((channels, K), np.uint8)
+    upper = np.full(channels, np.inf, np.float32)
+    for c in range(channels):
+        ref_hl[c] = np.asarray(mr.high[c], bool) | (np.asarray(mr.low[c], bool) << 1)
+        dark_codes = np.flatnonzero(mr.low[c])
+        if dark_codes.size and dark_codes[-1] + 1 < len(mr.value[c]):
+            upper[c] = mr.value[c][dark_codes[-1] + 1]
+    times = np.array([m.time for m in models])
+    order = np.argsort(np.abs(np.log(times) - np.log(times[r])), kind="stable").astype(np.int64)
+    scales = params.scales if params.scales is not None else (1.0,) * J
+    ksig = np.array([params.k_sigma * scales[j] for j in range(J)], np.float32)
+    p = np.array([params.bound_factor, params.rel_tol, 1e-30, np.finfo(np.float32).tiny],
+                 np.float32)  # fmt: skip
+    return tab, ref_hl, upper, np.int64(r), order, ksig, p
+
+
+def _merge_kernel(
+    sources, models, want_variance: bool, deghost: DeghostParams | None = None
+) -> dict[str, np.ndarray] | None:
+    """Integer frames without shifts: the fused kernels of ``_kernels``.
 
     In-memory frames are merged in one call (no copy); streamed or strided frames in
     strips, so memory still does not grow with the number of frames. Pixels with an
-    empty channel get the policies of :func:`_fill_empty`, on those pixels only.
+    empty channel get the policies of :func:`_fill_empty`, on those pixels only. With
+    ``deghost`` the consistency test (``_kernels.consistency_lut``, the fused
+    :func:`consistency_test`) runs on each strip after its merge.
     Returns None when the frames do not qualify (float frames, mixed dtypes).
     """
     from pipeline.merge import _kernels
@@ -173,13 +214,27 @@ def _merge_kernel(sources, models, want_variance: bool) -> dict[str, np.ndarray]
     tiny = np.float32(np.finfo(np.float32).tiny)
     times = np.array([m.time for m in models])
     ends = (int(np.argmin(times)), int(np.argmax(times)))
+    result = {"radiance": radiance, "variance": variance, "flags": flags, "finite": True}
+    if deghost is not None:
+        test = _kernels.consistency_lut_mosaic if mosaic else _kernels.consistency_lut
+        tables = _consistency_tables(models, deghost, C)
+        ghost = {
+            "consistent": np.empty((H, W, C), np.float32),
+            "ghost_count": np.empty((H, W), np.uint8),
+            "ghost_excess": np.empty((H, W), np.float32),
+            "ghost_violation": np.empty((H, W), bool),
+            "ghost_bound_only": np.empty((H, W), bool),
+        }
+        result.update(ghost)
     for y0 in range(0, H, rows):
         y1 = min(H, y0 + rows)
         blocks = _kernel_blocks(sources, y0, y1, mosaic)
         out, var, f = radiance[y0:y1], variance[y0:y1], flags[y0:y1]
         if kernel(blocks, wl, ql, out, var, f, tiny):
             _fill_flagged(out, var, f, blocks, models, ends=ends, mosaic=mosaic)
-    return {"radiance": radiance, "variance": variance, "flags": flags, "finite": True}
+        if deghost is not None:
+            test(blocks, *tables, out, *(g[y0:y1] for g in ghost.values()))
+    return result
 
 
 def _fill_flagged(out, var, flags, blocks, models, *, ends, mosaic: bool) -> None:
@@ -234,9 +289,11 @@ def merge_strips(
     want_variance : bool
         Accumulate sum w^2 var (hat weights); noise weights give var = 1 / sum w.
     kernel : bool
-        Integer frames without shifts or deghosting go through the fused kernel of
-        :mod:`pipeline.merge._kernels` (one pass); False forces the general numpy
-        strip path, which gives the same values to float32 rounding.
+        Integer frames without shifts go through the fused kernels of
+        :mod:`pipeline.merge._kernels` (the merge in one pass, and with ``deghost``
+        the consistency test in a second); False forces the general numpy strip path,
+        which gives the same values to float32 rounding (the same ghost counts,
+        violations and bound-only pixels exactly).
 
     Returns
     -------
@@ -251,8 +308,8 @@ def merge_strips(
     """
     H, W, C = sources[0].shape
     moved = shifts is not None and any(dy != 0 or dx != 0 for dy, dx in shifts)
-    if not moved and deghost is None and kernel:
-        fused = _merge_kernel(sources, models, want_variance)
+    if not moved and kernel and (deghost is None or len(models) <= 63):
+        fused = _merge_kernel(sources, models, want_variance, deghost)
         if fused is not None:
             return fused
     times = np.array([m.time for m in models])
