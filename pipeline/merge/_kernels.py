@@ -293,15 +293,19 @@ def expand_sites(var_planes, flags, colour, gain2, var_out, flags_out):  # noqa:
 def _consist_px(codes, tab, ref_hl, upper_c, r, order, ksig, p, scratch):  # noqa: PLR0917  # pragma: no cover
     """Consistency test of one pixel over its frames' codes ``codes`` (J, C).
 
-    ``scratch`` (C, 6) float32 holds lower, upper, ref_v, ref_var, num, den per channel;
-    ``ksig`` (J,) float32 is k_sigma * scale_j; ``p`` (3,) float32 is (bound_factor,
-    rel_tol, 1e-30). Returns (count, excess, violation, any lower bound > 0).
+    ``r`` is the reference frame. ``scratch`` (C, 6) float32 receives lower, upper,
+    ref_v, ref_var, num, den per channel. ``ksig`` (J,) float32 is k_sigma * scale_j;
+    ``p`` float32 is (bound_factor, rel_tol, 1e-30, tiny, 1 if some frame has a
+    negative valid value else 0): without a bound (lower 0, upper inf) a frame
+    violates only where X_j < -k sigma_j, so the bound test is skipped when no frame
+    can. Returns (count, excess, violation, any lower bound > 0).
     """
     J, C = codes.shape
     bf = p[0]
     rel = p[1]
     floor = p[2]
     any_lower = False
+    bounded = False
     for c in range(C):
         z = codes[r, c]
         hl = ref_hl[c, z]
@@ -311,12 +315,13 @@ def _consist_px(codes, tab, ref_hl, upper_c, r, order, ksig, p, scratch):  # noq
         scratch[c, 4] = np.float32(0.0)
         scratch[c, 5] = np.float32(0.0)
         any_lower |= lower > 0
+        bounded |= hl != 0
     # Bound violations per frame (bit j), then the stand-in reference: the first frame
     # in time order valid in every channel that does not contradict the bounds.
     viol_bits = 0
     for j in range(J):
-        if j == r:
-            continue
+        if j == r or not (bounded or p[4] > 0):
+            continue  # no bound here, and no frame has a negative valid value
         bad = False
         for c in range(C):
             z = codes[j, c]
@@ -407,7 +412,7 @@ def consistency_lut(  # noqa: PLR0917  # pragma: no cover
     reference's value at the first code above its dark codes (inf if none); ``ref``
     the reference frame, ``order`` the frames by |log t_j - log t_r| (stable);
     ``ksig`` (J,) k_sigma times each frame's noise scale; ``p`` (bound_factor, rel_tol,
-    1e-30, tiny) float32.
+    1e-30, tiny, negative values possible) float32.
     ``out`` (h, W, C) is the merge of all frames. Writes ``cons`` (h, W, C) float32,
     ``count`` uint8, ``excess`` float32, ``viol``/``bound`` bool, all (h, W).
     """

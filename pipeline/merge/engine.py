@@ -146,7 +146,7 @@ def _consistency_tables(models, params: DeghostParams, channels: int) -> tuple:
     code after its last dark code, as :func:`consistency_test`; inf if none), the
     reference, the frames by |log t_j - log t_r| (stable), k_sigma times each frame's
     noise scale (float32, as numpy rounds the product), and (bound_factor, rel_tol,
-    1e-30, tiny) float32.
+    1e-30, tiny, 1 if another frame has a valid negative value) float32.
     """
     K = len(models[0].value[0])
     J = len(models)
@@ -170,8 +170,10 @@ def _consistency_tables(models, params: DeghostParams, channels: int) -> tuple:
     order = np.argsort(np.abs(np.log(times) - np.log(times[r])), kind="stable").astype(np.int64)
     scales = params.scales if params.scales is not None else (1.0,) * J
     ksig = np.array([params.k_sigma * scales[j] for j in range(J)], np.float32)
-    p = np.array([params.bound_factor, params.rel_tol, 1e-30, np.finfo(np.float32).tiny],
-                 np.float32)  # fmt: skip
+    others = np.arange(J) != r
+    negative = bool(((tab[others, ..., 0] < 0) & (tab[others, ..., 1] > 0)).any())
+    p = np.array([params.bound_factor, params.rel_tol, 1e-30, np.finfo(np.float32).tiny,
+                  float(negative)], np.float32)  # fmt: skip
     return tab, ref_hl, upper, np.int64(r), order, ksig, p
 
 
