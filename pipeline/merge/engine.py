@@ -310,6 +310,7 @@ def merge_strips(
     """
     H, W, C = sources[0].shape
     moved = shifts is not None and any(dy != 0 or dx != 0 for dy, dx in shifts)
+    # The consistency kernel keeps each pixel's bound violations as bits of an int64.
     if not moved and kernel and (deghost is None or len(models) <= 63):
         fused = _merge_kernel(sources, models, want_variance, deghost)
         if fused is not None:
