@@ -121,12 +121,20 @@ def shift_between(
             errors[(a, b)] = _error(tb_r, eb_r, tb, eb, (a, b))
         return float(errors[(a, b)])
 
+    # An integer shift must earn its place: against no shift it lowers the XOR count
+    # by ``min_gain`` and by three standard deviations of a count (sqrt e0): noisy or
+    # nearly flat bitmaps otherwise "find" a pixel or two from a handful of pixels.
+    e0, e_best = err(0, 0), err(dy, dx)
+    gain = e0 - e_best
+    if (dy, dx) != (0, 0) and (gain < min_gain * e0 or gain < 3.0 * np.sqrt(e0)):
+        dy = dx = 0
+
     def vertex(em: float, e0: float, ep: float) -> float:
         # The XOR count grows like |shift - s0| near its minimum (a V, not a parabola):
         # the equiangular line fit gives the offset of the V's apex.
         rise = max(em, ep) - e0
-        if rise <= 0:
-            return 0.0
+        if rise <= 0 or ((dy, dx) == (0, 0) and rise < 3.0 * np.sqrt(e0)):
+            return 0.0  # no V, or one a count's own noise could draw
         v = 0.5 * (em - ep) / rise
         # v = +-0.5 is a tie with a neighbour: trusted only next to a real (non-zero)
         # integer shift; around zero a tie is what noise does to the bitmaps.

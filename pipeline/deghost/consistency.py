@@ -219,11 +219,10 @@ def find_ghosts(
     keep = np.zeros(n, bool)
     keep[1:] = stats[1:, cv2.CC_STAT_AREA] >= params.min_area
     if excess is not None and params.min_excess > 0 and keep.any():
-        from scipy import ndimage
-
-        idx = np.flatnonzero(keep)
-        med = np.asarray(ndimage.median(excess, labels, idx), np.float64)
-        keep[idx] = med >= params.min_excess
+        # median excess >= min_excess  <=>  at least half the region's pixels reach it
+        lab = labels.ravel()
+        high = np.bincount(lab, weights=(excess.ravel() >= params.min_excess), minlength=n)
+        keep &= 2.0 * high >= stats[:, cv2.CC_STAT_AREA]
     m = keep[labels].astype(np.uint8)
     if viol.any():
         d = max(1, int(params.bound_open_px))

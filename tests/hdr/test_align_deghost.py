@@ -35,6 +35,25 @@ def test_static_bracket_is_never_resampled(sky_bracket):
     assert not a.detected and a.shifts == [(0.0, 0.0)] * 5
 
 
+def test_smooth_static_bracket_with_dark_short_frames_is_never_resampled():
+    # Smooth gradients put the median threshold's contour inside the exclusion band:
+    # a handful of bitmap pixels decide, and a 1-pixel "shift" once won by 5 of 25.
+    import cv2
+
+    rng = np.random.default_rng(0)
+    x = np.mgrid[0:256, 0:384][1].astype(np.float32)
+    blobs = cv2.GaussianBlur(rng.random((256, 384)).astype(np.float32), (0, 0), 12.0)
+    rad = np.exp(4.0 * (blobs - blobs.mean()) / blobs.std() * 0.5 + x / 384.0)
+    times = [1 / 2000, 1 / 500, 1 / 125, 1 / 30, 1 / 8, 1 / 2, 2.0]
+    frames = [
+        np.clip(255 * np.clip(rad * t * 4 + rng.normal(0, 0.004, rad.shape), 0, 1) ** (1 / 2.2),
+                0, 255).astype(np.uint8)
+        for t in times
+    ]  # fmt: skip
+    a = estimate_shifts(frames, 3)
+    assert not a.detected, a.shifts
+
+
 def test_shaken_jpeg_bracket_is_aligned():
     from simulators.scenes import SkyEnvironment
     from simulators.scenes.variation import Shake
