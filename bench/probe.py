@@ -428,7 +428,7 @@ def map_rows(args, rows):
     furnace = irradiance_map(ones, size=(64, 32))
     rows.append(
         (
-            "white furnace (sh9)",
+            "white furnace (sh9-lights, the default)",
             f"{2 * H}x{H}",
             float("nan"),
             float("nan"),
