@@ -88,14 +88,29 @@ def shift_between(
     max_shift: int = 64,
     tolerance: float | tuple[float, float] = 4.0,
     min_gain: float = 0.15,
+    start: tuple[int, int] | None = None,
+    radius: int = 1,
+    significance: bool = True,
 ) -> tuple[float, float]:
     """Translation (dy, dx) that registers grey ``img`` to grey ``ref`` (Sec. 3).
 
     ``tolerance`` is the exclusion band (one value, or one for ``ref`` and one for
     ``img``). The integer shift is kept only when it lowers the XOR error by at least
-    ``min_gain`` (a fraction) against no shift.
+    ``min_gain`` (a fraction) against no shift. With ``start`` the pyramid is skipped:
+    integer shifts within ``radius`` of ``start`` are searched at full resolution (the
+    refinement of a search done on a downsampled copy). ``significance=False`` keeps
+    the best shift without the significance tests (a coarse guess to be refined).
     """
     tol_r, tol_i = (tolerance, tolerance) if np.isscalar(tolerance) else tolerance
+    if start is not None:
+        tb_r, eb_r = mtb(ref, tol_r)
+        tb, eb = mtb(img, tol_i)
+        sy, sx = int(start[0]), int(start[1])
+        window = range(-radius, radius + 1)
+        errors = {(sy + a, sx + b): _error(tb_r, eb_r, tb, eb, (sy + a, sx + b))
+                  for a in window for b in window}  # fmt: skip
+        dy, dx = min(errors, key=lambda k: (errors[k], abs(k[0]) + abs(k[1])))
+        return _subpixel(tb_r, eb_r, tb, eb, dy, dx, errors, min_gain, significance)
     levels = max(0, int(np.floor(np.log2(max(max_shift, 1)))))
     while levels and min(ref.shape) >> levels < 32:
         levels -= 1
@@ -115,6 +130,13 @@ def shift_between(
     # Sub-pixel: parabola through the neighbours at the finest level.
     tb_r, eb_r = mtb(pr[0], tol_r)
     tb, eb = mtb(pi[0], tol_i)
+    return _subpixel(tb_r, eb_r, tb, eb, dy, dx, errors, min_gain, significance)
+
+
+def _subpixel(  # noqa: PLR0917
+    tb_r, eb_r, tb, eb, dy, dx, errors, min_gain, significance=True
+) -> tuple[float, float]:
+    """Significance test of the integer shift, then the V-apex sub-pixel offset."""
 
     def err(a: int, b: int) -> float:
         if (a, b) not in errors:
@@ -126,14 +148,14 @@ def shift_between(
     # nearly flat bitmaps otherwise "find" a pixel or two from a handful of pixels.
     e0, e_best = err(0, 0), err(dy, dx)
     gain = e0 - e_best
-    if (dy, dx) != (0, 0) and (gain < min_gain * e0 or gain < 3.0 * np.sqrt(e0)):
+    if significance and (dy, dx) != (0, 0) and (gain < min_gain * e0 or gain < 3.0 * np.sqrt(e0)):
         dy = dx = 0
 
     def vertex(em: float, e0: float, ep: float) -> float:
         # The XOR count grows like |shift - s0| near its minimum (a V, not a parabola):
         # the equiangular line fit gives the offset of the V's apex.
         rise = max(em, ep) - e0
-        if rise <= 0 or ((dy, dx) == (0, 0) and rise < 3.0 * np.sqrt(e0)):
+        if rise <= 0 or (significance and (dy, dx) == (0, 0) and rise < 3.0 * np.sqrt(e0)):
             return 0.0  # no V, or one a count's own noise could draw
         v = 0.5 * (em - ep) / rise
         # v = +-0.5 is a tie with a neighbour: trusted only next to a real (non-zero)
@@ -145,6 +167,15 @@ def shift_between(
     fy = vertex(err(dy - 1, dx), err(dy, dx), err(dy + 1, dx))
     fx = vertex(err(dy, dx - 1), err(dy, dx), err(dy, dx + 1))
     return dy + fy, dx + fx
+
+
+def _central_crop(grey: np.ndarray, max_pixels: int) -> np.ndarray:
+    g = np.asarray(grey, np.float32)
+    H, W = g.shape
+    f = min(1.0, float(np.sqrt(max_pixels / max(H * W, 1))))
+    h, w = max(32, int(H * f)), max(32, int(W * f))
+    y0, x0 = (H - h) // 2, (W - w) // 2
+    return g[max(0, y0) : y0 + h, max(0, x0) : x0 + w]
 
 
 def estimate_shifts(
@@ -209,9 +240,20 @@ def estimate_shifts(
             continue
         tol_i = max(tol, 3.0 * noise_sigma(gi))
         dy, dx = shift_between(
-            r, gi, max_shift=max(1, max_shift // scale), tolerance=(tol_r, tol_i)
-        )
-        dy, dx = dy * scale, dx * scale
+            r, gi, max_shift=max(1, max_shift // scale), tolerance=(tol_r, tol_i),
+            significance=scale == 1,
+        )  # fmt: skip
+        if scale > 1:
+            # A sub-pixel offset on the downsampled copy is `scale` pixels of guess:
+            # refine at full resolution on a central crop of at most max_pixels.
+            fr, fi = _central_crop(ref, max_pixels), _central_crop(g, max_pixels)
+            t_r = max(tol, 3.0 * noise_sigma(fr))
+            t_i = max(tol, 3.0 * noise_sigma(fi))
+            start = (round(dy * scale), round(dx * scale))
+            dy, dx = shift_between(fr, fi, tolerance=(t_r, t_i), start=start,
+                                   radius=scale)  # fmt: skip
+        else:
+            dy, dx = dy * scale, dx * scale
         if np.hypot(dy, dx) < min_shift:
             dy = dx = 0.0
         shifts.append((float(dy), float(dx)))

@@ -29,6 +29,23 @@ def test_known_translation_is_recovered_subpixel():
     assert abs(dy - true[0]) < 0.35 and abs(dx - true[1]) < 0.35
 
 
+@pytest.mark.parametrize("max_pixels", [200_000, 48_000])  # searched at 1/2 and 1/4 size
+def test_translation_found_on_a_downsampled_copy_is_refined_at_full_size(max_pixels):
+    import cv2
+
+    rng = np.random.default_rng(1)
+    base = cv2.GaussianBlur(rng.random((800, 960)).astype(np.float32), (0, 0), 3.0) * 255
+    true = (5.3, -3.4)
+    M = np.array([[1, 0, -true[1]], [0, 1, -true[0]]], np.float64)
+    moved = cv2.warpAffine(base, M, (960, 800), flags=cv2.INTER_CUBIC,
+                           borderMode=cv2.BORDER_REFLECT)  # fmt: skip
+    a = estimate_shifts([base, moved], 0, max_pixels=max_pixels)
+    dy, dx = a.shifts[1]
+    assert abs(dy - true[0]) < 0.35 and abs(dx - true[1]) < 0.35, a.shifts
+    still = estimate_shifts([base, base + rng.normal(0, 2, base.shape)], 0, max_pixels=max_pixels)
+    assert not still.detected, still.shifts
+
+
 def test_static_bracket_is_never_resampled(sky_bracket):
     greys = [f.rgb8.mean(axis=2) for f in sky_bracket.frames]
     a = estimate_shifts(greys, 2)
