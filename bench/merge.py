@@ -70,20 +70,21 @@ LAST_TIMES: list[float] = []
 # ----------------------------------------------------------------------------- metrics
 
 
-def _rss_kb() -> int:
+def _status_kb(field: str) -> int:
+    """A kB figure of /proc/self/status (``VmRSS``, ``VmHWM``), 0 if absent."""
     with open("/proc/self/status") as fh:
         for line in fh:
-            if line.startswith("VmRSS:"):
+            if line.startswith(field + ":"):
                 return int(line.split()[1])
     return 0
+
+
+def _rss_kb() -> int:
+    return _status_kb("VmRSS")
 
 
 def _peak_kb() -> int:
-    with open("/proc/self/status") as fh:
-        for line in fh:
-            if line.startswith("VmHWM:"):
-                return int(line.split()[1])
-    return 0
+    return _status_kb("VmHWM")
 
 
 def _reset_peak() -> None:

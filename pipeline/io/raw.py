@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 
 from pipeline.io.errors import ImageReadError
+from pipeline.io.images import XYZ_FROM_REC709
 
 #: File extensions read as raw.
 RAW_EXTENSIONS = frozenset(
@@ -88,8 +89,6 @@ def _xyz_to_camera(raw) -> np.ndarray:
     :func:`pipeline.merge.colour.rec709_from_camera` normalises anyway). The identity
     when the file has neither: colour stays in camera RGB.
     """
-    from pipeline.io.images import XYZ_FROM_REC709
-
     cm = np.asarray(raw.rgb_xyz_matrix, dtype=np.float64)[:3, :3]
     if np.any(cm) and np.all(np.isfinite(cm)):
         return cm

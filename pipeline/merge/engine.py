@@ -220,13 +220,7 @@ def _merge_kernel(
     if deghost is not None:
         test = _kernels.consistency_lut_mosaic if mosaic else _kernels.consistency_lut
         tables = _consistency_tables(models, deghost, C)
-        ghost = {
-            "consistent": np.empty((H, W, C), np.float32),
-            "ghost_count": np.empty((H, W), np.uint8),
-            "ghost_excess": np.empty((H, W), np.float32),
-            "ghost_violation": np.empty((H, W), bool),
-            "ghost_bound_only": np.empty((H, W), bool),
-        }
+        ghost = _ghost_outputs(H, W, C)
         result.update(ghost)
     for y0 in range(0, H, rows):
         y1 = min(H, y0 + rows)
@@ -237,6 +231,24 @@ def _merge_kernel(
         if deghost is not None:
             test(blocks, *tables, out, *(g[y0:y1] for g in ghost.values()))
     return result
+
+
+#: :func:`consistency_test` output -> merge_strips result key (also the kernel's order)
+_GHOST_KEYS = {
+    "consistent": "consistent",
+    "count": "ghost_count",
+    "excess": "ghost_excess",
+    "violation": "ghost_violation",
+    "bound_only": "ghost_bound_only",
+}
+
+
+def _ghost_outputs(H: int, W: int, C: int) -> dict[str, np.ndarray]:
+    """Full-size deghost outputs, in the order the consistency kernels write them."""
+    dtypes = {"consistent": np.float32, "ghost_count": np.uint8, "ghost_excess": np.float32,
+              "ghost_violation": bool, "ghost_bound_only": bool}  # fmt: skip
+    return {name: np.zeros((H, W, C) if name == "consistent" else (H, W), dtypes[name])
+            for name in _GHOST_KEYS.values()}  # fmt: skip
 
 
 def _fill_flagged(out, var, flags, blocks, models, *, ends, mosaic: bool) -> None:
@@ -321,15 +333,7 @@ def merge_strips(
     radiance = np.empty((H, W, C), np.float32)
     variance = np.empty((H, W, C), np.float32)
     flags = np.zeros((H, W), np.uint8)
-    ghost: dict[str, np.ndarray] = {}
-    if deghost is not None:
-        ghost = {
-            "consistent": np.empty((H, W, C), np.float32),
-            "ghost_count": np.zeros((H, W), np.uint8),
-            "ghost_excess": np.zeros((H, W), np.float32),
-            "ghost_violation": np.zeros((H, W), bool),
-            "ghost_bound_only": np.zeros((H, W), bool),
-        }
+    ghost = _ghost_outputs(H, W, C) if deghost is not None else {}
     rows = _strip_rows(W, C)
     tiny = np.float32(np.finfo(np.float32).tiny)
     for y0 in range(0, H, rows):
@@ -381,11 +385,9 @@ def merge_strips(
                         (j_short, j_long))  # fmt: skip
         if deghost is not None:
             test = consistency_test(per_frame, deghost, models, out)
-            ghost["consistent"][y0:y1] = np.moveaxis(test["consistent"], 0, -1)
-            ghost["ghost_count"][y0:y1] = test["count"]
-            ghost["ghost_excess"][y0:y1] = test["excess"]
-            ghost["ghost_violation"][y0:y1] = test["violation"]
-            ghost["ghost_bound_only"][y0:y1] = test["bound_only"]
+            test["consistent"] = np.moveaxis(test["consistent"], 0, -1)
+            for key, name in _GHOST_KEYS.items():
+                ghost[name][y0:y1] = test[key]
         radiance[y0:y1] = np.moveaxis(out, 0, -1)
         variance[y0:y1] = np.moveaxis(var_out, 0, -1)
         flags[y0:y1] = f
