@@ -108,6 +108,71 @@ def merge_lut(frames, wl, ql, out, var, flags, tiny):  # noqa: PLR0917  # pragma
     return counts.sum()
 
 
+@nb.njit(inline="always")
+def _store3(orow, vrow, x, n0, n1, n2, d0, d1, d2, tiny):  # noqa: PLR0917  # pragma: no cover
+    """:func:`_store` of noise weights for three channels (var = 1 / sum w)."""
+    _put(orow, vrow, x, 0, n0 / max(d0, tiny), np.float32(1.0) / max(d0, tiny))
+    _put(orow, vrow, x, 1, n1 / max(d1, tiny), np.float32(1.0) / max(d1, tiny))
+    _put(orow, vrow, x, 2, n2 / max(d2, tiny), np.float32(1.0) / max(d2, tiny))
+    return (d0 <= 0) | ((d1 <= 0) << 1) | ((d2 <= 0) << 2)
+
+
+@nb.njit(inline="always")
+def _put(orow, vrow, x, c, o, v):  # noqa: PLR0917  # pragma: no cover
+    """One sample of :func:`_store`: non-finite X and bad variances become 0."""
+    if not np.isfinite(o):
+        o = np.float32(0.0)
+    if not (np.isfinite(v) and v >= 0):
+        v = np.float32(0.0)
+    orow[x, c] = o
+    vrow[x, c] = v
+
+
+@_compiled
+def merge_lut_rgb(frames, wl, ql, out, var, flags, tiny):  # noqa: PLR0917  # pragma: no cover
+    """:func:`merge_lut` for three channels, bit for bit, about 1.3x faster.
+
+    The three channels' sums are separate variables (no loop over channels), so the
+    frames' loads and the three two-lane adds of a pixel issue together; rows are
+    addressed once. Hat weights (``ql`` not empty) go through :func:`_store`.
+    """
+    J = len(frames)
+    h, W, _ = out.shape
+    hat = ql.shape[2] > 0
+    t0 = wl[:, 0, :]
+    t1 = wl[:, 1, :]
+    t2 = wl[:, 2, :]
+    counts = np.zeros(h, np.int64)
+    for y in nb.prange(h):
+        n_flag = 0
+        orow = out[y]
+        vrow = var[y]
+        for x in range(W):
+            a0 = np.complex64(0.0)
+            a1 = np.complex64(0.0)
+            a2 = np.complex64(0.0)
+            for j in range(J):
+                px = frames[j][y, x]
+                a0 += t0[j, px[0]]
+                a1 += t1[j, px[1]]
+                a2 += t2[j, px[2]]
+            if hat:
+                f = 0
+                for c in range(3):
+                    a = a0 if c == 0 else (a1 if c == 1 else a2)
+                    q = np.float32(0.0)
+                    for j in range(J):
+                        q += ql[j, c, frames[j][y, x, c]]
+                    f |= _store(out, var, y, x, c, a.real, a.imag, q, tiny, True) << c
+            else:
+                f = _store3(orow, vrow, x, a0.real, a1.real, a2.real, a0.imag, a1.imag,
+                            a2.imag, tiny)  # fmt: skip
+            flags[y, x] = np.uint8(f * EMPTY_BIT)
+            n_flag += f != 0
+        counts[y] = n_flag
+    return counts.sum()
+
+
 @_compiled
 def merge_lut_mosaic(mosaics, wl, ql, out, var, flags, tiny):  # noqa: PLR0917  # pragma: no cover
     """:func:`merge_lut` for 2x2 CFA mosaics (2h, 2w) read as four site planes.

@@ -212,7 +212,10 @@ def _merge_kernel(
         for s in sources
     )
     rows = H if whole else max(64, _strip_rows(W, C))
-    kernel = _kernels.merge_lut_mosaic if mosaic else _kernels.merge_lut
+    if mosaic:
+        kernel = _kernels.merge_lut_mosaic
+    else:
+        kernel = _kernels.merge_lut_rgb if C == 3 else _kernels.merge_lut
     tiny = np.float32(np.finfo(np.float32).tiny)
     times = np.array([m.time for m in models])
     ends = (int(np.argmin(times)), int(np.argmax(times)))

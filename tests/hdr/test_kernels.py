@@ -73,6 +73,35 @@ def test_ldr_kernel_equals_numpy_path(weights, kind, n):
         assert (fused["flags"] == DARK).all()
 
 
+@pytest.mark.parametrize("hat", [False, True])
+@pytest.mark.parametrize("dtype", [np.uint8, np.uint16])
+def test_three_channel_kernel_is_bit_identical_to_the_general_one(hat, dtype):
+    """merge_lut_rgb (C == 3) against merge_lut: zero weights, overflow, huge sums."""
+    from pipeline.merge import _kernels
+
+    rng = np.random.default_rng(RNG_SEED)
+    K = int(np.iinfo(dtype).max) + 1
+    frames = tuple(rng.integers(0, K, (19, 41, 3)).astype(dtype) for _ in range(5))
+    wl = (rng.random((5, 3, K)) + 1j * rng.random((5, 3, K))).astype(np.complex64)
+    wl[:, :, 0] = 0  # code 0: no weight (an empty channel where every frame reads 0)
+    wl[:, 1, 1] = 3e38 + 1e-3j  # float32 overflow of X: becomes 0
+    for f in frames:
+        f[0, :4] = 0
+        f[1, :4, 1] = 1
+    ql = (rng.random((5, 3, K if hat else 0))).astype(np.float32)
+    tiny = np.float32(np.finfo(np.float32).tiny)
+    outs = []
+    for kernel in (_kernels.merge_lut, _kernels.merge_lut_rgb):
+        o, v, f = np.empty((19, 41, 3), np.float32), np.empty((19, 41, 3), np.float32), \
+            np.empty((19, 41), np.uint8)  # fmt: skip
+        outs.append((kernel(frames, wl, ql, o, v, f, tiny), o, v, f))
+    (n0, *a), (n1, *b) = outs
+    assert n0 == n1 >= 4
+    for x, y in zip(a, b, strict=True):
+        np.testing.assert_array_equal(x, y)
+    assert np.isfinite(b[0]).all() and np.isfinite(b[1]).all()
+
+
 def test_sixteen_bit_and_strided_frames_use_strips_with_the_same_result():
     z = np.arange(65536, dtype=np.float64)
     curve = ResponseCurve(z, np.repeat(((z / 65535) ** 2.2)[:, None], 3, 1), 65535, "g")
