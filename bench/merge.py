@@ -17,8 +17,10 @@ Rows (one table):
   every method: merge only) and 14-bit raw mosaics. Median time, peak RSS growth, error;
   the memory-bandwidth floor (one read of every input byte + one write of the radiance
   output) and rawpy's decode of the same frames are measured in the same run; ratios
-  printed. hdrig also returns a variance image and flags: a second floor row writes
-  those too (shown beside the radiance-only floor, which stays the goal's reference).
+  printed. The floor is the faster of a one-thread numpy pass and a numba pass on every
+  core (hdrig's kernels use every core, so the floor must too). hdrig also returns a
+  variance image and flags: a second floor row writes those too (shown beside the
+  radiance-only floor, which stays the goal's reference).
   hdrig's merge kernels are numba-compiled and cached on disk; the note gives the first
   call of the process (loading them), the median includes it as one of the runs.
 * ``memorial``: leave-one-out re-exposure error on Debevec's Memorial Church (16 film
@@ -318,18 +320,80 @@ def raw_frames(rad: np.ndarray, times, rng):
     return out
 
 
-def bandwidth_floor(inputs, out_shape, runs: int) -> float:
-    """One read of every input byte plus one write of the output (numpy, single pass)."""
-    out = np.empty(out_shape, np.float32)
-    out.fill(0.0)
+def _floor_kernels():
+    """numba kernel of the floor: every core reads each input row and writes its outputs."""
+    import numba as nb
 
-    def run():
+    @nb.njit(parallel=True, nogil=True, cache=False)
+    def read_write(inputs, floats, flags):  # pragma: no cover - compiled
+        h = inputs[0].shape[0]
+        acc = np.zeros(h, np.int64)
+        for y in nb.prange(h):
+            m = 0
+            for j in range(len(inputs)):
+                m = max(m, np.int64(inputs[j][y].ravel().max()))
+            for k in range(len(floats)):
+                floats[k][y].ravel()[:] = np.float32(1.0)
+            if flags.shape[0] == h:
+                flags[y].ravel()[:] = np.uint8(1)
+            acc[y] = m
+        return acc.max()
+
+    return read_write
+
+
+def _floor(inputs, outs, runs: int) -> tuple[float, float]:
+    """Seconds of one read of ``inputs`` and one write of ``outs``: (numpy, numba).
+
+    numpy runs on one thread, numba on every core.
+
+    Every output is written once already (its pages are mapped), as a reused buffer's
+    are. ``outs`` are float32 arrays of the inputs' height, and at most one uint8 flags.
+    """
+    for o in outs:
+        o.fill(0)
+
+    def run_numpy():
         for f in inputs:
             f.max()  # SIMD reduction: reads every byte once
-        out.fill(1.0)  # writes every output byte once
+        for o in outs:
+            o.fill(1)  # writes every output byte once
 
-    t, _, _ = measure(run, runs)
-    return t
+    kernel = _floor_kernels()
+    floats = tuple(o for o in outs if o.dtype == np.float32)
+    flags = next((o for o in outs if o.dtype == np.uint8), np.zeros((0, 0), np.uint8))
+    ins = tuple(inputs)
+    if ins[0].shape[0] != floats[0].shape[0]:  # raw mosaics: two rows per output row
+        ins = tuple(f.reshape(floats[0].shape[0], -1) for f in ins)
+
+    def run_numba():
+        kernel(ins, floats, flags)
+
+    run_numba()  # compile
+    t_np, _, _ = measure(run_numpy, runs)
+    t_nb, _, _ = measure(run_numba, runs)
+    return t_np, t_nb
+
+
+#: the last floor's (numpy one thread, numba every core) seconds, for the notes
+FLOOR_PARTS: dict[str, tuple[float, float]] = {}
+
+
+def _floor_note(which: str) -> str:
+    t_np, t_nb = FLOOR_PARTS[which]
+    return f"numpy 1 thread {t_np:.3f} s, numba {os.cpu_count()} cores {t_nb:.3f} s"
+
+
+def bandwidth_floor(inputs, out_shape, runs: int) -> float:
+    """One read of every input byte plus one write of the radiance: the faster of two.
+
+    A single-threaded numpy pass (``max`` reads each byte with SIMD, ``fill`` writes)
+    and a numba pass on every core, which is what hdrig's kernels use: on a machine
+    where one core cannot saturate memory the second is the lower, honest floor.
+    """
+    parts = _floor(inputs, [np.empty(out_shape, np.float32)], runs)
+    FLOOR_PARTS["radiance"] = parts
+    return min(parts)
 
 
 def bandwidth_floor_all_outputs(inputs, out_shape, runs: int) -> float:
@@ -341,17 +405,9 @@ def bandwidth_floor_all_outputs(inputs, out_shape, runs: int) -> float:
     """
     outs = [np.empty(out_shape, np.float32), np.empty(out_shape, np.float32),
             np.empty(out_shape[:2], np.uint8)]  # fmt: skip
-    for o in outs:
-        o.fill(0)
-
-    def run():
-        for f in inputs:
-            f.max()
-        for o in outs:
-            o.fill(1)
-
-    t, _, _ = measure(run, runs)
-    return t
+    parts = _floor(inputs, outs, runs)
+    FLOOR_PARTS["all"] = parts
+    return min(parts)
 
 
 def dng_bytes(raws) -> list[bytes]:
@@ -394,10 +450,10 @@ def speed_ldr(label, w, h, runs, rng, curve, cv_resp) -> None:
     size = f"{label} 8-bit x7"
     floor = bandwidth_floor(frames, (h, w, 3), runs)
     add("speed 8-bit", "bandwidth floor", size, floor, None, None,
-        "1 read in + 1 write of the radiance only")  # fmt: skip
+        "1 read in + 1 write of the radiance only; " + _floor_note("radiance"))  # fmt: skip
     floor_all = bandwidth_floor_all_outputs(frames, (h, w, 3), runs)
     add("speed 8-bit", "bandwidth floor, all hdrig outputs", size, floor_all, None, None,
-        "1 read in + 1 write of radiance, variance, flags")  # fmt: skip
+        "1 read in + 1 write of radiance, variance, flags; " + _floor_note("all"))  # fmt: skip
     t, p, r = measure(lambda: merge(frames, TIMES7, response=curve, align="off",
                                     deghost="off"), runs)  # fmt: skip
     ours, first = t, LAST_TIMES[0]
@@ -437,10 +493,10 @@ def speed_raw(label, w, h, runs, rng) -> None:
     size = f"{label} 14-bit raw x7"
     floor = bandwidth_floor([r_.mosaic for r_ in raws], (h, w, 3), runs)
     add("speed raw", "bandwidth floor", size, floor, None, None,
-        "1 read in + 1 write of the radiance only")  # fmt: skip
+        "1 read in + 1 write of the radiance only; " + _floor_note("radiance"))  # fmt: skip
     floor_all = bandwidth_floor_all_outputs([r_.mosaic for r_ in raws], (h, w, 3), runs)
     add("speed raw", "bandwidth floor, all hdrig outputs", size, floor_all, None, None,
-        "1 read in + 1 write of radiance, variance, flags")  # fmt: skip
+        "1 read in + 1 write of radiance, variance, flags; " + _floor_note("all"))  # fmt: skip
     noise = (1.0 / 20000.0 * (16383 - 512) / 16383, (2.0 / (16383 - 512)) ** 2)
     t, p, r = measure(lambda: merge_raw(raws, TIMES7, white_balance=False, align="off",
                                         deghost="off", noise=noise), runs)  # fmt: skip
