@@ -37,8 +37,7 @@ class Alignment:
 
 def mtb(grey: np.ndarray, tolerance: float) -> tuple[np.ndarray, np.ndarray]:
     """Median threshold bitmap and exclusion bitmap of a grey image (Sec. 2)."""
-    med = float(np.median(grey))
-    lo, hi = np.percentile(grey, [2, 98])
+    lo, med, hi = (float(v) for v in np.percentile(grey, [2, 50, 98]))  # one partition
     if med <= lo or med >= hi:  # mostly clipped frame: threshold mid-way instead
         med = 0.5 * (lo + hi)
     return grey > med, np.abs(grey - med) > tolerance

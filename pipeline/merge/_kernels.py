@@ -209,6 +209,24 @@ def merge_lut_mosaic(mosaics, wl, ql, out, var, flags, tiny):  # noqa: PLR0917  
 
 
 @_compiled
+def grey_mean(chans, out):  # pragma: no cover - compiled
+    """``out = (chans[0] + chans[1] + ...) / len(chans)`` of integer planes, in float32.
+
+    The float32 sums run in channel order, as numpy's ``g += c`` loop forms them, so
+    the grey image is bit for bit the numpy one. ``chans`` is a tuple of (h, w) views
+    of one dtype (strided views are fine).
+    """
+    h, w = out.shape
+    n = np.float32(len(chans))
+    for y in nb.prange(h):
+        for x in range(w):
+            acc = np.float32(0.0)
+            for c in range(len(chans)):
+                acc += np.float32(chans[c][y, x])
+            out[y, x] = acc / n
+
+
+@_compiled
 def mark_below(planes, flags, floor, bit):  # pragma: no cover - compiled
     """``flags |= bit`` where every channel of ``planes`` (h, w, C) is below ``floor``."""
     h, w, C = planes.shape

@@ -58,12 +58,24 @@ def _as_sources(frames: Sequence) -> list[FrameSource]:
 
 
 def _grey(source: FrameSource) -> np.ndarray:
+    """Mean of the colour channels (all four raw sites) as float32, for alignment.
+
+    Integer frames go through one compiled pass (no sample can be NaN); float frames
+    have NaN and infinities replaced by 0 first.
+    """
+    from pipeline.merge import _kernels
+
     H, W, C = source.shape
     chans = source.channels(0, H)
+    use = chans[: min(C, 3)] if C != 4 else chans
+    if np.dtype(source.dtype).kind in "ui":
+        g = np.empty((H, W), np.float32)
+        _kernels.grey_mean(tuple(np.asarray(ch) for ch in use), g)
+        return g
     g = np.zeros((H, W), np.float32)
-    for ch in chans[: min(C, 3)] if C != 4 else chans:
+    for ch in use:
         g += np.nan_to_num(np.asarray(ch, np.float32), nan=0.0, posinf=0.0, neginf=0.0)
-    return g / max(1, len(chans) if C == 4 else min(C, 3))
+    return g / max(1, len(use))
 
 
 def _finish(

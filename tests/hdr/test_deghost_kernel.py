@@ -186,3 +186,25 @@ def test_merge_raw_defaults_equal_the_numpy_path(monkeypatch):
     _numpy_path(monkeypatch)
     ref = merge_raw(raws, TIMES, align="off")
     _assert_results_equal(fused, ref)
+
+
+@pytest.mark.parametrize("rel_tol", [0.0, 0.1])
+def test_tolerance_borderline_samples_agree_with_numpy(rel_tol):
+    """Frames whose disagreement sits on the tolerance for many samples.
+
+    With noise of about one tolerance, many of the 60 000 samples per frame lie close
+    to it: every count must still match the numpy path (the kernel's tolerance is
+    formed in the same float32 operations).
+    """
+    rng = np.random.default_rng(7)
+    h, w, top = 100, 200, 65535
+    base = rng.uniform(0.05, 0.2, (h, w, 3))
+    frames = []
+    for t in TIMES:
+        # disagreements of about k sigma (+ rel_tol X)
+        z = base * t * top * (1.0 + rng.normal(0.0, 0.6 * rel_tol, (h, w, 3)))
+        z += rng.normal(0.0, 4.0, (h, w, 3))
+        frames.append(np.clip(np.round(z), 0, top).astype(np.uint16))
+    models = [ldr_model(_curve(top), t) for t in TIMES]
+    got = _compare([ArraySource(f) for f in frames], models, _params(5, rel_tol=rel_tol))
+    assert 0.05 < (got["ghost_count"] > 0).mean() < 0.95  # the test sits on the boundary
