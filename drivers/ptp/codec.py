@@ -86,6 +86,18 @@ def _pack_scalar(dtype: int, value: int, field: str) -> bytes:
         ) from None
 
 
+def utf16le(s: str, field: str) -> bytes:
+    """``s`` as UTF-16LE code units; a lone surrogate (which UTF-16 cannot carry) is refused."""
+    try:
+        return s.encode("utf-16-le")
+    except UnicodeEncodeError as exc:
+        raise PTPProtocolError(
+            f"{field}: {s[exc.start : exc.end]!r} at position {exc.start} is a lone "
+            "surrogate, which UTF-16 cannot encode; use valid Unicode",
+            field=field,
+        ) from None
+
+
 def pack_string(s: str, *, field: str = "string") -> bytes:
     """Encode a PTP string: u8 unit count including the NUL, then UCS-2LE units.
 
@@ -95,7 +107,7 @@ def pack_string(s: str, *, field: str = "string") -> bytes:
         return b"\x00"
     if "\x00" in s:
         raise PTPProtocolError(f"{field}: a PTP string cannot hold a NUL character", field=field)
-    units = s.encode("utf-16-le") + b"\x00\x00"
+    units = utf16le(s, field) + b"\x00\x00"
     count = len(units) // 2
     if count > MAX_STRING_UNITS:
         raise PTPProtocolError(

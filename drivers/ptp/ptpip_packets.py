@@ -18,6 +18,7 @@ import enum
 import struct
 from typing import Self
 
+from drivers.ptp.codec import utf16le
 from drivers.ptp.errors import PTPProtocolError
 
 PACKET_HEADER_SIZE = 8
@@ -58,8 +59,9 @@ class DataPhase(enum.IntEnum):
     UNKNOWN = 0
 
 
-def _name_bytes(name: str) -> bytes:
-    return name.encode("utf-16-le") + b"\x00\x00"
+def _name_bytes(name: str, field: str = "friendly_name") -> bytes:
+    """NUL-terminated UTF-16LE; a name UTF-16 cannot carry is refused by field."""
+    return utf16le(name, field) + b"\x00\x00"
 
 
 def _read_name(body: bytes, offset: int, field: str) -> tuple[str, int]:

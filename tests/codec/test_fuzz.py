@@ -9,6 +9,7 @@ from __future__ import annotations
 import contextlib
 import struct
 
+import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -61,7 +62,10 @@ def test_random_bytes(buf: bytes) -> None:
     _only_protocol_errors(buf)
 
 
-text = st.text(st.characters(blacklist_characters="\x00"), max_size=40)
+# names UTF-16 can carry (lone surrogates are refused: see the test below)
+text = st.text(
+    st.characters(blacklist_characters="\x00", blacklist_categories=("Cs",)), max_size=40
+)
 u16 = st.integers(0, 0xFFFF)
 u32 = st.integers(0, 0xFFFFFFFF)
 u64 = st.integers(0, 2**64 - 1)
@@ -222,3 +226,19 @@ def test_ptpip_round_trip_and_mutation(p: P.Packet, cut: int, junk: bytes) -> No
     wire = p.pack()
     assert P.unpack_whole(wire) == p
     _only_protocol_errors(wire[:cut] + junk)
+
+
+@pytest.mark.parametrize("name", ["\ud800", "cam\udfffera"])
+def test_a_name_utf16_cannot_carry_is_refused_by_field(name):
+    """A lone surrogate (from a mis-decoded file name, say) gets a PTPProtocolError."""
+    with pytest.raises(PTPProtocolError, match="lone surrogate") as e:
+        P.InitCommandRequest(b"\x00" * 16, name).pack()
+    assert e.value.field == "friendly_name"
+
+
+def test_a_ptp_string_utf16_cannot_carry_is_refused_by_field():
+    from drivers.ptp.codec import pack_string
+
+    with pytest.raises(PTPProtocolError, match="lone surrogate") as e:
+        pack_string("IMG_\udc80.JPG", field="ObjectInfo.filename")
+    assert e.value.field == "ObjectInfo.filename"
