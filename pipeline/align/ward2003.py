@@ -226,6 +226,9 @@ def estimate_shifts(
     # Each bitmap also excludes what its own noise can flip (3 sigma): a dark, noisy
     # frame must not produce a confident but random shift.
     tol_r = max(tol, 3.0 * noise_sigma(r))
+    if scale > 1:  # the reference's full-resolution crop, once for every frame
+        fr = _central_crop(ref, max_pixels)
+        t_r = max(tol, 3.0 * noise_sigma(fr))
     shifts: list[tuple[float, float]] = []
     for j, g in enumerate(greys):
         if j == reference:
@@ -245,8 +248,7 @@ def estimate_shifts(
         if scale > 1:
             # A sub-pixel offset on the downsampled copy is `scale` pixels of guess:
             # refine at full resolution on a central crop of at most max_pixels.
-            fr, fi = _central_crop(ref, max_pixels), _central_crop(g, max_pixels)
-            t_r = max(tol, 3.0 * noise_sigma(fr))
+            fi = _central_crop(g, max_pixels)
             t_i = max(tol, 3.0 * noise_sigma(fi))
             start = (round(dy * scale), round(dx * scale))
             dy, dx = shift_between(fr, fi, tolerance=(t_r, t_i), start=start,

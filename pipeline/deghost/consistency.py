@@ -211,7 +211,7 @@ def find_ghosts(
 
     raw = (ghost_count > 0).astype(np.uint8)
     viol = np.zeros_like(raw) if violation is None else violation.astype(np.uint8)
-    if (raw | viol).sum() < params.min_fraction * raw.size:
+    if np.count_nonzero(raw | viol) < params.min_fraction * raw.size:
         return None
     k = np.ones((3, 3), np.uint8)
     m = cv2.morphologyEx(raw, cv2.MORPH_OPEN, k)
@@ -220,15 +220,14 @@ def find_ghosts(
     keep[1:] = stats[1:, cv2.CC_STAT_AREA] >= params.min_area
     if excess is not None and params.min_excess > 0 and keep.any():
         # median excess >= min_excess  <=>  at least half the region's pixels reach it
-        lab = labels.ravel()
-        high = np.bincount(lab, weights=(excess.ravel() >= params.min_excess), minlength=n)
-        keep &= 2.0 * high >= stats[:, cv2.CC_STAT_AREA]
+        high = np.bincount(labels[excess >= params.min_excess], minlength=n)
+        keep &= 2 * high >= stats[:, cv2.CC_STAT_AREA]
     m = keep[labels].astype(np.uint8)
     if viol.any():
         d = max(1, int(params.bound_open_px))
         disc = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (d, d))
         m |= cv2.morphologyEx(viol, cv2.MORPH_OPEN, disc)
-    if m.sum() < params.min_fraction * m.size:
+    if np.count_nonzero(m) < params.min_fraction * m.size:
         return None
     r = max(1, round(params.feather_px))
     m = cv2.dilate(m, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1)))

@@ -454,7 +454,11 @@ def sample_arrays(
         chans = src.channels(0, H)
         vs, vv, ok = [], [], []
         for c, z in enumerate(chans):
-            value, weight, var, *_ = _channel_arrays(np.asarray(z)[::step, ::step], m, c)
+            zz = np.ascontiguousarray(np.asarray(z)[::step, ::step])
+            if m.value is None:
+                value, weight, var, *_ = _float_arrays(zz, m)
+            else:  # the three tables the noise scales use, not all five
+                value, weight, var = (np.take(t[c], zz) for t in (m.value, m.weight, m.var))
             vs.append(value.ravel())
             vv.append(var.ravel())
             ok.append(weight.ravel() > 0)
