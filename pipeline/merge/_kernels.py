@@ -54,14 +54,20 @@ def _compiled(fn):
 
 
 @nb.njit(inline="always")
-def _store(out, var, y, x, c, n, d, q, tiny, hat):  # noqa: PLR0917  # pragma: no cover
-    """Write X = n / d and its variance; returns the empty-channel bit (0 or 1)."""
-    o = n / max(d, tiny)
-    v = q / max(d * d, tiny) if hat else np.float32(1.0) / max(d, tiny)
+def _clean(o, v):  # pragma: no cover - compiled
+    """(X, variance) as written: non-finite X and bad variances become 0."""
     if not np.isfinite(o):
         o = np.float32(0.0)
     if not (np.isfinite(v) and v >= 0):
         v = np.float32(0.0)
+    return o, v
+
+
+@nb.njit(inline="always")
+def _store(out, var, y, x, c, n, d, q, tiny, hat):  # noqa: PLR0917  # pragma: no cover
+    """Write X = n / d and its variance; returns the empty-channel bit (0 or 1)."""
+    o, v = _clean(n / max(d, tiny),
+                  q / max(d * d, tiny) if hat else np.float32(1.0) / max(d, tiny))  # fmt: skip
     out[y, x, c] = o
     var[y, x, c] = v
     return 1 if d <= 0 else 0
@@ -111,21 +117,10 @@ def merge_lut(frames, wl, ql, out, var, flags, tiny):  # noqa: PLR0917  # pragma
 @nb.njit(inline="always")
 def _store3(orow, vrow, x, n0, n1, n2, d0, d1, d2, tiny):  # noqa: PLR0917  # pragma: no cover
     """:func:`_store` of noise weights for three channels (var = 1 / sum w)."""
-    _put(orow, vrow, x, 0, n0 / max(d0, tiny), np.float32(1.0) / max(d0, tiny))
-    _put(orow, vrow, x, 1, n1 / max(d1, tiny), np.float32(1.0) / max(d1, tiny))
-    _put(orow, vrow, x, 2, n2 / max(d2, tiny), np.float32(1.0) / max(d2, tiny))
+    orow[x, 0], vrow[x, 0] = _clean(n0 / max(d0, tiny), np.float32(1.0) / max(d0, tiny))
+    orow[x, 1], vrow[x, 1] = _clean(n1 / max(d1, tiny), np.float32(1.0) / max(d1, tiny))
+    orow[x, 2], vrow[x, 2] = _clean(n2 / max(d2, tiny), np.float32(1.0) / max(d2, tiny))
     return (d0 <= 0) | ((d1 <= 0) << 1) | ((d2 <= 0) << 2)
-
-
-@nb.njit(inline="always")
-def _put(orow, vrow, x, c, o, v):  # noqa: PLR0917  # pragma: no cover
-    """One sample of :func:`_store`: non-finite X and bad variances become 0."""
-    if not np.isfinite(o):
-        o = np.float32(0.0)
-    if not (np.isfinite(v) and v >= 0):
-        v = np.float32(0.0)
-    orow[x, c] = o
-    vrow[x, c] = v
 
 
 @_compiled
