@@ -58,31 +58,65 @@ def measure(fn, repeat, *, cold=None):
     return out, statistics.median(times), peak / 2**20
 
 
-def measure_pair(fa, fb, repeat):
+def measure_pair(fa, fb, repeat, *extra):
     """:func:`measure` of two functions, their timed runs alternating (a, b, a, b, ...).
 
     Returns ``((out_a, out_b), (median_a, median_b), (first_a, first_b), (mb_a, mb_b))``;
-    the first runs (cold caches) are ``a`` then ``b`` and count in the medians.
+    the first runs (cold caches) are ``a`` then ``b`` and count in the medians. Functions
+    in ``extra`` join the alternation (a, b, e1, e2, a, ...); their medians follow as a
+    fifth item.
     """
-    times = ([], [])
+    fns = (fa, fb, *extra)
+    times = tuple([] for _ in fns)
     outs = [None, None]
     for _ in range(repeat):
-        for k, fn in enumerate((fa, fb)):
+        for k, fn in enumerate(fns):
             t0 = time.perf_counter()
-            outs[k] = fn()
+            out = fn()
             times[k].append(time.perf_counter() - t0)
+            if k < 2:
+                outs[k] = out
     peaks = []
     for fn in (fa, fb):
         tracemalloc.start()
         fn()
         peaks.append(tracemalloc.get_traced_memory()[1] / 2**20)
         tracemalloc.stop()
-    return (
+    result = (
         tuple(outs),
-        tuple(statistics.median(t) for t in times),
+        tuple(statistics.median(t) for t in times[:2]),
         (times[0][0], times[1][0]),
         tuple(peaks),
     )
+    if extra:
+        return (*result, tuple(statistics.median(t) for t in times[2:]))
+    return result
+
+
+def remap_floor(image, src, dst, size):
+    """What one conversion cannot beat while it is one :func:`cv2.remap`: two timed parts.
+
+    ``remap`` is the bilinear read alone, through the conversion's own cached map (hdrig's
+    read plan), into an output buffer whose pages are already mapped; ``pages`` is the
+    first touch of a fresh output array of the same size (what every call that returns a
+    new array pays, the peer's included). Their sum is the fastest this design runs.
+    """
+    import cv2
+
+    from pipeline.panorama.resample import SourceMap, _plan_for
+
+    source = SourceMap(image, src, levels=1)
+    plan, _ = _plan_for(source, dst, size, "bilinear")
+    mapping, base = plan[0][2].mapping, source.base(0)
+    buf = np.zeros((*mapping.shape[:2], source.channels), np.float32)
+
+    def remap():
+        cv2.remap(base, mapping, None, cv2.INTER_LINEAR, dst=buf, borderMode=cv2.BORDER_REPLICATE)
+
+    def pages():
+        np.empty(buf.shape, np.float32).reshape(-1)[::1024] = 0.0  # one write per 4 KiB
+
+    return remap, pages
 
 
 def naive_convert(image, src, dst, size):
@@ -311,9 +345,15 @@ def map_rows(args, rows):
     truth_py_faces = [env.radiance(d) for d in py360_face_dirs(n)]
     truth_py_ll = env.radiance(py360_latlong_dirs(2 * H, H))
 
-    def pair(label, size, ours_fn, peer_fn, e_ours, e_peer, peer_label, peer_note=None):
-        """Ours and the peer on the same input, alternating so load drifts hit both."""
-        (o, p), (to, tp), (fo, fp), (mo, mp) = measure_pair(ours_fn, peer_fn, repeat)
+    def pair(label, size, ours_fn, peer_fn, e_ours, e_peer, peer_label, peer_note=None,
+             floor=None):  # fmt: skip
+        """Ours and the peer on the same input, alternating so load drifts hit both.
+
+        ``floor`` (from :func:`remap_floor`) joins the alternation; its rows show what
+        the goal leaves for the remap against what one remap and fresh pages cost.
+        """
+        timed = measure_pair(ours_fn, peer_fn, repeat, *(floor or ()))
+        (o, p), (to, tp), (fo, fp), (mo, mp) = timed[:4]
         eo, ep = e_ours(o), e_peer(p)
         verdict = "met" if tp / to >= 5.0 and eo <= ep else "missed"
         rows.append(
@@ -330,6 +370,15 @@ def map_rows(args, rows):
         )
         note = peer_note or "peer (its map cache warm)"
         rows.append((peer_label, size, fp, tp, mp, f"{ep:.5f}", note))
+        if floor:
+            t_remap, t_pages = timed[4]
+            budget = tp / 5.0
+            rows.append(("  cv2.remap alone (cached map, output mapped)", size, float("nan"),
+                         t_remap, float("nan"), "-", "the read, nothing else"))  # fmt: skip
+            rows.append(("  + first touch of a fresh output", size, float("nan"), t_pages,
+                         float("nan"), "-",
+                         f"sum {1e3 * (t_remap + t_pages):.1f} ms against the 5x budget "
+                         f"{1e3 * budget:.1f} ms (peer / 5)"))  # fmt: skip
 
     pair(
         "hdrig latlong->cube",
@@ -339,6 +388,7 @@ def map_rows(args, rows):
         lambda out: stops(out, truth_cube).mean(),
         lambda out: np.mean([stops(p, t).mean() for p, t in zip(out, truth_py_faces, strict=True)]),
         "py360convert e2c",
+        floor=remap_floor(src_ll, "latlong", "cube", n),
     )
     py_in = truth_py_faces
     pair(
@@ -349,6 +399,7 @@ def map_rows(args, rows):
         lambda out: stops(out, truth_ll).mean(),
         lambda out: stops(out, truth_py_ll).mean(),
         "py360convert c2e",
+        floor=remap_floor(src_cube, "cube", "latlong", (2 * H, H)),
     )
     for dst in ("angular", "ball"):
         d, valid = cv.map_directions(dst, disc)
