@@ -410,6 +410,60 @@ def bandwidth_floor_all_outputs(inputs, out_shape, runs: int) -> float:
     return min(parts)
 
 
+def _least_merge_kernel():
+    """numba kernel of the least table merge: per sample one code load, one table load, one add."""
+    import numba as nb
+
+    @nb.njit(parallel=True, nogil=True, cache=False)
+    def least_merge(frames, wl, out):  # pragma: no cover - compiled
+        h, w, _ = out.shape
+        t0, t1, t2 = wl[:, 0, :], wl[:, 1, :], wl[:, 2, :]
+        for y in nb.prange(h):
+            for x in range(w):
+                a0 = np.complex64(0.0)
+                a1 = np.complex64(0.0)
+                a2 = np.complex64(0.0)
+                for j in range(len(frames)):
+                    px = frames[j][y, x]
+                    a0 += t0[j, px[0]]
+                    a1 += t1[j, px[1]]
+                    a2 += t2[j, px[2]]
+                out[y, x, 0] = a0.real / a0.imag
+                out[y, x, 1] = a1.real / a1.imag
+                out[y, x, 2] = a2.real / a2.imag
+
+    return least_merge
+
+
+def merge_floor_parts(frames, curve, runs: int) -> tuple[float, float]:
+    """Seconds of the least table merge and of a fresh output's first touch.
+
+    The least merge is hdrig's noise-weighted sum (the same ``(w x, w)`` tables) with
+    everything else taken out: no flags, no variance, no finite checks, radiance only,
+    written into an array whose pages are mapped. ``pages`` touches fresh radiance,
+    variance and flags arrays once per 4 KiB, as every call that returns new arrays must.
+    Together they bound what any fused table merge on this machine can reach.
+    """
+    from pipeline.merge import engine
+    from pipeline.merge.weights import ldr_model
+
+    models = [ldr_model(curve, t, weights="noise") for t in TIMES7]
+    wl, _ = engine._lut_tables(models, 3, False)
+    h, w, _ = frames[0].shape
+    out = np.zeros((h, w, 3), np.float32)
+    kernel = _least_merge_kernel()
+    ins = tuple(frames)
+    kernel(ins, wl, out)  # compile
+
+    def pages():
+        for shape, dtype in (((h, w, 3), np.float32), ((h, w, 3), np.float32), ((h, w), np.uint8)):
+            np.empty(shape, dtype).reshape(-1)[::4096] = 0
+
+    t_lut, _, _ = measure(lambda: kernel(ins, wl, out), runs)
+    t_pages, _, _ = measure(pages, runs)
+    return t_lut, t_pages
+
+
 def dng_bytes(raws) -> list[bytes]:
     from simulators.dng import encode_dng
     from simulators.frames import ExposureSettings
@@ -454,6 +508,13 @@ def speed_ldr(label, w, h, runs, rng, curve, cv_resp) -> None:
     floor_all = bandwidth_floor_all_outputs(frames, (h, w, 3), runs)
     add("speed 8-bit", "bandwidth floor, all hdrig outputs", size, floor_all, None, None,
         "1 read in + 1 write of radiance, variance, flags; " + _floor_note("all"))  # fmt: skip
+    t_lut, t_pages = merge_floor_parts(frames, curve, runs)
+    add("speed 8-bit", "  least table merge, radiance only", size, t_lut, None, None,
+        f"{t_lut / floor:.1f}x floor, output mapped: a code load, a table load, an add "
+        "per sample, then w x / w; nothing else")  # fmt: skip
+    add("speed 8-bit", "  + first touch of fresh outputs", size, t_pages, None, None,
+        f"{t_pages / floor:.1f}x floor: radiance, variance, flags; together "
+        f"{(t_lut + t_pages) / floor:.1f}x")  # fmt: skip
     t, p, r = measure(lambda: merge(frames, TIMES7, response=curve, align="off",
                                     deghost="off"), runs)  # fmt: skip
     ours, first = t, LAST_TIMES[0]
