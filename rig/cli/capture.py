@@ -23,6 +23,7 @@ from rich.progress import (
     TimeElapsedColumn,
     TimeRemainingColumn,
 )
+from rich.table import Column
 from rich.text import Text
 
 from rig.errors import ConfigError, RigError
@@ -88,7 +89,8 @@ class _CountColumn(ProgressColumn):
     """``4/6`` for counted tasks, ``12.3/25.2 MB`` for the byte-counted download."""
 
     def __init__(self) -> None:
-        super().__init__()
+        # never folded: "412.3/825.2 kB" on two lines reads as two numbers
+        super().__init__(table_column=Column(no_wrap=True, min_width=14))
         self._count = MofNCompleteColumn()
         self._bytes = DownloadColumn()
 
@@ -111,12 +113,18 @@ class _Display:
     def __enter__(self) -> _Display:
         if not self.as_json:
             self.progress = Progress(
-                TextColumn("{task.description:<10}"),
+                TextColumn(
+                    "{task.description:<10}", table_column=Column(no_wrap=True, min_width=10)
+                ),
                 BarColumn(),
                 _CountColumn(),
-                TimeElapsedColumn(),
-                TimeRemainingColumn(),
-                TextColumn("{task.fields[note]}"),
+                TimeElapsedColumn(table_column=Column(no_wrap=True, min_width=7)),
+                TimeRemainingColumn(table_column=Column(no_wrap=True, min_width=7)),
+                # the note gives way first on a narrow terminal: cut, not folded
+                TextColumn(
+                    "{task.fields[note]}",
+                    table_column=Column(no_wrap=True, overflow="ellipsis", ratio=1),
+                ),
                 console=_console,
                 transient=False,
             )

@@ -173,3 +173,30 @@ def test_tonemap_list_has_no_markup(capsys):
     assert main(["tonemap", "--list"]) == 0
     text = capsys.readouterr().out
     assert "reinhard-global" in text and "[bold]" not in text
+
+
+# ---------------------------------------------------------------- rig capture progress
+
+
+@pytest.mark.parametrize("width", [50, 60, 80, 120])
+def test_capture_progress_never_folds_a_column(monkeypatch, width):
+    """On an 80-column terminal "412.3/825.2 kB" was folded onto two lines; now the
+    bar and the note give way (cut), every row stays one line, the byte count whole."""
+    import io
+
+    from rich.console import Console
+
+    import rig.cli.capture as capture
+
+    buf = io.StringIO()
+    monkeypatch.setattr(capture, "_console", Console(file=buf, width=width, color_system=None))
+    with capture._Display(as_json=False, total_positions=2, shots_hint=14) as display:
+        display({"event": "move", "position": "probe-az090", "target": "A=90.000"})
+        display({"event": "expose", "position": "probe-az090", "index": 3, "exposure": "1/250"})
+        display({"event": "download", "total": 825_165, "done": 412_300,
+                 "frame": "probe-az090/b03-1_250s.dng"})  # fmt: skip
+    lines = [line for line in buf.getvalue().splitlines() if line.strip()]
+    final = lines[-3:]  # the last frame of the three bars
+    assert [line.split()[0] for line in final] == ["frames", "positions", "download"]
+    assert all(len(line) <= width for line in final)
+    assert "412.3/825.2 kB" in final[2]
