@@ -47,3 +47,22 @@ def shared_dir(name: str) -> Path:
     root = Path(__file__).resolve().parents[1]
     candidates = [root.parent / "shared" / "data" / name, Path("/work/shared/data") / name]
     return next((c for c in candidates if c.is_dir()), candidates[0])
+
+
+GANTRY_PROFILE = Path(__file__).resolve().parents[1] / "examples" / "profiles" / "gantry_xy.toml"
+
+
+def lightfield_capture_cmd(
+    out: Path, *, nx: int, ny: int, times: str, time_scale: float, json: bool = False
+) -> list[str]:
+    """``rig capture lightfield`` on the simulated camera and GRBL gantry, as a command.
+
+    A 160x120 sensor and 10 mm spacing: small and fast enough to kill and resume often.
+    """
+    import sys
+
+    cmd = [sys.executable, "-m", "rig.cli.main", "capture", "lightfield", str(out),
+           "--camera", "sim:", "--motion", "sim://grbl", "--profile", str(GANTRY_PROFILE),
+           "--nx", str(nx), "--ny", str(ny), "--spacing", "10", "--times", times,
+           "--time-scale", str(time_scale), "--sim-size", "160x120"]  # fmt: skip
+    return [*cmd, "--json"] if json else cmd

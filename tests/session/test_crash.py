@@ -21,9 +21,8 @@ import pytest
 
 from rig.journal import Journal, sha256_file
 from rig.plans import grid_positions
+from tests.support import lightfield_capture_cmd
 
-ROOT = Path(__file__).resolve().parents[2]
-PROFILE = ROOT / "examples" / "profiles" / "gantry_xy.toml"
 TIMES = ("1/200", "1/50")
 NX, NY = 5, 4
 
@@ -51,29 +50,8 @@ def _check_consistent(out: Path) -> set[tuple[str, int]]:
 @pytest.mark.timeout(400)
 def test_kill_minus_nine_then_resume(tmp_path: Path) -> None:
     out = tmp_path / "lf"
-    start = _rig(
-        "capture",
-        "lightfield",
-        str(out),
-        "--camera",
-        "sim:",
-        "--motion",
-        "sim://grbl",
-        "--profile",
-        str(PROFILE),
-        "--nx",
-        str(NX),
-        "--ny",
-        str(NY),
-        "--spacing",
-        "10",
-        "--times",
-        ",".join(TIMES),
-        "--time-scale",
-        "0.01",
-        "--sim-size",
-        "160x120",
-        "--json",
+    start = lightfield_capture_cmd(
+        out, nx=NX, ny=NY, times=",".join(TIMES), time_scale=0.01, json=True
     )
     resume = _rig("resume", str(out), "--json")
     rng = random.Random(20261213)

@@ -13,38 +13,11 @@ from pathlib import Path
 import pytest
 
 from rig.journal import Journal, sha256_file
-
-ROOT = Path(__file__).resolve().parents[2]
-PROFILE = ROOT / "examples" / "profiles" / "gantry_xy.toml"
+from tests.support import lightfield_capture_cmd
 
 
 def _start(out: Path) -> subprocess.Popen:
-    cmd = [
-        sys.executable,
-        "-m",
-        "rig.cli.main",
-        "capture",
-        "lightfield",
-        str(out),
-        "--camera",
-        "sim:",
-        "--motion",
-        "sim://grbl",
-        "--profile",
-        str(PROFILE),
-        "--nx",
-        "4",
-        "--ny",
-        "3",
-        "--spacing",
-        "10",
-        "--times",
-        "1/100,1/25",
-        "--time-scale",
-        "0.2",
-        "--sim-size",
-        "160x120",
-    ]
+    cmd = lightfield_capture_cmd(out, nx=4, ny=3, times="1/100,1/25", time_scale=0.2)
     return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
