@@ -49,22 +49,24 @@ def _downsample(img: np.ndarray) -> np.ndarray:
     return 0.25 * (i[0::2, 0::2] + i[1::2, 0::2] + i[0::2, 1::2] + i[1::2, 1::2])
 
 
-def _shifted(b: np.ndarray, dy: int, dx: int) -> np.ndarray:
-    out = np.zeros_like(b)
-    h, w = b.shape
-    ys = slice(max(dy, 0), h + min(dy, 0))
-    yd = slice(max(-dy, 0), h + min(-dy, 0))
-    xs = slice(max(dx, 0), w + min(dx, 0))
-    xd = slice(max(-dx, 0), w + min(-dx, 0))
-    out[ys, xs] = b[yd, xd]
-    return out
-
-
 def _error(tb_r, eb_r, tb, eb, shift: tuple[int, int]) -> int:
+    """XOR count of ``ref`` against ``img`` moved by ``shift``, both exclusions applied.
+
+    Where the moved image has no pixel its exclusion bitmap is 0, so only the overlap
+    can count: it is the only part computed (no shifted copies).
+    """
     dy, dx = shift
-    s_tb = _shifted(tb, dy, dx)
-    s_eb = _shifted(eb, dy, dx)
-    return int(np.count_nonzero((tb_r ^ s_tb) & eb_r & s_eb))
+    h, w = tb.shape
+    y0, y1 = min(max(dy, 0), h), max(h + min(dy, 0), 0)  # rows of ref the moved image covers
+    x0, x1 = min(max(dx, 0), w), max(w + min(dx, 0), 0)
+    if y1 <= y0 or x1 <= x0:
+        return 0  # moved past the edge: no overlap
+    ys, yd = slice(y0, y1), slice(y0 - dy, y1 - dy)
+    xs, xd = slice(x0, x1), slice(x0 - dx, x1 - dx)
+    diff = tb_r[ys, xs] ^ tb[yd, xd]
+    diff &= eb_r[ys, xs]
+    diff &= eb[yd, xd]
+    return int(np.count_nonzero(diff))
 
 
 def _pyramid(grey: np.ndarray, levels: int) -> list[np.ndarray]:
@@ -80,6 +82,20 @@ def noise_sigma(grey: np.ndarray) -> float:
     return float(1.4826 * np.median(np.abs(d - np.median(d))) / np.sqrt(2.0))
 
 
+def _levels(shape: tuple[int, ...], max_shift: int) -> int:
+    """Pyramid levels for ``max_shift``: no level under 32 pixels on its short side."""
+    levels = max(0, int(np.floor(np.log2(max(max_shift, 1)))))
+    while levels and min(shape) >> levels < 32:
+        levels -= 1
+    return levels
+
+
+def _level_bitmaps(grey: np.ndarray, tolerance: float, levels: int) -> list[tuple]:
+    """:func:`mtb` of every pyramid level, finest first (tolerance halved per level)."""
+    pyr = _pyramid(grey, levels)
+    return [mtb(pyr[lev], tolerance / 2**lev) for lev in range(levels + 1)]
+
+
 def shift_between(
     ref: np.ndarray,
     img: np.ndarray,
@@ -90,6 +106,7 @@ def shift_between(
     start: tuple[int, int] | None = None,
     radius: int = 1,
     significance: bool = True,
+    ref_bitmaps: list[tuple] | None = None,
 ) -> tuple[float, float]:
     """Translation (dy, dx) that registers grey ``img`` to grey ``ref`` (Sec. 3).
 
@@ -99,10 +116,12 @@ def shift_between(
     integer shifts within ``radius`` of ``start`` are searched at full resolution (the
     refinement of a search done on a downsampled copy). ``significance=False`` keeps
     the best shift without the significance tests (a coarse guess to be refined).
+    ``ref_bitmaps`` are ``ref``'s own bitmaps, from :func:`_level_bitmaps` with the same
+    tolerance (one level with ``start``), when several images are registered to it.
     """
     tol_r, tol_i = (tolerance, tolerance) if np.isscalar(tolerance) else tolerance
     if start is not None:
-        tb_r, eb_r = mtb(ref, tol_r)
+        tb_r, eb_r = ref_bitmaps[0] if ref_bitmaps else mtb(ref, tol_r)
         tb, eb = mtb(img, tol_i)
         sy, sx = int(start[0]), int(start[1])
         window = range(-radius, radius + 1)
@@ -110,15 +129,14 @@ def shift_between(
                   for a in window for b in window}  # fmt: skip
         dy, dx = min(errors, key=lambda k: (errors[k], abs(k[0]) + abs(k[1])))
         return _subpixel(tb_r, eb_r, tb, eb, dy, dx, errors, min_gain, significance)
-    levels = max(0, int(np.floor(np.log2(max(max_shift, 1)))))
-    while levels and min(ref.shape) >> levels < 32:
-        levels -= 1
-    pr, pi = _pyramid(ref, levels), _pyramid(img, levels)
+    levels = _levels(ref.shape, max_shift)
+    bits_r = ref_bitmaps or _level_bitmaps(ref, tol_r, levels)
+    bits_i = _level_bitmaps(img, tol_i, levels)
     dy = dx = 0
     errors = {}
     for lev in range(levels, -1, -1):
-        tb_r, eb_r = mtb(pr[lev], tol_r / 2**lev)
-        tb, eb = mtb(pi[lev], tol_i / 2**lev)
+        tb_r, eb_r = bits_r[lev]
+        tb, eb = bits_i[lev]
         dy, dx = dy * 2, dx * 2
         errors = {
             (dy + a, dx + b): _error(tb_r, eb_r, tb, eb, (dy + a, dx + b))
@@ -126,9 +144,7 @@ def shift_between(
             for b in (-1, 0, 1)
         }
         dy, dx = min(errors, key=lambda k: (errors[k], abs(k[0]) + abs(k[1])))
-    # Sub-pixel: parabola through the neighbours at the finest level.
-    tb_r, eb_r = mtb(pr[0], tol_r)
-    tb, eb = mtb(pi[0], tol_i)
+    # Sub-pixel: parabola through the neighbours at the finest level (the loop ends there).
     return _subpixel(tb_r, eb_r, tb, eb, dy, dx, errors, min_gain, significance)
 
 
@@ -226,9 +242,12 @@ def estimate_shifts(
     # Each bitmap also excludes what its own noise can flip (3 sigma): a dark, noisy
     # frame must not produce a confident but random shift.
     tol_r = max(tol, 3.0 * noise_sigma(r))
+    search = max(1, max_shift // scale)
+    bits_r = _level_bitmaps(r, tol_r, _levels(r.shape, search))  # once, for every frame
     if scale > 1:  # the reference's full-resolution crop, once for every frame
         fr = _central_crop(ref, max_pixels)
         t_r = max(tol, 3.0 * noise_sigma(fr))
+        bits_fr = [mtb(fr, t_r)]
     shifts: list[tuple[float, float]] = []
     for j, g in enumerate(greys):
         if j == reference:
@@ -242,8 +261,8 @@ def estimate_shifts(
             continue
         tol_i = max(tol, 3.0 * noise_sigma(gi))
         dy, dx = shift_between(
-            r, gi, max_shift=max(1, max_shift // scale), tolerance=(tol_r, tol_i),
-            significance=scale == 1,
+            r, gi, max_shift=search, tolerance=(tol_r, tol_i), significance=scale == 1,
+            ref_bitmaps=bits_r,
         )  # fmt: skip
         if scale > 1:
             # A sub-pixel offset on the downsampled copy is `scale` pixels of guess:
@@ -251,8 +270,8 @@ def estimate_shifts(
             fi = _central_crop(g, max_pixels)
             t_i = max(tol, 3.0 * noise_sigma(fi))
             start = (round(dy * scale), round(dx * scale))
-            dy, dx = shift_between(fr, fi, tolerance=(t_r, t_i), start=start,
-                                   radius=scale)  # fmt: skip
+            dy, dx = shift_between(fr, fi, tolerance=(t_r, t_i), start=start, radius=scale,
+                                   ref_bitmaps=bits_fr)  # fmt: skip
         else:
             dy, dx = dy * scale, dx * scale
         if np.hypot(dy, dx) < min_shift:

@@ -127,3 +127,62 @@ def test_moving_object_is_deghosted(path):
         err_on = log2_error(on.radiance, truth, region)
         err_off = log2_error(off.radiance, truth, region)
         assert err_on < 0.8 * err_off
+
+
+def test_xor_count_on_the_overlap_equals_the_shifted_copy_definition():
+    """``_error`` counts only where the moved bitmap has pixels: the paper's XOR of a
+    zero-padded shifted copy gives the same count for every shift, even past the edge."""
+    from pipeline.align import ward2003
+
+    rng = np.random.default_rng(3)
+    tb_r, eb_r, tb, eb = (rng.random((23, 31)) > 0.5 for _ in range(4))
+
+    def shifted(b, dy, dx):
+        out = np.zeros_like(b)
+        h, w = b.shape
+        for y in range(h):
+            for x in range(w):
+                if 0 <= y - dy < h and 0 <= x - dx < w:
+                    out[y, x] = b[y - dy, x - dx]
+        return out
+
+    for dy in (-24, -7, -1, 0, 1, 5, 22, 23):
+        for dx in (-31, -3, 0, 2, 30, 40):
+            want = np.count_nonzero((tb_r ^ shifted(tb, dy, dx)) & eb_r & shifted(eb, dy, dx))
+            assert ward2003._error(tb_r, eb_r, tb, eb, (dy, dx)) == want
+
+
+def test_reference_bitmaps_made_once_give_the_same_shifts():
+    """estimate_shifts builds the reference's bitmaps once for every frame: a shift found
+    with them is the shift shift_between finds computing them itself (pyramid search and
+    full-resolution refinement), and the shifts are the true ones."""
+    import cv2
+
+    from pipeline.align import ward2003
+
+    rng = np.random.default_rng(5)
+    field = cv2.GaussianBlur(rng.random((420, 560)).astype(np.float32), (0, 0), 4.0)
+    base = (field - field.min()) / np.ptp(field) * 200 + 20
+    true = [(0, 0), (3, -5), (-7, 2), (1, 11)]
+    frames = []
+    for k, (dy, dx) in enumerate(true):
+        M = np.array([[1, 0, dx], [0, 1, dy]], np.float64)
+        moved = cv2.warpAffine(base, M, (560, 420), borderMode=cv2.BORDER_REFLECT)
+        frames.append(np.clip(moved * 1.1**k + rng.normal(0, 0.5, moved.shape), 0, 255))
+    ref, tol = np.asarray(frames[0], np.float32), (6.0, 7.0)
+    levels = ward2003._levels(ref.shape, 64)
+    bits = ward2003._level_bitmaps(ref, tol[0], levels)
+    for g in frames[1:]:
+        gi = np.asarray(g, np.float32)
+        assert ward2003.shift_between(ref, gi, tolerance=tol, ref_bitmaps=bits) == \
+            ward2003.shift_between(ref, gi, tolerance=tol)  # fmt: skip
+        one = [ward2003.mtb(ref, tol[0])]
+        for start in ((-2, 4), (0, 0)):
+            assert ward2003.shift_between(ref, gi, tolerance=tol, start=start, radius=2,
+                                          ref_bitmaps=one) == \
+                ward2003.shift_between(ref, gi, tolerance=tol, start=start, radius=2)  # fmt: skip
+    for max_pixels in (2_000_000, 60_000):  # full resolution; downsampled, then refined
+        a = estimate_shifts(frames, 0, max_pixels=max_pixels)
+        assert a.detected
+        for (dy, dx), got in zip(true[1:], a.shifts[1:], strict=True):
+            assert abs(got[0] + dy) < 0.6 and abs(got[1] + dx) < 0.6, (max_pixels, got)
