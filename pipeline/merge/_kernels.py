@@ -511,6 +511,140 @@ def consistency_lut(  # noqa: PLR0917  # pragma: no cover
             bound[y, x] = _consist_store(cons, y, x, scratch, out, v, low, tiny)
 
 
+@nb.njit(inline="always")
+def _tol_test(ks, var, ref_var, rel, ref_v, floor, value):  # noqa: PLR0917  # pragma: no cover
+    """(dev, tol) of one sample against the stand-in reference, as :func:`_consist_px`."""
+    tol = ks * np.sqrt(var + ref_var)
+    tol += rel * ref_v
+    dev = np.abs(value - ref_v)
+    tol = max(tol, floor)
+    return dev, tol
+
+
+@nb.njit(inline="always")
+def _bound_bad(tab, j, c, z, lower, upper, bf, ks):  # noqa: PLR0917  # pragma: no cover
+    """Frame j's channel c contradicts the reference's bounds (valid samples only)."""
+    if tab[j, c, z, 1] > 0:
+        value = tab[j, c, z, 0]
+        k = ks * tab[j, c, z, 3]
+        return (value < lower * bf - k) | (value > upper / bf + k)
+    return False
+
+
+@_compiled
+def consistency_lut_rgb(  # noqa: PLR0917  # pragma: no cover
+    frames, tab, ref_hl, upper, ref, order, ksig, p, out, cons, count, excess, viol, bound
+):
+    """:func:`consistency_lut` for three channels, bit for bit.
+
+    The per-channel state of :func:`_consist_px` (bounds, stand-in reference, sums) is
+    held in scalars instead of a scratch array, each frame is tested and summed in one
+    visit, and the frame loops skip the channel loop: the same operations in the same
+    order, about twice as fast.
+    """
+    J = len(frames)
+    h, W, _ = out.shape
+    bf = p[0]
+    rel = p[1]
+    floor = p[2]
+    tiny = p[3]
+    negative = p[4] > 0
+    inf = np.float32(np.inf)
+    zero = np.float32(0.0)
+    for y in nb.prange(h):
+        codes = np.empty((J, 3), np.int64)
+        for x in range(W):
+            for j in range(J):
+                px = frames[j][y, x]
+                codes[j, 0] = px[0]
+                codes[j, 1] = px[1]
+                codes[j, 2] = px[2]
+            z0, z1, z2 = codes[ref, 0], codes[ref, 1], codes[ref, 2]
+            h0, h1, h2 = ref_hl[0, z0], ref_hl[1, z1], ref_hl[2, z2]
+            lo0 = tab[ref, 0, z0, 0] if h0 & 1 else zero
+            lo1 = tab[ref, 1, z1, 0] if h1 & 1 else zero
+            lo2 = tab[ref, 2, z2, 0] if h2 & 1 else zero
+            up0 = upper[0] if h0 & 2 else inf
+            up1 = upper[1] if h1 & 2 else inf
+            up2 = upper[2] if h2 & 2 else inf
+            any_lower = (lo0 > 0) | (lo1 > 0) | (lo2 > 0)
+            viol_bits = 0
+            if (h0 != 0) | (h1 != 0) | (h2 != 0) | negative:
+                for j in range(J):
+                    if j == ref:
+                        continue
+                    ks = ksig[j]
+                    bad = _bound_bad(tab, j, 0, codes[j, 0], lo0, up0, bf, ks)
+                    bad |= _bound_bad(tab, j, 1, codes[j, 1], lo1, up1, bf, ks)
+                    bad |= _bound_bad(tab, j, 2, codes[j, 2], lo2, up2, bf, ks)
+                    if bad:
+                        viol_bits |= 1 << j
+            have = False
+            rv0 = rv1 = rv2 = rq0 = rq1 = rq2 = zero
+            for i in range(J):
+                j = order[i]
+                if viol_bits >> j & 1:
+                    continue
+                a, b, c = codes[j, 0], codes[j, 1], codes[j, 2]
+                if (tab[j, 0, a, 1] > 0) & (tab[j, 1, b, 1] > 0) & (tab[j, 2, c, 1] > 0):
+                    rv0, rq0 = tab[j, 0, a, 0], tab[j, 0, a, 2]
+                    rv1, rq1 = tab[j, 1, b, 0], tab[j, 1, b, 2]
+                    rv2, rq2 = tab[j, 2, c, 0], tab[j, 2, c, 2]
+                    have = True
+                    break
+            n = 0
+            e = zero
+            s0 = s1 = s2 = d0 = d1 = d2 = zero
+            for j in range(J):
+                a, b, c = codes[j, 0], codes[j, 1], codes[j, 2]
+                x0, w0 = tab[j, 0, a, 0], tab[j, 0, a, 1]
+                x1, w1 = tab[j, 1, b, 0], tab[j, 1, b, 1]
+                x2, w2 = tab[j, 2, c, 0], tab[j, 2, c, 1]
+                bad = False
+                if have:
+                    ks = ksig[j]
+                    ratio_bad = False
+                    dev, tol = _tol_test(ks, tab[j, 0, a, 2], rq0, rel, rv0, floor, x0)
+                    if dev > tol:
+                        ratio_bad = True
+                        if w0 > 0:
+                            e = max(e, dev / tol)
+                    dev, tol = _tol_test(ks, tab[j, 1, b, 2], rq1, rel, rv1, floor, x1)
+                    if dev > tol:
+                        ratio_bad = True
+                        if w1 > 0:
+                            e = max(e, dev / tol)
+                    dev, tol = _tol_test(ks, tab[j, 2, c, 2], rq2, rel, rv2, floor, x2)
+                    if dev > tol:
+                        ratio_bad = True
+                        if w2 > 0:
+                            e = max(e, dev / tol)
+                    bad = ratio_bad & (w0 > 0) & (w1 > 0) & (w2 > 0)
+                n += bad
+                if not (bad or (viol_bits >> j & 1 != 0)):
+                    s0 += w0 * x0
+                    d0 += w0
+                    s1 += w1 * x1
+                    d1 += w1
+                    s2 += w2 * x2
+                    d2 += w2
+            count[y, x] = n
+            excess[y, x] = e if n > 0 else zero
+            violation = viol_bits != 0
+            viol[y, x] = violation
+            only = ((d0 <= 0) | (d1 <= 0) | (d2 <= 0)) & violation & any_lower
+            bound[y, x] = only
+            cons[y, x, 0] = s0 / max(d0, tiny) if d0 > 0 else _held(out[y, x, 0], lo0, only)
+            cons[y, x, 1] = s1 / max(d1, tiny) if d1 > 0 else _held(out[y, x, 1], lo1, only)
+            cons[y, x, 2] = s2 / max(d2, tiny) if d2 > 0 else _held(out[y, x, 2], lo2, only)
+
+
+@nb.njit(inline="always")
+def _held(o, lower, bound_only):  # pragma: no cover - compiled
+    """:func:`_consist_store` where no frame is kept: the merge, or the reference's bound."""
+    return max(o, lower) if bound_only and lower > 0 else o
+
+
 @_compiled
 def consistency_lut_mosaic(  # noqa: PLR0917  # pragma: no cover
     mosaics, tab, ref_hl, upper, ref, order, ksig, p, out, cons, count, excess, viol, bound

@@ -221,7 +221,10 @@ def _merge_kernel(
     ends = (int(np.argmin(times)), int(np.argmax(times)))
     result = {"radiance": radiance, "variance": variance, "flags": flags, "finite": True}
     if deghost is not None:
-        test = _kernels.consistency_lut_mosaic if mosaic else _kernels.consistency_lut
+        if mosaic:
+            test = _kernels.consistency_lut_mosaic
+        else:
+            test = _kernels.consistency_lut_rgb if C == 3 else _kernels.consistency_lut
         tables = _consistency_tables(models, deghost, C)
         ghost = _ghost_outputs(H, W, C)
         result.update(ghost)

@@ -208,3 +208,39 @@ def test_tolerance_borderline_samples_agree_with_numpy(rel_tol):
     models = [ldr_model(_curve(top), t) for t in TIMES]
     got = _compare([ArraySource(f) for f in frames], models, _params(5, rel_tol=rel_tol))
     assert 0.05 < (got["ghost_count"] > 0).mean() < 0.95  # the test sits on the boundary
+
+
+@pytest.mark.parametrize("case", ["motion", "random", "negative", "hat16"])
+def test_rgb_consistency_kernel_is_bit_identical_to_the_general_one(case):
+    """``consistency_lut_rgb`` (three channels held in scalars) against
+    ``consistency_lut`` on the same tables: every output, bit for bit."""
+    from pipeline.merge import _kernels
+
+    rng = np.random.default_rng(11)
+    times, top, weights = TIMES, 255, "noise"
+    if case == "motion":
+        frames = _ldr(h=40, w=52)
+    elif case == "random":  # every pixel a different mix of rejections
+        frames = [rng.integers(0, 256, (33, 41, 3)).astype(np.uint8) for _ in times]
+    elif case == "negative":  # raw-like values below zero in one frame: bound tests on
+        frames = _ldr(h=30, w=36, seed=3)
+    else:
+        top, weights = 65535, "hat"
+        frames = _ldr(h=24, w=30, dtype=np.uint16, seed=4)
+    models = [ldr_model(_curve(top), t, weights=weights) for t in times]
+    params = _params(len(times))
+    tables = engine._consistency_tables(models, params, 3)
+    if case == "negative":  # as a raw frame's codes below black give
+        tables[0][0, :, :12, 0] -= np.float32(0.004)
+        tables[-1][4] = 1.0
+    out = merge_strips([ArraySource(f) for f in frames], models)["radiance"]
+    results = []
+    for kernel in (_kernels.consistency_lut, _kernels.consistency_lut_rgb):
+        got = engine._ghost_outputs(*out.shape)
+        kernel(tuple(frames), *tables, out, *got.values())
+        results.append(got)
+    for key in results[0]:
+        a, b = results[0][key], results[1][key]
+        assert a.dtype == b.dtype
+        np.testing.assert_array_equal(a.view(np.uint8), b.view(np.uint8), err_msg=key)
+    assert (results[0]["ghost_count"] > 0).any() and results[0]["ghost_violation"].any()
