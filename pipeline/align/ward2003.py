@@ -21,6 +21,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from pipeline.align import _kernels
+
 
 @dataclass
 class Alignment:
@@ -44,29 +46,24 @@ def mtb(grey: np.ndarray, tolerance: float) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _downsample(img: np.ndarray) -> np.ndarray:
-    h, w = (img.shape[0] // 2) * 2, (img.shape[1] // 2) * 2
-    i = img[:h, :w]
-    return 0.25 * (i[0::2, 0::2] + i[1::2, 0::2] + i[0::2, 1::2] + i[1::2, 1::2])
+    """2x2 means (``0.25 * (a + b + c + d)``, float32), odd last row / column dropped."""
+    h, w = img.shape[0] // 2, img.shape[1] // 2
+    if img.dtype != np.float32:  # other dtypes keep numpy's arithmetic in their own type
+        i = img[: 2 * h, : 2 * w]
+        return 0.25 * (i[0::2, 0::2] + i[1::2, 0::2] + i[0::2, 1::2] + i[1::2, 1::2])
+    out = np.empty((h, w), np.float32)
+    _kernels.halve(img, out)
+    return out
 
 
 def _error(tb_r, eb_r, tb, eb, shift: tuple[int, int]) -> int:
     """XOR count of ``ref`` against ``img`` moved by ``shift``, both exclusions applied.
 
     Where the moved image has no pixel its exclusion bitmap is 0, so only the overlap
-    can count: it is the only part computed (no shifted copies).
+    can count: it is the only part visited (no shifted copies).
     """
-    dy, dx = shift
-    h, w = tb.shape
-    y0, y1 = min(max(dy, 0), h), max(h + min(dy, 0), 0)  # rows of ref the moved image covers
-    x0, x1 = min(max(dx, 0), w), max(w + min(dx, 0), 0)
-    if y1 <= y0 or x1 <= x0:
-        return 0  # moved past the edge: no overlap
-    ys, yd = slice(y0, y1), slice(y0 - dy, y1 - dy)
-    xs, xd = slice(x0, x1), slice(x0 - dx, x1 - dx)
-    diff = tb_r[ys, xs] ^ tb[yd, xd]
-    diff &= eb_r[ys, xs]
-    diff &= eb[yd, xd]
-    return int(np.count_nonzero(diff))
+    bits = (np.asarray(b, bool).view(np.uint8) for b in (tb_r, eb_r, tb, eb))
+    return int(_kernels.xor_count(*bits, int(shift[0]), int(shift[1])))
 
 
 def _pyramid(grey: np.ndarray, levels: int) -> list[np.ndarray]:

@@ -29,28 +29,12 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
+from pipeline import _jit
+
 #: Flags bit of "channel 0 has no valid sample"; channel c uses ``EMPTY_BIT << c``.
 EMPTY_BIT = 16
 
-_JIT = {"parallel": True, "nogil": True, "error_model": "numpy"}
-
-#: False when no cache location was usable: the kernels then compile in each process.
-CACHED = True
-
-
-def _compiled(fn):
-    """``numba.njit(parallel, cache=True)``, or uncached where no cache dir is usable.
-
-    Numba looks for a writable ``__pycache__`` beside this file, then a user-wide cache
-    directory; when neither works it raises at decoration time. A read-only install
-    must still import and run (without a warning), so that case compiles uncached.
-    """
-    global CACHED
-    try:
-        return nb.njit(cache=True, **_JIT)(fn)
-    except RuntimeError:
-        CACHED = False
-        return nb.njit(cache=False, **_JIT)(fn)
+_compiled = _jit.compiled
 
 
 @nb.njit(inline="always")
@@ -669,3 +653,7 @@ def consistency_lut_mosaic(  # noqa: PLR0917  # pragma: no cover
             excess[y, x] = e if n > 0 else np.float32(0.0)
             viol[y, x] = v
             bound[y, x] = _consist_store(cons, y, x, scratch, out, v, low, tiny)
+
+
+#: False when no cache location was usable: the kernels then compile in each process.
+CACHED = _jit.CACHED

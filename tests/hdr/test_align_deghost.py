@@ -186,3 +186,21 @@ def test_reference_bitmaps_made_once_give_the_same_shifts():
         assert a.detected
         for (dy, dx), got in zip(true[1:], a.shifts[1:], strict=True):
             assert abs(got[0] + dy) < 0.6 and abs(got[1] + dx) < 0.6, (max_pixels, got)
+
+
+@pytest.mark.parametrize("shape", [(7, 9), (64, 50), (33, 2)])
+def test_compiled_halving_gives_numpy_bits(shape):
+    """The pyramid's compiled 2x2 mean is 0.25 * (a + b + c + d) in float32, in numpy's
+    order, to the bit; an odd last row or column is dropped; float64 stays numpy's."""
+    from pipeline.align import ward2003
+
+    rng = np.random.default_rng(7)
+    img = (rng.random(shape) * 255).astype(np.float32)
+    h, w = shape[0] // 2 * 2, shape[1] // 2 * 2
+    i = img[:h, :w]
+    want = 0.25 * (i[0::2, 0::2] + i[1::2, 0::2] + i[0::2, 1::2] + i[1::2, 1::2])
+    got = ward2003._downsample(img)
+    assert got.dtype == np.float32
+    np.testing.assert_array_equal(got.view(np.uint32), want.view(np.uint32))
+    wide = img.astype(np.float64)
+    assert ward2003._downsample(wide).dtype == np.float64
