@@ -215,6 +215,16 @@ def find_ghosts(
         return None
     k = np.ones((3, 3), np.uint8)
     m = cv2.morphologyEx(raw, cv2.MORPH_OPEN, k)
+    opened_viol = None
+    if viol.any():
+        d = max(1, int(params.bound_open_px))
+        disc = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (d, d))
+        opened_viol = cv2.morphologyEx(viol, cv2.MORPH_OPEN, disc)
+    # What survives is a subset of both openings: when even they are too few, no motion
+    # (the usual answer for a static scene, without labelling its noise specks).
+    left = np.count_nonzero(m) + (0 if opened_viol is None else np.count_nonzero(opened_viol))
+    if left < params.min_fraction * m.size:
+        return None
     n, labels, stats, _ = cv2.connectedComponentsWithStats(m, connectivity=8)
     keep = np.zeros(n, bool)
     keep[1:] = stats[1:, cv2.CC_STAT_AREA] >= params.min_area
@@ -223,10 +233,8 @@ def find_ghosts(
         high = np.bincount(labels[excess >= params.min_excess], minlength=n)
         keep &= 2 * high >= stats[:, cv2.CC_STAT_AREA]
     m = keep[labels].astype(np.uint8)
-    if viol.any():
-        d = max(1, int(params.bound_open_px))
-        disc = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (d, d))
-        m |= cv2.morphologyEx(viol, cv2.MORPH_OPEN, disc)
+    if opened_viol is not None:
+        m |= opened_viol
     if np.count_nonzero(m) < params.min_fraction * m.size:
         return None
     r = max(1, round(params.feather_px))

@@ -86,3 +86,48 @@ def test_marginal_disagreement_is_not_motion_but_a_large_one_is(gain, motion):
     patch = (res.flags[32:52, 32:52] & GHOST) > 0
     assert patch.all() == motion
     assert bool(res.info["motion_found"]) == motion
+
+
+def _ghosts_by_the_rule(count, params, excess, violation):
+    """find_ghosts' documented rule, step by step, with no shortcut."""
+    import cv2
+
+    m = cv2.morphologyEx((count > 0).astype(np.uint8), cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
+    n, labels = cv2.connectedComponents(m, connectivity=8)
+    keep = np.zeros(m.shape, bool)
+    for i in range(1, n):
+        region = labels == i
+        high = np.count_nonzero(excess[region] >= params.min_excess)  # at least half: median
+        if region.sum() >= params.min_area and 2 * high >= region.sum():
+            keep |= region
+    d = params.bound_open_px
+    disc = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (d, d))
+    keep |= cv2.morphologyEx(violation.astype(np.uint8), cv2.MORPH_OPEN, disc) > 0
+    if np.count_nonzero(keep) < params.min_fraction * keep.size:
+        return None
+    r = round(params.feather_px)
+    ball = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
+    return cv2.dilate(keep.astype(np.uint8), ball).astype(bool)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_find_ghosts_follows_its_rule_with_and_without_motion(seed):
+    """Speckle noise, scattered bound violations, and (in odd seeds) a moving blob and
+    a violated patch: the mask (or None) is what the rule gives, shortcut or not."""
+    from pipeline.deghost.consistency import DeghostParams, find_ghosts
+
+    rng = np.random.default_rng(seed)
+    h, w = 120, 160
+    count = (rng.random((h, w)) < 0.08).astype(np.uint8)  # noise rejections
+    excess = rng.random((h, w)).astype(np.float32) * 6
+    violation = rng.random((h, w)) < 0.01
+    if seed % 2:
+        count[30:50, 40:70] = 2
+        excess[30:50, 40:70] = 5.0
+        violation[80:100, 100:125] = True
+    params = DeghostParams(reference=0, min_fraction=2e-3)
+    got = find_ghosts(count, params, excess=excess, violation=violation)
+    want = _ghosts_by_the_rule(count, params, excess, violation)
+    assert (got is None) == (want is None) == (seed % 2 == 0)
+    if want is not None:
+        np.testing.assert_array_equal(got, want)
