@@ -77,6 +77,31 @@ def noise_scales(
     return tuple(out)
 
 
+def scales_from_ratios(ratios: np.ndarray, counts: np.ndarray, reference: int) -> tuple[float, ...]:
+    """:func:`noise_scales` from the disagreements already computed, to the bit.
+
+    ``ratios[j]`` holds frame j's r = |X_j - X_r| / sigma on the subgrid, +inf where
+    either sample is invalid, and ``counts[j]`` how many are valid (from
+    ``pipeline.merge._kernels.noise_ratios``). The invalid +inf sort after every valid
+    value, so the median is taken from the first ``counts[j]`` order statistics, with
+    numpy's arithmetic (the mean of the middle one or two).
+    """
+    out = []
+    for j in range(ratios.shape[0]):
+        n = int(counts[j])
+        if j == reference or n < 100:
+            out.append(1.0)
+            continue
+        row = ratios[j]
+        if np.isnan(row).any():  # numpy's median would be NaN, and max(1.0, NaN) is 1.0
+            out.append(1.0)
+            continue
+        kth = [n // 2 - 1, n // 2] if n % 2 == 0 else [n // 2]
+        middle = np.partition(row, kth)[kth]
+        out.append(max(1.0, float(np.mean(middle)) / 0.6745))
+    return tuple(out)
+
+
 def consistency_test(
     per_frame: list[list[tuple[np.ndarray, ...]]],
     params: DeghostParams,
@@ -256,4 +281,11 @@ def feather(mask: np.ndarray, radius_px: float) -> np.ndarray:
     return np.clip(np.maximum(soft * 2.0, m), 0.0, 1.0).astype(np.float32)
 
 
-__all__ = ["DeghostParams", "consistency_test", "feather", "find_ghosts", "noise_scales"]
+__all__ = [
+    "DeghostParams",
+    "consistency_test",
+    "feather",
+    "find_ghosts",
+    "noise_scales",
+    "scales_from_ratios",
+]

@@ -188,6 +188,46 @@ def merge_lut_mosaic(mosaics, wl, ql, out, var, flags, tiny):  # noqa: PLR0917  
 
 
 @_compiled
+def noise_ratios(frames, value, var, weight, ref, step, out):  # noqa: PLR0917  # pragma: no cover
+    """Normalised disagreements with the reference on a ``step`` subgrid, per frame.
+
+    ``out[j, (p * C) + c] = |X_j - X_r| / sqrt(var_j + var_r)`` at subgrid pixel p
+    (row-major over ``[::step, ::step]``) where frame j and the reference are both
+    valid in channel c, else +inf; float32 as numpy evaluates it. ``value``, ``var``,
+    ``weight`` are (J, C, K) tables. Returns the count of valid samples per frame.
+    """
+    J = len(frames)
+    H, W, C = frames[0].shape
+    hs = (H + step - 1) // step
+    ws = (W + step - 1) // step
+    counts = np.zeros((hs, J), np.int64)
+    inf = np.float32(np.inf)
+    for yi in nb.prange(hs):
+        y = yi * step
+        for xi in range(ws):
+            x = xi * step
+            base = (yi * ws + xi) * C
+            for c in range(C):
+                zr = frames[ref][y, x, c]
+                xr = value[ref, c, zr]
+                vr = var[ref, c, zr]
+                ok_r = weight[ref, c, zr] > 0
+                for j in range(J):
+                    if j == ref:
+                        continue
+                    z = frames[j][y, x, c]
+                    if ok_r and weight[j, c, z] > 0:
+                        out[j, base + c] = np.abs(value[j, c, z] - xr) / np.sqrt(var[j, c, z] + vr)
+                        counts[yi, j] += 1
+                    else:
+                        out[j, base + c] = inf
+    total = np.zeros(J, np.int64)
+    for j in range(J):
+        total[j] = counts[:, j].sum()
+    return total
+
+
+@_compiled
 def grey_mean(chans, out):  # pragma: no cover - compiled
     """``out = (chans[0] + chans[1] + ...) / len(chans)`` of integer planes, in float32.
 

@@ -8,12 +8,18 @@ from collections.abc import Sequence
 import numpy as np
 
 from pipeline.align.ward2003 import estimate_shifts
-from pipeline.deghost.consistency import DeghostParams, feather, find_ghosts, noise_scales
+from pipeline.deghost.consistency import (
+    DeghostParams,
+    feather,
+    find_ghosts,
+    noise_scales,
+    scales_from_ratios,
+)
 from pipeline.io.images import REC709_CHROMATICITIES
 from pipeline.io.raw import RawFrame
 from pipeline.merge import _kernels
 from pipeline.merge.colour import apply_matrix, camera_chromaticities, rec709_from_camera
-from pipeline.merge.engine import merge_strips, sample_arrays
+from pipeline.merge.engine import merge_strips, noise_ratio_samples, sample_arrays
 from pipeline.merge.result import DARK, GHOST, SATURATED, MergeResult
 from pipeline.merge.sources import ArraySource, FrameSource, MosaicSource
 from pipeline.merge.weights import WEIGHTS, float_model, ldr_model, raw_model
@@ -130,6 +136,9 @@ def _deghost_params(deghost, sources, models, ref, shifts) -> DeghostParams | No
     if deghost != "auto" or len(sources) < 2:
         return None
     del shifts  # a sub-pixel residual does not move the median
+    fused = noise_ratio_samples(sources, models, ref)
+    if fused is not None:
+        return DeghostParams(reference=ref, scales=scales_from_ratios(*fused, ref))
     values, variances, valid = sample_arrays(sources, models)
     return DeghostParams(reference=ref, scales=noise_scales(values, variances, valid, ref))
 

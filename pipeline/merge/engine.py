@@ -447,6 +447,40 @@ def _fill_empty(out, var_out, f, empty, any_finite, models, edge, per_frame, end
         f[invalid] |= INVALID
 
 
+def noise_ratio_samples(
+    sources: Sequence[FrameSource], models: Sequence[FrameModel], reference: int, step: int = 4
+) -> tuple[np.ndarray, np.ndarray] | None:
+    """Disagreements that ``noise_scales`` takes the median of, in one compiled pass.
+
+    Returns ``(ratios (J, N C), valid counts (J,))`` for
+    :func:`pipeline.deghost.consistency.scales_from_ratios`: the subgrid and float32
+    arithmetic of :func:`sample_arrays` followed by ``noise_scales``' ratio. None when
+    the frames do not qualify (mosaics, float or streamed frames, tables shorter than
+    the sample type's range): use those two then.
+    """
+    from pipeline.merge import _kernels
+
+    arrays = [getattr(s, "array", None) for s in sources]
+    if any(a is None or not a.flags.c_contiguous for a in arrays):
+        return None
+    dtypes = {a.dtype for a in arrays}
+    dtype = next(iter(dtypes))
+    if len(dtypes) != 1 or dtype.kind not in "ui" or any(m.value is None for m in models):
+        return None
+    C = arrays[0].shape[2]
+    if any(len(m.value) != C for m in models):
+        return None
+    if len(models[0].value[0]) <= int(np.iinfo(dtype).max):
+        return None
+    value, var, weight = (np.stack([np.stack(getattr(m, name)) for m in models])
+                          for name in ("value", "var", "weight"))  # fmt: skip
+    H, W, _ = arrays[0].shape
+    n = (-(-H // step)) * (-(-W // step)) * C
+    ratios = np.empty((len(arrays), n), np.float32)
+    counts = _kernels.noise_ratios(tuple(arrays), value, var, weight, reference, step, ratios)
+    return ratios, counts
+
+
 def sample_arrays(
     sources: Sequence[FrameSource], models: Sequence[FrameModel], step: int = 4
 ) -> tuple[list[np.ndarray], list[np.ndarray], list[np.ndarray]]:
@@ -471,4 +505,4 @@ def sample_arrays(
     return values, variances, valid
 
 
-__all__ = ["FrameModel", "merge_strips", "sample_arrays"]
+__all__ = ["FrameModel", "merge_strips", "noise_ratio_samples", "sample_arrays"]

@@ -244,3 +244,49 @@ def test_rgb_consistency_kernel_is_bit_identical_to_the_general_one(case):
         assert a.dtype == b.dtype
         np.testing.assert_array_equal(a.view(np.uint8), b.view(np.uint8), err_msg=key)
     assert (results[0]["ghost_count"] > 0).any() and results[0]["ghost_violation"].any()
+
+
+@pytest.mark.parametrize("case", ["ldr8", "ldr16", "grey-curve", "few-valid"])
+def test_fused_noise_scales_equal_the_numpy_ones(case):
+    """The compiled disagreement pass plus scales_from_ratios gives the noise scales of
+    sample_arrays + noise_scales, bit for bit (odd and even valid counts, a grey curve
+    broadcast over three channels, frames with too few valid samples)."""
+    from pipeline.deghost.consistency import noise_scales, scales_from_ratios
+
+    times, curve = TIMES, _curve(255)
+    if case == "ldr16":
+        curve = _curve(65535)
+        frames = _ldr(h=37, w=41, dtype=np.uint16, seed=6)
+    else:
+        frames = _ldr(h=61, w=75, seed=7)
+    top = int(np.iinfo(frames[0].dtype).max)
+    rng = np.random.default_rng(8)  # frame 1 noisier than its model: its scale > 1
+    noisy = frames[1] + rng.normal(0.0, 0.01 * top, frames[1].shape)
+    frames[1] = np.clip(np.round(noisy), 0, top).astype(frames[1].dtype)
+    if case == "grey-curve":
+        z = np.arange(256, dtype=np.float64)
+        curve = ResponseCurve(z, (z / 255) ** 2.0, 255, "grey")
+    if case == "few-valid":
+        frames[0][:] = 255  # clipped: fewer than 100 valid samples -> scale 1
+    models = [ldr_model(curve, t) for t in times]
+    if case == "grey-curve":  # as merge() broadcasts a one-channel curve
+        for m in models:
+            for name in ("value", "weight", "weighted", "wvar", "var", "high", "low"):
+                setattr(m, name, getattr(m, name) * 3)
+    sources = [ArraySource(f) for f in frames]
+    fused = engine.noise_ratio_samples(sources, models, 2)
+    assert fused is not None
+    want = noise_scales(*engine.sample_arrays(sources, models), 2)
+    assert scales_from_ratios(*fused, 2) == want
+    assert want[1] > 1.0 and want[2] == 1.0
+    if case == "few-valid":
+        assert want[0] == 1.0
+
+
+def test_fused_noise_scales_leave_mosaics_and_floats_to_numpy():
+    rng = np.random.default_rng(0)
+    mosaic = MosaicSource(rng.integers(0, 4096, (8, 10)).astype(np.uint16))
+    floats = ArraySource(rng.random((8, 10, 3)).astype(np.float32))
+    models = [ldr_model(_curve(255), t) for t in TIMES[:2]]
+    assert engine.noise_ratio_samples([mosaic, mosaic], models, 0) is None
+    assert engine.noise_ratio_samples([floats, floats], models, 0) is None
