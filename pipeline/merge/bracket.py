@@ -294,14 +294,20 @@ def estimate_raw_noise(
         if d.size < 1000:
             continue
         edges = np.quantile(x, np.linspace(0, 1, 21))
-        idx = np.clip(np.searchsorted(edges, x) - 1, 0, 19)
+        idx = np.clip(np.searchsorted(edges, x) - 1, 0, 19).astype(np.int8)
+        # Group the samples by bin once: a stable (radix) sort keeps each bin's samples
+        # in their original order, so every bin's slice is what d[idx == b] would be.
+        by_bin = np.argsort(idx, kind="stable")
+        counts = np.bincount(idx, minlength=20)
+        ends = np.cumsum(counts)
+        d_b, x_b = d[by_bin], x[by_bin]
         for bnum in range(20):
-            sel = idx == bnum
-            if sel.sum() < 50:
+            if counts[bnum] < 50:
                 continue
-            db = d[sel]
+            part = slice(ends[bnum] - counts[bnum], ends[bnum])
+            db = d_b[part]
             mad = np.median(np.abs(db - np.median(db))) * 1.4826
-            rows.append([float(np.mean(x[sel])), 1.0 + r * r])
+            rows.append([float(np.mean(x_b[part])), 1.0 + r * r])
             rhs.append(mad * mad)
     if len(rows) < 2:
         return (1.0 / 4000.0, 1e-6)
@@ -387,7 +393,7 @@ def merge_raw(
     blacks = [r.black_level.reshape(4) for r in raws]
     whites = [r.white_level.reshape(4) for r in raws]
     if noise is None:
-        sub = [np.stack(s.channels(0, s.shape[0]), -1)[::4, ::4] for s in sources]
+        sub = [np.stack([c[::4, ::4] for c in s.channels(0, s.shape[0])], -1) for s in sources]
         noise = estimate_raw_noise(sub, t, blacks[0], whites[0])
     info["noise"] = noise
     models = [

@@ -200,3 +200,49 @@ def test_streaming_from_files_equals_in_memory(tmp_path):
         s.close()
     np.testing.assert_array_equal(streamed.flags, mem.flags)
     np.testing.assert_allclose(streamed.radiance, mem.radiance, rtol=1e-6)
+
+
+def _raw_noise_by_masks(planes, times, black, white):
+    """estimate_raw_noise written with one boolean mask per bin (its definition)."""
+    order = np.argsort(times)
+    span = np.maximum(white - black, 1.0)
+    rows, rhs = [], []
+    for k in range(len(order) - 1):
+        i, j = order[k], order[k + 1]
+        r = times[j] / times[i]
+        if r <= 1.0001 or r > 16:
+            continue
+        s1 = (planes[i].astype(np.float32) - black) / span
+        s2 = (planes[j].astype(np.float32) - black) / span
+        ok = (s2 < 0.9) & (s1 < 0.9) & (s2 > -0.05)
+        d, x = (s2 - r * s1)[ok], (s2 + r * r * s1)[ok]
+        if d.size < 1000:
+            continue
+        idx = np.clip(np.searchsorted(np.quantile(x, np.linspace(0, 1, 21)), x) - 1, 0, 19)
+        for b in range(20):
+            sel = idx == b
+            if sel.sum() >= 50:
+                mad = np.median(np.abs(d[sel] - np.median(d[sel]))) * 1.4826
+                rows.append([float(np.mean(x[sel])), 1.0 + r * r])
+                rhs.append(mad * mad)
+    (a, b), *_ = np.linalg.lstsq(np.asarray(rows), np.asarray(rhs), rcond=None)
+    return (float(max(a, 1e-7)), float(max(b, 1e-10)))
+
+
+@pytest.mark.parametrize("size", [(40, 60), (151, 203)])
+def test_raw_noise_estimate_groups_bins_without_changing_a_bit(size):
+    """Bins grouped by one stable sort give the (a, b) of one boolean mask per bin,
+    exactly: each bin's samples keep their order, so its mean and MADs are the same."""
+    from pipeline.merge.bracket import estimate_raw_noise
+
+    rng = np.random.default_rng(9)
+    scene = rng.random((*size, 4)) * 0.6
+    times = np.array([1 / 60, 1 / 8, 1 / 30, 1 / 15])  # unsorted: pairs follow time order
+    black, white = np.full(4, 512.0), np.full(4, 16383.0)
+    planes = []
+    for t in times:
+        e = rng.poisson(scene * t * 8 * 20000) * (16383 - 512) / 20000 + 512
+        planes.append(np.clip(e + rng.normal(0, 2, e.shape), 0, 16383).astype(np.uint16))
+    got = estimate_raw_noise(planes, times, black, white)
+    assert got == _raw_noise_by_masks(planes, times, black, white)
+    assert got[0] > 1e-7  # a real fit, not the fallback
