@@ -392,6 +392,26 @@ def expand_sites(var_planes, flags, colour, gain2, var_out, flags_out):  # noqa:
 
 
 @nb.njit(inline="always")
+def _tol_test(ks, var, ref_var, rel, ref_v, floor, value):  # noqa: PLR0917  # pragma: no cover
+    """(dev, tol) of one sample against the stand-in reference, as :func:`_consist_px`."""
+    tol = ks * np.sqrt(var + ref_var)
+    tol += rel * ref_v
+    dev = np.abs(value - ref_v)
+    tol = max(tol, floor)
+    return dev, tol
+
+
+@nb.njit(inline="always")
+def _bound_bad(tab, j, c, z, lower, upper, bf, ks):  # noqa: PLR0917  # pragma: no cover
+    """Frame j's channel c contradicts the reference's bounds (valid samples only)."""
+    if tab[j, c, z, 1] > 0:
+        value = tab[j, c, z, 0]
+        k = ks * tab[j, c, z, 3]
+        return (value < lower * bf - k) | (value > upper / bf + k)
+    return False
+
+
+@nb.njit(inline="always")
 def _consist_px(codes, tab, ref_hl, upper_c, r, order, ksig, p, scratch):  # noqa: PLR0917  # pragma: no cover
     """Consistency test of one pixel over its frames' codes ``codes`` (J, C).
 
@@ -426,12 +446,7 @@ def _consist_px(codes, tab, ref_hl, upper_c, r, order, ksig, p, scratch):  # noq
             continue  # no bound here, and no frame has a negative valid value
         bad = False
         for c in range(C):
-            z = codes[j, c]
-            if tab[j, c, z, 1] > 0:
-                value = tab[j, c, z, 0]
-                k = ksig[j] * tab[j, c, z, 3]
-                bad |= value < scratch[c, 0] * bf - k
-                bad |= value > scratch[c, 1] / bf + k
+            bad |= _bound_bad(tab, j, c, codes[j, c], scratch[c, 0], scratch[c, 1], bf, ksig[j])
         if bad:
             viol_bits |= 1 << j
     have = False
@@ -461,10 +476,8 @@ def _consist_px(codes, tab, ref_hl, upper_c, r, order, ksig, p, scratch):  # noq
             weight = tab[j, c, z, 1]
             valid &= weight > 0
             if have:
-                tol = ksig[j] * np.sqrt(tab[j, c, z, 2] + scratch[c, 3])
-                tol += rel * scratch[c, 2]
-                dev = np.abs(value - scratch[c, 2])
-                tol = max(tol, floor)
+                dev, tol = _tol_test(ksig[j], tab[j, c, z, 2], scratch[c, 3], rel, scratch[c, 2],
+                                     floor, value)  # fmt: skip
                 # fl(dev / tol) > 1 exactly when dev > tol (tol > 0); ratios <= 1 never
                 # reach ``excess`` (it is kept only where a valid frame has one > 1).
                 if dev > tol:
@@ -535,26 +548,6 @@ def consistency_lut(  # noqa: PLR0917  # pragma: no cover
             bound[y, x] = _consist_store(cons, y, x, scratch, out, v, low, tiny)
 
 
-@nb.njit(inline="always")
-def _tol_test(ks, var, ref_var, rel, ref_v, floor, value):  # noqa: PLR0917  # pragma: no cover
-    """(dev, tol) of one sample against the stand-in reference, as :func:`_consist_px`."""
-    tol = ks * np.sqrt(var + ref_var)
-    tol += rel * ref_v
-    dev = np.abs(value - ref_v)
-    tol = max(tol, floor)
-    return dev, tol
-
-
-@nb.njit(inline="always")
-def _bound_bad(tab, j, c, z, lower, upper, bf, ks):  # noqa: PLR0917  # pragma: no cover
-    """Frame j's channel c contradicts the reference's bounds (valid samples only)."""
-    if tab[j, c, z, 1] > 0:
-        value = tab[j, c, z, 0]
-        k = ks * tab[j, c, z, 3]
-        return (value < lower * bf - k) | (value > upper / bf + k)
-    return False
-
-
 @_compiled
 def consistency_lut_rgb(  # noqa: PLR0917  # pragma: no cover
     frames, tab, ref_hl, upper, ref, order, ksig, p, out, cons, count, excess, viol, bound
@@ -564,7 +557,7 @@ def consistency_lut_rgb(  # noqa: PLR0917  # pragma: no cover
     The per-channel state of :func:`_consist_px` (bounds, stand-in reference, sums) is
     held in scalars instead of a scratch array, each frame is tested and summed in one
     visit, and the frame loops skip the channel loop: the same operations in the same
-    order, about twice as fast.
+    order (:func:`_tol_test`, :func:`_bound_bad`), about 1.5x faster.
     """
     J = len(frames)
     h, W, _ = out.shape

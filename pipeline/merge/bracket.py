@@ -69,8 +69,6 @@ def _grey(source: FrameSource) -> np.ndarray:
     Integer frames go through one compiled pass (no sample can be NaN); float frames
     have NaN and infinities replaced by 0 first.
     """
-    from pipeline.merge import _kernels
-
     H, W, C = source.shape
     chans = source.channels(0, H)
     use = chans[: min(C, 3)] if C != 4 else chans
@@ -268,6 +266,28 @@ def _resolve_response(response, sources, t, code_max) -> ResponseCurve:
 # --------------------------------------------------------------------------- raw
 
 
+def _raw_noise_pairs(planes, times, black, white):
+    """(r, d, x) of each usable pair of consecutive exposures, for :func:`estimate_raw_noise`.
+
+    ``r = t_2 / t_1`` (pairs with r <= 1.0001 or r > 16 are skipped), ``d = s_2 - r s_1``
+    and ``x = s_2 + r^2 s_1`` over the samples clipped in neither frame (pairs with fewer
+    than 1000 such samples are skipped); s are black-subtracted, white-normalised.
+    """
+    order = np.argsort(times)
+    span = np.maximum(white - black, 1.0)
+    for k in range(len(order) - 1):
+        i, j = order[k], order[k + 1]
+        r = times[j] / times[i]
+        if r <= 1.0001 or r > 16:
+            continue
+        s1 = (planes[i].astype(np.float32) - black) / span
+        s2 = (planes[j].astype(np.float32) - black) / span
+        ok = (s2 < 0.9) & (s1 < 0.9) & (s2 > -0.05)
+        d = (s2 - r * s1)[ok]
+        if d.size >= 1000:
+            yield r, d, (s2 + r * r * s1)[ok]
+
+
 def estimate_raw_noise(
     planes: Sequence[np.ndarray], times: np.ndarray, black: np.ndarray, white: np.ndarray
 ) -> tuple[float, float]:
@@ -278,21 +298,8 @@ def estimate_raw_noise(
     frame differences). Robust per-bin variances (MAD) of d against that regressor give
     (a, b) by least squares. ``planes`` are (h, w, 4) site planes, subsampled.
     """
-    order = np.argsort(times)
-    span = np.maximum(white - black, 1.0)
     rows, rhs = [], []
-    for k in range(len(order) - 1):
-        i, j = order[k], order[k + 1]
-        r = times[j] / times[i]
-        if r <= 1.0001 or r > 16:
-            continue
-        s1 = (planes[i].astype(np.float32) - black) / span
-        s2 = (planes[j].astype(np.float32) - black) / span
-        ok = (s2 < 0.9) & (s1 < 0.9) & (s2 > -0.05)
-        d = (s2 - r * s1)[ok]
-        x = (s2 + r * r * s1)[ok]
-        if d.size < 1000:
-            continue
+    for r, d, x in _raw_noise_pairs(planes, times, black, white):
         edges = np.quantile(x, np.linspace(0, 1, 21))
         idx = np.clip(np.searchsorted(edges, x) - 1, 0, 19).astype(np.int8)
         # Group the samples by bin once: a stable (radix) sort keeps each bin's samples

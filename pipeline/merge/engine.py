@@ -177,6 +177,20 @@ def _consistency_tables(models, params: DeghostParams, channels: int) -> tuple:
     return tab, ref_hl, upper, np.int64(r), order, ksig, p
 
 
+def _tables_cover_codes(sources, models) -> bool:
+    """True for integer frames of one dtype whose models' tables cover every code.
+
+    What the compiled kernels need: they index the tables by code without a check. Float
+    frames, mixed dtypes and tables shorter than the dtype's range take the numpy path.
+    """
+    dtypes = {np.dtype(s.dtype) for s in sources}
+    if len(dtypes) != 1 or next(iter(dtypes)).kind not in "ui":
+        return False
+    if any(m.value is None for m in models):
+        return False
+    return len(models[0].weight[0]) > int(np.iinfo(next(iter(dtypes))).max)
+
+
 def _merge_kernel(
     sources, models, want_variance: bool, deghost: DeghostParams | None = None
 ) -> dict[str, np.ndarray] | None:
@@ -192,16 +206,11 @@ def _merge_kernel(
     from pipeline.merge import _kernels
 
     H, W, C = sources[0].shape
-    dtypes = {np.dtype(s.dtype) for s in sources}
-    if len(dtypes) != 1 or next(iter(dtypes)).kind not in "ui":
-        return None
-    if any(m.value is None for m in models):
+    if not _tables_cover_codes(sources, models):
         return None
     mosaic = all(isinstance(s, MosaicSource) for s in sources)
     if mosaic and C != 4:
         return None
-    if len(models[0].weight[0]) <= int(np.iinfo(next(iter(dtypes))).max):
-        return None  # tables shorter than the dtype's range: the numpy path checks codes
     wl, ql = _lut_tables(models, C, want_variance)
     radiance = np.empty((H, W, C), np.float32)
     variance = np.empty((H, W, C), np.float32)
@@ -463,14 +472,10 @@ def noise_ratio_samples(
     arrays = [getattr(s, "array", None) for s in sources]
     if any(a is None or not a.flags.c_contiguous for a in arrays):
         return None
-    dtypes = {a.dtype for a in arrays}
-    dtype = next(iter(dtypes))
-    if len(dtypes) != 1 or dtype.kind not in "ui" or any(m.value is None for m in models):
+    if not _tables_cover_codes(sources, models):
         return None
     C = arrays[0].shape[2]
     if any(len(m.value) != C for m in models):
-        return None
-    if len(models[0].value[0]) <= int(np.iinfo(dtype).max):
         return None
     value, var, weight = (np.stack([np.stack(getattr(m, name)) for m in models])
                           for name in ("value", "var", "weight"))  # fmt: skip

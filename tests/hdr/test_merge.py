@@ -203,21 +203,11 @@ def test_streaming_from_files_equals_in_memory(tmp_path):
 
 
 def _raw_noise_by_masks(planes, times, black, white):
-    """estimate_raw_noise written with one boolean mask per bin (its definition)."""
-    order = np.argsort(times)
-    span = np.maximum(white - black, 1.0)
+    """estimate_raw_noise's binning written with one boolean mask per bin (its definition)."""
+    from pipeline.merge.bracket import _raw_noise_pairs
+
     rows, rhs = [], []
-    for k in range(len(order) - 1):
-        i, j = order[k], order[k + 1]
-        r = times[j] / times[i]
-        if r <= 1.0001 or r > 16:
-            continue
-        s1 = (planes[i].astype(np.float32) - black) / span
-        s2 = (planes[j].astype(np.float32) - black) / span
-        ok = (s2 < 0.9) & (s1 < 0.9) & (s2 > -0.05)
-        d, x = (s2 - r * s1)[ok], (s2 + r * r * s1)[ok]
-        if d.size < 1000:
-            continue
+    for r, d, x in _raw_noise_pairs(planes, times, black, white):
         idx = np.clip(np.searchsorted(np.quantile(x, np.linspace(0, 1, 21)), x) - 1, 0, 19)
         for b in range(20):
             sel = idx == b
