@@ -251,7 +251,7 @@ class SerialLink:
             try:
                 self._port.write(data)
                 self._port.flush()
-            except (OSError, ValueError) as exc:  # SerialException is an OSError
+            except (OSError, ValueError, *_TERMIOS_ERRORS) as exc:  # SerialException: OSError
                 raise self._lost(exc) from exc
 
     def discard_input(self) -> None:
@@ -262,7 +262,7 @@ class SerialLink:
                 waiting = self._port.in_waiting
                 if waiting:
                     self._log("rx", self._port.read(waiting))
-            except (OSError, ValueError) as exc:
+            except (OSError, ValueError, *_TERMIOS_ERRORS) as exc:
                 raise self._lost(exc) from exc
 
     def _take_line(self) -> str | None:
@@ -300,7 +300,7 @@ class SerialLink:
                 self._set_timeout(deadline - time.monotonic())
                 n = self._port.in_waiting
                 chunk = self._port.read(n if n > 0 else 1)
-            except (OSError, ValueError) as exc:
+            except (OSError, ValueError, *_TERMIOS_ERRORS) as exc:
                 raise self._lost(exc) from exc
             if chunk:
                 self._log("rx", chunk)
