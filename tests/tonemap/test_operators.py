@@ -19,9 +19,21 @@ from pipeline.tonemap import (
 )
 from rig.errors import ConfigError
 
+
+def f32(*values: float) -> list[float]:
+    """The float32 nearest each value, as Python floats (hypothesis requires elements of a
+    float32 array to be exactly representable)."""
+    return [float(np.float32(v)) for v in values]
+
+
+#: the smallest normal float32. Subnormals are left out of every strategy: builds that
+#: flush them to zero (FTZ/DAZ, set by some compiled libraries) make hypothesis refuse
+#: them, and the degenerate-image test below covers a subnormal fill directly.
+TINY = float(np.finfo(np.float32).tiny)
+
 NASTY = st.one_of(
-    st.floats(allow_nan=True, allow_infinity=True, width=32),
-    st.sampled_from([0.0, -0.0, 1e-45, 1e-38, 1e-30, 3.4e38, 1e30, -1e30, -1.0, 1.0]),
+    st.floats(allow_nan=True, allow_infinity=True, allow_subnormal=False, width=32),
+    st.sampled_from(f32(0.0, -0.0, TINY, 1e-30, 3.4e38, 1e30, -1e30, -1.0, 1.0)),
 )
 SHAPES = st.sampled_from([(1, 1), (1, 1, 3), (2, 3), (2, 3, 3), (3, 2, 1), (5, 7, 3), (4, 4, 4)])
 
@@ -97,7 +109,8 @@ def test_one_bad_pixel_leaves_the_rest_of_the_frame_alone(method, hot):
         np.float32,
         st.integers(2, 40),
         elements=st.one_of(
-            st.floats(0, 1e6, width=32), st.sampled_from([0.0, 1e-30, 1e20, np.inf, np.nan])
+            st.floats(0, 1e6, allow_subnormal=False, width=32),
+            st.sampled_from(f32(0.0, TINY, 1e-30, 1e20, np.inf, np.nan)),
         ),
     )
 )
