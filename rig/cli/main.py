@@ -22,9 +22,32 @@ app = typer.Typer(
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
+    context_settings={"help_option_names": ["-h", "--help"]},
 )
 sim = typer.Typer(help="Serve simulated devices until Ctrl-C.", no_args_is_help=True)
 app.add_typer(sim, name="sim")
+
+
+def _print_version(value: bool) -> None:
+    if value:
+        from rig import __version__
+
+        typer.echo(f"hdrig {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _root(
+    version: bool = typer.Option(
+        False,
+        "--version",
+        callback=_print_version,
+        is_eager=True,
+        help="Print hdrig's version and exit.",
+    ),
+) -> None:
+    """Capture-rig controller and tethered HDR acquisition."""
+
 
 # Command families, one module each; a module adds its commands in register().
 _FAMILIES: list[str] = [
