@@ -122,9 +122,17 @@ class PtyPort:
                     self.sim.receive(data)
 
     def unplug(self, *, power_cycle: bool = True) -> None:
-        """Pull the cable: the host's reads fail (EIO); the pts goes away."""
+        """Pull the cable: the host's reads fail (EIO); the pts and its name go away.
+
+        The ``link_path`` symlink is removed, as udev removes ``/dev/ttyACM0`` when a USB
+        serial device is unplugged: a freed ``/dev/pts/N`` is soon reused by another
+        program's pty, so the old name must not lead anywhere until :meth:`replug`.
+        """
         with self._lock:
             fd, self._master = self._master, -1
+            if self.link_path:
+                with contextlib.suppress(FileNotFoundError):
+                    os.unlink(self.link_path)
         self.sim.detach()
         if power_cycle:
             self.sim.power_off()
