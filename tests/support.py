@@ -10,6 +10,11 @@ import pytest
 
 IN_CI = os.environ.get("CI", "").lower() == "true"
 
+#: wall seconds a child process (a ``rig`` command, a benchmark smoke run) may take before
+#: a test calls it hung. Generous on purpose: on a loaded 2-core machine with a cold kernel
+#: cache a 30 s child can take minutes, and a slow child is not a failure; a hang is.
+SUBPROCESS_TIMEOUT = 300
+
 
 def require_tool(name: str, *, install: str) -> str:
     """Return the path of system tool ``name``, or skip (fail when ``CI=true``).

@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 from rig.cli.main import main
+from tests.support import SUBPROCESS_TIMEOUT
 
 ROOT = Path(__file__).resolve().parents[2]
 TURNTABLE = str(ROOT / "examples" / "profiles" / "turntable.toml")
@@ -78,12 +79,12 @@ def test_sim_motion_port_zero_prints_the_real_port_and_takes_time_scale():
         r = subprocess.run(
             [sys.executable, "-m", "rig.cli.main", "motion", "info", "--motion", url,
              "--profile", TURNTABLE],
-            capture_output=True, text=True, timeout=60, cwd=ROOT, check=False,
+            capture_output=True, text=True, timeout=SUBPROCESS_TIMEOUT, cwd=ROOT, check=False,
         )  # fmt: skip
         assert r.returncode == 0, r.stderr
         assert "state:     Idle" in r.stdout
         proc.send_signal(signal.SIGINT)
-        _, err = proc.communicate(timeout=30)
+        _, err = proc.communicate(timeout=SUBPROCESS_TIMEOUT)
         assert f"--motion {url}" in err and "stopping" in err
     finally:
         if proc.poll() is None:
@@ -126,14 +127,14 @@ def test_slow_link_camera_serves_and_a_shot_downloads(tmp_path):
         r = subprocess.run(
             [sys.executable, "-m", "rig.cli.main", "camera", "shoot", "--camera", url,
              "--times", "1/250", "-o", str(out)],
-            capture_output=True, text=True, timeout=60, cwd=ROOT, check=False,
+            capture_output=True, text=True, timeout=SUBPROCESS_TIMEOUT, cwd=ROOT, check=False,
         )  # fmt: skip
         assert r.returncode == 0, r.stderr
         files = list(out.iterdir())
         assert len(files) == 1 and files[0].stat().st_size > 0
     finally:
         proc.send_signal(signal.SIGINT)
-        proc.communicate(timeout=30)
+        proc.communicate(timeout=SUBPROCESS_TIMEOUT)
 
 
 # ---------------------------------------------------------------- rig camera

@@ -10,7 +10,7 @@ import pytest
 
 from pipeline.io import read_image, write_image
 from rig.cli.main import main
-from tests.support import shared_dir
+from tests.support import SUBPROCESS_TIMEOUT, shared_dir
 
 MEMORIAL = shared_dir("memorial")
 
@@ -77,7 +77,9 @@ def test_cli_errors_are_one_clean_line(small_memorial, tmp_path, capsys):
 @pytest.mark.slow
 def test_bench_quick_runs():
     bench = Path(__file__).resolve().parents[2] / "bench" / "merge.py"
-    r = subprocess.run([sys.executable, str(bench), "--quick", "--only", "speed"],
-                       check=False, capture_output=True, text=True, timeout=110)  # fmt: skip
+    r = subprocess.run(
+        [sys.executable, str(bench), "--quick", "--only", "speed"],
+        check=False, capture_output=True, text=True, timeout=SUBPROCESS_TIMEOUT,
+    )  # fmt: skip
     assert r.returncode == 0, r.stderr
     assert "OpenCV MergeDebevec" in r.stdout and "rawpy decode" in r.stdout

@@ -16,6 +16,7 @@ from pipeline.merge.demosaic import _G_AT_RB, _RB_AT_BR, _RB_AT_G_COL, _RB_AT_G_
 from pipeline.merge.engine import merge_strips
 from pipeline.merge.weights import ldr_model, raw_model
 from pipeline.response import ResponseCurve
+from tests.support import SUBPROCESS_TIMEOUT
 
 from .test_merge import TIMES_G, gamma_curve
 
@@ -275,5 +276,5 @@ def test_no_writable_cache_compiles_without_a_warning(tmp_path):
     """)
     env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[2])}
     r = subprocess.run([sys.executable, "-c", code], check=False, capture_output=True,
-                       text=True, timeout=110, env=env, cwd=tmp_path)  # fmt: skip
+                       text=True, timeout=SUBPROCESS_TIMEOUT, env=env, cwd=tmp_path)  # fmt: skip
     assert r.returncode == 0 and r.stdout.strip() == "ok", r.stderr

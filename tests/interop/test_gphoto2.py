@@ -21,7 +21,7 @@ from simulators.clock import Clock
 from simulators.ptp import PtpIpServer, SimulatedCamera, TestPatternSource
 from simulators.ptp.exposure import shutter_code
 from simulators.world import World
-from tests.support import require_tool
+from tests.support import SUBPROCESS_TIMEOUT, require_tool
 
 pytestmark = pytest.mark.interop
 
@@ -44,7 +44,7 @@ def gphoto2(tmp_path: Path):
                 cwd=home,
                 capture_output=True,
                 text=True,
-                timeout=60,
+                timeout=SUBPROCESS_TIMEOUT,
                 check=False,
             )
             assert proc.returncode == 0, (

@@ -4,6 +4,8 @@ from pathlib import Path
 
 import pytest
 
+from tests.support import SUBPROCESS_TIMEOUT
+
 ROOT = Path(__file__).resolve().parents[2]
 
 
@@ -13,7 +15,7 @@ def test_bench_quick_runs_and_prints_one_table():
         [sys.executable, str(ROOT / "bench" / "lightfield.py"), "--quick"],
         capture_output=True,
         text=True,
-        timeout=110,
+        timeout=SUBPROCESS_TIMEOUT,
         check=False,
     )
     assert proc.returncode == 0, proc.stderr

@@ -6,13 +6,15 @@ import subprocess
 import sys
 from pathlib import Path
 
+from tests.support import SUBPROCESS_TIMEOUT
+
 ROOT = Path(__file__).resolve().parents[2]
 
 
 def test_motion_settle_bench_quick() -> None:
     r = subprocess.run(
         [sys.executable, str(ROOT / "bench" / "motion_settle.py"), "--quick"],
-        capture_output=True, text=True, timeout=110, cwd=ROOT, check=False,
+        capture_output=True, text=True, timeout=SUBPROCESS_TIMEOUT, cwd=ROOT, check=False,
     )  # fmt: skip
     assert r.returncode == 0, r.stderr
     rows = {line[:26].strip(): line.split() for line in r.stdout.splitlines()[3:]}

@@ -17,6 +17,7 @@ from rig.motion_url import make_simulator
 from rig.profile import load_profile
 from simulators.clock import Clock
 from simulators.grbl import PtyPort
+from tests.support import SUBPROCESS_TIMEOUT
 
 ROOT = Path(__file__).resolve().parents[2]
 TURNTABLE = str(ROOT / "examples" / "profiles" / "turntable.toml")
@@ -92,7 +93,7 @@ def test_rig_sim_motion_serves_a_pty(tmp_path) -> None:
         r = subprocess.run(
             [sys.executable, "-m", "rig.cli.main", "motion", "move", "--motion", path,
              "--profile", TURNTABLE, "--to", "azimuth=-90"],
-            capture_output=True, text=True, timeout=60, cwd=ROOT, check=False,
+            capture_output=True, text=True, timeout=SUBPROCESS_TIMEOUT, cwd=ROOT, check=False,
         )  # fmt: skip
         assert r.returncode == 0, r.stderr
         assert "settled at azimuth=-90.001 deg" in r.stdout

@@ -9,6 +9,7 @@ from pathlib import Path
 import pytest
 
 from rig.cli.main import main
+from tests.support import SUBPROCESS_TIMEOUT
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -43,7 +44,7 @@ def test_bench_ptp_transfer_quick_runs() -> None:
         check=False,
         capture_output=True,
         text=True,
-        timeout=110,
+        timeout=SUBPROCESS_TIMEOUT,
         cwd=ROOT,
     )
     assert proc.returncode == 0, proc.stderr

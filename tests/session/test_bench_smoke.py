@@ -8,6 +8,8 @@ from pathlib import Path
 
 import pytest
 
+from tests.support import SUBPROCESS_TIMEOUT
+
 ROOT = Path(__file__).resolve().parents[2]
 
 
@@ -16,7 +18,7 @@ def _run(name: str, *args: str) -> list[str]:
         [sys.executable, str(ROOT / "bench" / name), "--quick", *args],
         capture_output=True,
         text=True,
-        timeout=110,
+        timeout=SUBPROCESS_TIMEOUT,
         cwd=ROOT,
         check=False,
     )

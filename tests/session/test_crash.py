@@ -21,7 +21,7 @@ import pytest
 
 from rig.journal import Journal, sha256_file
 from rig.plans import grid_positions
-from tests.support import lightfield_capture_cmd
+from tests.support import SUBPROCESS_TIMEOUT, lightfield_capture_cmd
 
 TIMES = ("1/200", "1/50")
 NX, NY = 5, 4
@@ -96,7 +96,13 @@ def test_kill_minus_nine_then_resume(tmp_path: Path) -> None:
         if journal.exists():
             seen_progress.append(len(_check_consistent(out)))
     final = subprocess.run(
-        resume, capture_output=True, text=True, env=env, cwd=tmp_path, timeout=120, check=False
+        resume,
+        capture_output=True,
+        text=True,
+        env=env,
+        cwd=tmp_path,
+        timeout=SUBPROCESS_TIMEOUT,
+        check=False,
     )
     assert final.returncode == 0, final.stderr
     done = _check_consistent(out)

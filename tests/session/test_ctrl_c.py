@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 
 from rig.journal import Journal, sha256_file
-from tests.support import lightfield_capture_cmd
+from tests.support import SUBPROCESS_TIMEOUT, lightfield_capture_cmd
 
 
 def _start(out: Path) -> subprocess.Popen:
@@ -46,7 +46,7 @@ def _resume(out: Path) -> None:
         [sys.executable, "-m", "rig.cli.main", "resume", str(out)],
         capture_output=True,
         text=True,
-        timeout=180,
+        timeout=SUBPROCESS_TIMEOUT,
         check=False,
     )
     assert r.returncode == 0, r.stderr
@@ -59,7 +59,7 @@ def test_first_ctrl_c_finishes_the_frame_and_stops_resumable(tmp_path: Path) -> 
     proc = _start(out)
     _wait_for_frames(out, 3, proc)
     os.kill(proc.pid, signal.SIGINT)
-    _, err = proc.communicate(timeout=60)
+    _, err = proc.communicate(timeout=SUBPROCESS_TIMEOUT)
     assert proc.returncode == 130, err
     assert "rig resume" in err
     records = Journal.open(out / "journal.jsonl").records
@@ -78,7 +78,7 @@ def test_second_ctrl_c_aborts_at_once_and_stays_consistent(tmp_path: Path) -> No
     time.sleep(0.05)
     os.kill(proc.pid, signal.SIGINT)
     t0 = time.monotonic()
-    proc.communicate(timeout=30)
+    proc.communicate(timeout=SUBPROCESS_TIMEOUT)
     assert time.monotonic() - t0 < 10
     assert proc.returncode != 0
     _consistent(out)

@@ -16,6 +16,7 @@ from rig import devices
 from rig.errors import ConfigError
 from rig.journal import sha256_file
 from rig.session import Session, build_plan, resume, start
+from tests.support import SUBPROCESS_TIMEOUT
 
 ROOT = Path(__file__).resolve().parents[2]
 EXAMPLES = ROOT / "examples"
@@ -102,7 +103,9 @@ def test_scripted_probe_end_to_end(tmp_path: Path) -> None:
         "--azimuths",
         "0,120",
     ]
-    first = subprocess.run(cmd, capture_output=True, text=True, timeout=110, check=False)
+    first = subprocess.run(
+        cmd, capture_output=True, text=True, timeout=SUBPROCESS_TIMEOUT, check=False
+    )
     assert first.returncode == 0, first.stdout + first.stderr
     assert "complete=True" in first.stdout
     assert "HASH MISMATCH" not in first.stdout
@@ -111,6 +114,8 @@ def test_scripted_probe_end_to_end(tmp_path: Path) -> None:
     n = len(session.frames())
     assert n >= 2
     # run again: it resumes, finds everything there and shoots nothing
-    second = subprocess.run(cmd, capture_output=True, text=True, timeout=110, check=False)
+    second = subprocess.run(
+        cmd, capture_output=True, text=True, timeout=SUBPROCESS_TIMEOUT, check=False
+    )
     assert second.returncode == 0, second.stdout + second.stderr
     assert f"0 shot, {n} already there" in second.stdout

@@ -6,6 +6,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+from tests.support import SUBPROCESS_TIMEOUT
+
 ROOT = Path(__file__).resolve().parents[2]
 
 
@@ -14,7 +16,7 @@ def test_sim_render_bench_quick():
         [sys.executable, str(ROOT / "bench" / "sim_render.py"), "--quick"],
         capture_output=True,
         text=True,
-        timeout=110,
+        timeout=SUBPROCESS_TIMEOUT,
         check=True,
         cwd=ROOT,
     ).stdout

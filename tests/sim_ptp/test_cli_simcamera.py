@@ -7,6 +7,7 @@ import sys
 from drivers.ptp.ptpip_packets import InitCommandAck
 from rig.cli.main import main
 from tests.sim_ptp.conftest import PtpIpHost
+from tests.support import SUBPROCESS_TIMEOUT
 
 
 def test_serves_until_interrupted_and_prints_its_address():
@@ -25,7 +26,7 @@ def test_serves_until_interrupted_and_prints_its_address():
         assert isinstance(h.ack, InitCommandAck) and h.ack.friendly_name == "SimCam 1"
         h.close()
         proc.send_signal(signal.SIGINT)
-        _, err = proc.communicate(timeout=30)
+        _, err = proc.communicate(timeout=SUBPROCESS_TIMEOUT)
         assert proc.returncode == 0, err
         assert f"ptpip:127.0.0.1:{port}:{port}" in err
     finally:

@@ -8,6 +8,8 @@ from pathlib import Path
 
 import pytest
 
+from tests.support import SUBPROCESS_TIMEOUT
+
 BENCH = Path(__file__).resolve().parents[2] / "bench" / "tonemap.py"
 
 
@@ -18,7 +20,7 @@ def test_bench_quick_prints_the_table():
         [sys.executable, str(BENCH), "--quick", "--runs", "1", "--only", *methods],
         capture_output=True,
         text=True,
-        timeout=110,
+        timeout=SUBPROCESS_TIMEOUT,
         check=False,
     )
     assert proc.returncode == 0, proc.stderr
