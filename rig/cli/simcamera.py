@@ -95,13 +95,16 @@ def camera_command(
         # the server's OSError carries the whole sentence; drop the "[Errno N]" prefix
         raise ConfigError(f"{exc.strerror or exc}; --ptpip 127.0.0.1:0 picks a free port") from exc
     host, port = server.address
-    typer.echo(server.url, color=False)
-    typer.echo(
-        f"simulated camera {cam.vendor} {cam.model} (scene {scene}, time scale {time_scale:g}); "
-        f"gphoto2: --port ptpip:{host}:{port}:{port} --camera 'PTP/IP Camera'; Ctrl-C stops",
-        err=True,
-    )
+    # Ctrl-C is a clean stop from the moment the address is out: a client that reads it
+    # may interrupt before this process gets to its wait loop
     try:
+        typer.echo(server.url, color=False)
+        typer.echo(
+            f"simulated camera {cam.vendor} {cam.model} (scene {scene}, time scale "
+            f"{time_scale:g}); gphoto2: --port ptpip:{host}:{port}:{port} --camera "
+            "'PTP/IP Camera'; Ctrl-C stops",
+            err=True,
+        )
         while True:
             time.sleep(0.5)
     except KeyboardInterrupt:

@@ -107,12 +107,13 @@ def register(app: typer.Typer, sim: typer.Typer) -> None:
         except BaseException:
             sim_.close()
             raise
-        typer.echo(f"simulated GRBL on {where}")
-        typer.echo(
-            f"GRBL 1.1, time scale {time_scale:g}; open it with --motion {where}; Ctrl-C stops",
-            err=True,
-        )
+        # Ctrl-C is a clean stop from the moment the address is out (see rig sim camera)
         try:
+            typer.echo(f"simulated GRBL on {where}")
+            typer.echo(
+                f"GRBL 1.1, time scale {time_scale:g}; open it with --motion {where}; Ctrl-C stops",
+                err=True,
+            )
             threading.Event().wait()
         except KeyboardInterrupt:
             typer.echo("stopping the simulated controller", err=True)
