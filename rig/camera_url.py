@@ -8,6 +8,9 @@ URL                       camera
 ``usb:BUS.ADDR``          that bus and address, as ``lsusb`` prints them (``usb:1.4``)
 ``ptpip://HOST[:PORT]``   PTP/IP over the network (port 15740 by default)
 ``sim:``                  an in-process simulated camera on its simulated USB bus
+``sim:VENDOR``            the same with a vendor personality: ``canon-eos``,
+                          ``nikon``, ``sony`` or ``generic`` (``rig sim camera
+                          --vendor``)
 ========================  ==========================================================
 
 This is the only module of ``rig`` (with the ``rig sim``/``rig demo`` commands) that
@@ -29,7 +32,8 @@ def open_camera(url: str, **opts: Any) -> Any:
     Parameters
     ----------
     url : str
-        ``usb:``, ``usb:VID:PID``, ``usb:BUS.ADDR``, ``ptpip://HOST[:PORT]`` or ``sim:``.
+        ``usb:``, ``usb:VID:PID``, ``usb:BUS.ADDR``, ``ptpip://HOST[:PORT]``, ``sim:`` or
+        ``sim:VENDOR``.
     **opts
         ``timeouts`` (:class:`drivers.ptp.session.Timeouts`) for any camera;
         ``backend`` (a pyusb backend) for ``usb:``; ``guid``, ``friendly_name`` for
@@ -51,21 +55,20 @@ def open_camera(url: str, **opts: Any) -> Any:
         host, port = parse_address(text[len("ptpip://") :])
         transport = PtpIpTransport(host, port, **_only(opts, {"guid", "friendly_name"}, url))
     elif text.startswith("sim:"):
-        if text not in ("sim:", "sim://"):
-            raise ConfigError(f"{url}: the simulated camera takes no address; use sim:")
+        vendor = sim_personality(text)
         from drivers.ptp.usb import UsbTransport
-        from simulators.ptp import SimulatedCamera
+        from simulators.ptp.personalities import make_camera
 
         simulator = opts.pop("simulator", None)
         if simulator is None:
-            simulator = SimulatedCamera(**opts)
+            simulator = make_camera(vendor, **opts)
             opts = {}
         # the backend holds the simulator, so it lives as long as the link
         transport = UsbTransport.open("", backend=simulator.usb_backend())
     else:
         raise ConfigError(
             f"{url!r} is not a camera URL; use usb:, usb:VID:PID, usb:BUS.ADDR, "
-            "ptpip://HOST[:PORT] or sim:"
+            "ptpip://HOST[:PORT], sim: or sim:VENDOR"
         )
     if opts:
         transport.close()
@@ -77,6 +80,30 @@ def open_camera(url: str, **opts: Any) -> Any:
         raise
 
 
+#: simulated camera personalities ``sim:VENDOR`` names (simulators.ptp.personalities)
+SIM_VENDORS = ("generic", "canon-eos", "nikon", "sony")
+_SIM_ALIASES = {"": "generic", "canon": "canon-eos", "eos": "canon-eos"}
+
+
+def sim_personality(url: str) -> str:
+    """The personality a ``sim:`` URL names (``sim:`` alone is ``generic``)."""
+    text = url.strip()
+    rest = text[len("sim://") :] if text.startswith("sim://") else text[len("sim:") :]
+    key = rest.strip().strip("/").lower()
+    key = _SIM_ALIASES.get(key, key)
+    if key not in SIM_VENDORS:
+        raise ConfigError(
+            f"{url}: unknown simulated camera {rest!r}; use sim: or sim:VENDOR with VENDOR "
+            f"one of {', '.join(SIM_VENDORS)}"
+        )
+    return key
+
+
+def is_sim(url: str) -> bool:
+    """Whether ``url`` names an in-process simulated camera."""
+    return url.strip().startswith("sim:")
+
+
 def _only(opts: dict[str, Any], allowed: set[str], url: str) -> dict[str, Any]:
     extra = set(opts) - allowed
     if extra:
@@ -85,4 +112,4 @@ def _only(opts: dict[str, Any], allowed: set[str], url: str) -> dict[str, Any]:
     return picked
 
 
-__all__ = ["SCHEMES", "open_camera"]
+__all__ = ["SCHEMES", "SIM_VENDORS", "is_sim", "open_camera", "sim_personality"]

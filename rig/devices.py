@@ -28,8 +28,10 @@ DEFAULT_LINK_BYTES_PER_S = 35e6
 
 #: scenes the simulated camera shows for each plan
 SIM_SCENES = {"probe": "probe", "lightfield": "lightfield", "bracket": "sky"}
-#: CompressionSetting (0x5004) codes of the simulated body
+#: CompressionSetting (0x5004) codes of the simulated standard body
 SIM_FORMATS = {"jpeg": 2, "raw": 4, "raw+jpeg": 7}
+#: image format names the vendor modules take for the simulated vendor bodies
+SIM_FORMAT_NAMES = {"jpeg": "jpeg", "raw": "raw", "raw+jpeg": "raw+jpeg"}
 
 
 class PtpCamera:
@@ -111,7 +113,7 @@ class PtpCamera:
         fmt = self.camera.raw_format() if self.raw else 0
         out = []
         for handle in self.camera.trigger(object_format=fmt):
-            info = self.camera.session.get_object_info(handle)
+            info = self.camera.object_info(handle)
             if info.object_format == 0x3001:  # an association (folder), not a frame
                 continue
             self._infos[handle] = info
@@ -143,7 +145,7 @@ class PtpCamera:
         if obj.object_format not in (0x3801, 0x3808):
             return None
         sink = _MemorySink()
-        self.camera.session.get_object(obj.handle, sink, size=obj.size)
+        self.camera.read(obj.handle, sink, size=obj.size)
         return sink.buf.getvalue()
 
     def delete(self, obj: CapturedObject) -> None:
@@ -351,7 +353,10 @@ def connect(
     """
     camera: PtpCamera | None = None
     rig: MotionRig | None = None
-    sim_camera = camera_url.strip() in ("sim:", "sim://")
+    from rig.camera_url import is_sim, sim_personality
+
+    sim_camera = is_sim(camera_url)
+    vendor = sim_personality(camera_url) if sim_camera else ""
     sim_motion = bool(motion_url and motion_url.lower().startswith("sim://"))
     world = None
     try:
@@ -365,14 +370,20 @@ def connect(
             )
         if sim_camera:
             from rig.camera_url import open_camera as _open
-            from simulators.ptp import SimulatedCamera
+            from simulators.ptp.personalities import make_camera
 
-            sim = SimulatedCamera(world=world, frame_source=frames)
+            sim = make_camera(vendor, world=world, frame_source=frames)
             lens = sim_lens(frames, width, height)
             shot = width * height * 2 + width * height // 2
             ptp = _open("sim:", simulator=sim)
-            # the simulated body takes Nikon's CompressionSetting codes, as libgphoto2 does
-            ptp.set_raw_property(0x5004, SIM_FORMATS[sim_format])
+            if "image_format" in ptp.vendor.properties:
+                # a vendor body: its module names the formats (EOS ImageFormat, Nikon
+                # and Sony CompressionSetting tables)
+                ptp.set("image_format", SIM_FORMAT_NAMES[sim_format])
+            else:
+                # the standard body takes Nikon's CompressionSetting codes, as
+                # libgphoto2 labels them
+                ptp.set_raw_property(0x5004, SIM_FORMATS[sim_format])
             camera = PtpCamera(
                 ptp,
                 raw=raw,

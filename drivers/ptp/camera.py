@@ -6,11 +6,20 @@ nothing of the link: ``Camera.open(UsbTransport.open("..."))`` and
 ``Camera.open(PtpIpTransport(host))`` behave the same.
 
 Capture follows ISO 15740 §10.4.14: InitiateCapture, then one ObjectAdded event per
-file the shot wrote (two for a RAW+JPEG pair), then CaptureComplete. Each object is
-downloaded with GetObjectInfo then GetObject, streamed to a temporary file in the
-target directory while its SHA-256 is computed, fsynced, and renamed into place, so a
-frame either exists complete under its name or not at all. Names the camera supplies
-are sanitised first (:func:`sanitize_filename`): a camera may send ``../../x``.
+file the shot wrote (two for a RAW+JPEG pair), then CaptureComplete; vendor modules
+replace the release and the events (Canon EOS: RemoteReleaseOn and GetEvent records).
+Each object is downloaded (GetObjectInfo then GetObject, or the vendor's way),
+streamed to a temporary file in the target directory while its SHA-256 is computed,
+fsynced, and renamed into place, so a frame either exists complete under its name or
+not at all. Names the camera supplies are sanitised first (:func:`sanitize_filename`):
+a camera may send ``../../x`` or a right-to-left override.
+
+Some responders never send ObjectAdded after InitiateCapture (reported for Fujifilm
+bodies; libgphoto2 ``camera_fuji_capture`` works around it the same way): when a
+standard body has not yet proven that it sends the event, the object handle list is
+read before the release, and if no ObjectAdded arrives within
+:data:`ADDED_EVENT_GRACE` seconds the list is polled every :data:`HANDLE_POLL` seconds
+and the new handles are the shot's files.
 """
 
 from __future__ import annotations
@@ -30,9 +39,10 @@ from typing import Any
 
 from drivers.ptp.codec import DeviceInfo, DevicePropDesc, EnumForm, ObjectInfo, RangeForm
 from drivers.ptp.constants import EventCode, ObjectFormat, name_of
+from drivers.ptp.constants import OperationCode as Op
 from drivers.ptp.errors import PTPProtocolError
 from drivers.ptp.session import PTPStoreFull, Session, Timeouts
-from drivers.ptp.transport import Event, Transport
+from drivers.ptp.transport import DataSink, Event, Transport
 from drivers.ptp.vendors import vendor_for, vendor_name
 from drivers.ptp.vendors.generic import PropertySpec, Vendor
 from rig.errors import ConfigError, DeviceTimeout, LimitError, StorageError
@@ -52,8 +62,17 @@ _EXTENSIONS = {
 }
 #: seconds to wait for further files of a shot on bodies without CaptureComplete
 PAIR_GRACE = 1.0
+#: seconds without ObjectAdded after which a standard body's handle list is polled
+ADDED_EVENT_GRACE = 1.0
+#: seconds between two reads of the handle list while polling
+HANDLE_POLL = 0.5
 _RESERVED = {"CON", "PRN", "AUX", "NUL"} | {f"{p}{i}" for p in ("COM", "LPT") for i in range(10)}
-_BAD_CHARS = re.compile(r'[<>:"|?*\x00-\x1f\x7f]')
+_BAD_CHARS = re.compile(r'[<>:"|?*\x00-\x1f\x7f-\x9f]')
+#: format characters a name must not carry: bidirectional embeddings, overrides and
+#: isolates (U+202A-U+202E, U+2066-U+2069), marks (U+200E, U+200F, U+061C), zero
+#: widths (U+200B-U+200D, U+2060, U+FEFF): they make ``IMG_<RLO>GPJ.exe`` display as
+#: ``IMG_exe.JPG``
+_FORMAT_CHARS = re.compile("[\u061c\u200b-\u200f\u202a-\u202e\u2060-\u2069\ufeff]")
 
 
 # --------------------------------------------------------------------------- names
@@ -64,12 +83,16 @@ def sanitize_filename(name: str, *, fallback: str) -> str:
 
     Keeps only the last path component (``../../x`` -> ``x``, ``/etc/passwd`` ->
     ``passwd``, a Windows path -> its last part), cuts at the first NUL (PTP strings are C strings
-    on many bodies), replaces control and Windows-reserved characters with ``_``,
+    on many bodies), drops bidirectional and zero-width format characters (U+202E,
+    right-to-left override, would show ``IMG_<RLO>GPJ.exe`` as ``IMG_exe.JPG``),
+    replaces control and
+    Windows-reserved characters with ``_``,
     strips leading dots (no hidden files, never ``..``) and trailing dots/spaces,
     prefixes Windows device names (``CON``, ``NUL.JPG``, ``COM1``) with ``_`` and
     keeps the name within 255 UTF-8 bytes. An empty result becomes ``fallback``.
     """
     s = str(name).split("\x00", 1)[0]
+    s = _FORMAT_CHARS.sub("", s)
     s = s.replace("\\", "/").rsplit("/", 1)[-1]
     if len(s) >= 2 and s[1] == ":":
         s = s[2:]  # drive letter left after the split ("C:x")
@@ -265,7 +288,8 @@ class Camera:
     session : Session
         An open session (see :meth:`open`).
     vendor : Vendor, optional
-        Vendor extension; chosen from DeviceInfo's VendorExtensionID if omitted.
+        Vendor extension; chosen from DeviceInfo (:func:`drivers.ptp.vendors.vendor_for`)
+        if omitted.
     """
 
     def __init__(self, session: Session, *, vendor: Vendor | None = None) -> None:
@@ -274,7 +298,13 @@ class Camera:
             session.open()
         self.info: DeviceInfo = session.get_device_info()
         self.vendor: Vendor = vendor if vendor is not None else vendor_for(self.info)
+        session.names.update(getattr(self.vendor, "names", {}))
         session.device = f"{self.name} at {session.transport.url}"
+        #: whether this standard body has delivered a shot's files through ObjectAdded
+        self._added_events_seen = False
+        #: whether it has been caught not sending ObjectAdded (handles are polled then)
+        self._added_events_missing = EventCode.OBJECT_ADDED not in set(self.info.events_supported)
+        self._infos: dict[int, ObjectInfo] = {}
         self.vendor.prepare(session)
 
     @classmethod
@@ -285,9 +315,10 @@ class Camera:
         timeouts: Timeouts | None = None,
         session_id: int = 1,
         vendor: Vendor | None = None,
+        clock: Any = None,
     ) -> Camera:
         """Open a session on ``transport`` and identify the camera."""
-        session = Session(transport, timeouts=timeouts, session_id=session_id)
+        session = Session(transport, timeouts=timeouts, session_id=session_id, clock=clock)
         try:
             session.open()
             return cls(session, vendor=vendor)
@@ -297,6 +328,8 @@ class Camera:
 
     def close(self) -> None:
         """Close the session and release the device."""
+        with contextlib.suppress(Exception):
+            self.vendor.liveview_stop(self.session)
         self.session.close()
 
     def __enter__(self) -> Camera:
@@ -310,12 +343,18 @@ class Camera:
     def name(self) -> str:
         """``Manufacturer Model`` as the camera reports it."""
         parts = [self.info.manufacturer.strip(), self.info.model.strip()]
+        if len(parts[1].split()) > 1 and parts[1].lower().startswith(parts[0].lower()[:5]):
+            parts = parts[1:]  # "Canon Inc. Canon EOS R5" reads better as the model
         return " ".join(p for p in parts if p) or "PTP camera"
 
     @property
     def url(self) -> str:
         """Where the camera is (``usb:001.004``, ``ptpip://host:15740``)."""
         return self.session.transport.url
+
+    def capabilities(self) -> dict[str, Any]:
+        """What the driver module can do with this body (exposure, capture, RAW, live view)."""
+        return dict(self.vendor.capabilities())
 
     def describe(self) -> dict[str, Any]:
         """JSON-ready identity for session.json."""
@@ -330,6 +369,10 @@ class Camera:
             "vendor_extension": vendor_name(i.vendor_extension_id),
             "vendor_extension_desc": i.vendor_extension_desc,
             "vendor_module": self.vendor.name,
+            "vendor_key": self.vendor.key,
+            "maker": self.vendor.maker,
+            "unsupported": self.vendor.unsupported,
+            "capabilities": self.capabilities(),
             "operations_supported": [f"0x{c:04X}" for c in i.operations_supported],
             "events_supported": [f"0x{c:04X}" for c in i.events_supported],
             "device_properties_supported": [f"0x{c:04X}" for c in i.device_properties_supported],
@@ -345,16 +388,17 @@ class Camera:
         spec = self.vendor.properties.get(name)
         if spec is None:
             known = ", ".join(self.vendor.properties) or "none"
+            extra = f"; {self.vendor.unsupported}" if self.vendor.unsupported else ""
             raise ConfigError(
                 f"camera {self.session.device} has no {name.replace('_', ' ')} setting over "
-                f"PTP (it offers: {known})"
+                f"PTP (it offers: {known}){extra}"
             )
         return spec
 
     def read_property(self, name: str) -> PropertyState:
         """Read one setting: current value and the camera's allowed values."""
         spec = self._spec(name)
-        desc = self.session.get_prop_desc(spec.code)
+        desc = self.vendor.read_desc(self.session, spec)
         return self._state(spec, desc)
 
     def _state(self, spec: PropertySpec, desc: DevicePropDesc) -> PropertyState:
@@ -371,13 +415,13 @@ class Camera:
         )
 
     def properties(self) -> dict[str, PropertyState]:
-        """Every exposure setting the camera exposes (exposure time, f-number, ISO)."""
+        """Every setting the driver module exposes (exposure time, f-number, ISO...)."""
         return {name: self.read_property(name) for name in self.vendor.properties}
 
     def get(self, name: str) -> Any:
         """Current value of a setting (``Fraction`` seconds, float f-number, int ISO)."""
         spec = self._spec(name)
-        desc = self.session.get_prop_desc(spec.code)
+        desc = self.vendor.read_desc(self.session, spec)
         return spec.decode(desc.current_value)
 
     def allowed(self, name: str) -> tuple[Any, ...]:
@@ -403,24 +447,32 @@ class Camera:
         """Set a setting to the allowed value nearest ``value`` (in stops); say which.
 
         Raises :class:`rig.errors.LimitError` when the setting is read-only (mode dial
-        not on M) or a named value (``bulb``, ``auto``) is not offered.
+        not on M) or a named value (``bulb``, ``auto``) is not offered. An exposure
+        longer than the body's longest timed one is made in bulb where the module
+        supports it (Canon EOS: BulbStart/BulbEnd timed by the host).
         """
         spec = self._spec(name)
         requested = spec.parse(value)
-        desc = self.session.get_prop_desc(spec.code)
+        session, vendor = self.session, self.vendor
+        desc = vendor.read_desc(session, spec)
         if desc.get_set != 1:
             raise LimitError(
-                f"camera {self.session.device}: {spec.label.lower()} is read-only right now; "
+                f"camera {session.device}: {spec.label.lower()} is read-only right now; "
                 "turn the mode dial to M (manual) and retry"
             )
+        long_exposure = getattr(vendor, "long_exposure", None)
+        if long_exposure is not None and name == "exposure_time":
+            planned = long_exposure(session, spec, desc, requested)
+            if planned is not None:
+                return planned
         raw, off = self._snap(spec, desc, requested)
-        self.session.set_prop_value(spec.code, desc.datatype, raw)
-        applied_raw = self.session.get_prop_value(spec.code, desc.datatype)
+        vendor.write_value(session, spec, desc, raw)
+        applied_raw = vendor.read_value(session, spec, desc)
         applied = spec.decode(applied_raw)
         if applied_raw != raw:
             log.warning(
                 "%s: asked for %s, camera kept %s",
-                self.session.device,
+                session.device,
                 spec.format(spec.decode(raw)),
                 spec.format(applied),
             )
@@ -429,7 +481,7 @@ class Camera:
         if not result.exact:
             log.info(
                 "%s: %s %s snapped to %s",
-                self.session.device,
+                session.device,
                 spec.label,
                 spec.format(requested),
                 spec.format(applied),
@@ -463,6 +515,8 @@ class Camera:
         if allowed:
             decoded = [(int(raw), spec.decode(raw)) for raw in allowed]
             numeric = [(r, v) for r, v in decoded if _is_number(v) and v > 0]
+            if not numeric and any(_is_number(v) for _, v in decoded):
+                numeric = [(r, v) for r, v in decoded if _is_number(v)]
             if not numeric:
                 raise LimitError(
                     f"camera {self.session.device}: {spec.label.lower()} offers no numeric "
@@ -489,8 +543,19 @@ class Camera:
     def set_raw_property(self, code: int, value: int) -> int:
         """Set any device property by code to a wire value; return the read-back value.
 
-        For vendor settings without a logical name (image quality 0x5004...).
+        For vendor settings without a logical name (image quality 0x5004...). A code the
+        driver module knows under a name goes through the module's own operations.
         """
+        for spec in self.vendor.properties.values():
+            if spec.code == code:
+                desc = self.vendor.read_desc(self.session, spec)
+                if isinstance(desc.form, EnumForm) and value not in desc.form.values:
+                    raise LimitError(
+                        f"camera {self.session.device}: {spec.label} does not offer "
+                        f"{value}; allowed: {list(desc.form.values)}"
+                    )
+                self.vendor.write_value(self.session, spec, desc, value)
+                return self.vendor.read_value(self.session, spec, desc)
         desc = self.session.get_prop_desc(code)
         if isinstance(desc.form, EnumForm) and value not in desc.form.values:
             raise LimitError(
@@ -502,53 +567,83 @@ class Camera:
 
     # ------------------------------------------------------------------ capture
     def raw_format(self) -> int:
-        """The RAW ObjectFormat this camera captures (DNG, or the first non-JPEG format)."""
-        formats = [int(f) for f in self.info.capture_formats]
-        if ObjectFormat.DNG in formats:
-            return int(ObjectFormat.DNG)
-        for f in formats:
-            if f not in (ObjectFormat.EXIF_JPEG, ObjectFormat.ASSOCIATION):
-                return f
-        raise LimitError(
-            f"camera {self.session.device} lists no RAW capture format "
-            f"({', '.join(name_of(f) for f in formats) or 'none'}); shoot JPEG"
-        )
+        """The RAW ObjectFormat this camera captures, from the vendor's table.
+
+        Canon CR2 0xB103 / CR3 0xB108, Nikon NEF, Sony ARW 0xB101, Fujifilm RAF 0xB103,
+        DNG 0x3811 on standard bodies; never UndefinedImage 0x3800.
+        """
+        return int(self.vendor.raw_format(self.info))
+
+    def _poll_handles(self) -> bool:
+        """Whether to read the handle list before this release (see the module doc)."""
+        if not getattr(self.vendor, "polls_handles", False):
+            return False
+        if Op.GET_OBJECT_HANDLES not in set(self.info.operations_supported):
+            return False
+        return self._added_events_missing or not self._added_events_seen
 
     def trigger(self, *, object_format: int = 0, timeout: float | None = None) -> list[int]:
         """Fire once; return the handles of every object the shot added.
 
         Waits for CaptureComplete when the body reports it (so a RAW+JPEG pair yields
-        both handles), else for ObjectAdded plus :data:`PAIR_GRACE` seconds.
+        both handles), for as many files as the vendor knows the shot writes, else for
+        ObjectAdded plus :data:`PAIR_GRACE` seconds.
         """
         session = self.session
         stale = session.drain_events()
         if stale:
             log.info("%s: discarding %d stale events", session.device, len(stale))
+        before: set[int] | None = None
+        if self._poll_handles():
+            before = set(session.get_object_handles())
         self.vendor.trigger(session, object_format)
         limit = timeout if timeout is not None else session.timeouts.capture
-        return self._wait_for_objects(limit)
+        return self._wait_for_objects(limit, before)
 
-    def _wait_for_objects(self, limit: float) -> list[int]:
+    def _new_handles(self, before: set[int], known: list[int]) -> list[int]:
+        """Handles on the card now that were not there before the release (files only)."""
+        found = []
+        for h in self.session.get_object_handles():
+            if h in before or h in known:
+                continue
+            info = self.vendor.object_info(self.session, h)
+            before.add(h)
+            if info.object_format == ObjectFormat.ASSOCIATION:
+                continue  # a folder the shot created
+            self._infos[h] = info
+            found.append(h)
+        return found
+
+    def _wait_for_objects(self, limit: float, before: set[int] | None = None) -> list[int]:
         session, vendor = self.session, self.vendor
-        deadline = time.monotonic() + limit
+        start = time.monotonic()
+        deadline = start + limit
         until = {EventCode.CAPTURE_COMPLETE} if vendor.reports_capture_complete else None
+        expected = vendor.files_per_shot()
+        interval = float(getattr(vendor, "event_poll_interval", 0.5))
         handles: list[int] = []
         complete = False
         grace_until: float | None = None
+        next_poll = start + ADDED_EVENT_GRACE
+        polled = False
         while not complete:
             now = time.monotonic()
             end = deadline if grace_until is None else min(deadline, grace_until)
             if now >= end:
                 break
+            wait = min(end - now, interval)
+            if before is not None and not handles:
+                wait = min(wait, max(0.0, next_poll - now))
             events: list[Event] = session.wait_events(
                 until if grace_until is None else {EventCode.CAPTURE_COMPLETE},
-                timeout=min(end - now, 0.5),
+                timeout=wait,
             )
             events += vendor.poll_events(session)
             for ev in events:
                 if ev.code == EventCode.OBJECT_ADDED and ev.params:
                     if ev.params[0] not in handles:
                         handles.append(ev.params[0])
+                        self._added_events_seen = True
                 elif ev.code == EventCode.CAPTURE_COMPLETE:
                     complete = True
                 elif ev.code == EventCode.STORE_FULL:
@@ -560,6 +655,21 @@ class Camera:
                     )
                 else:
                     log.debug("%s: event %s %s", session.device, ev.name, ev.params)
+            if before is not None and time.monotonic() >= next_poll and (not handles or polled):
+                new = self._new_handles(before, handles)
+                if new and not polled:
+                    log.warning(
+                        "%s: the camera sent no ObjectAdded; found the shot's files by "
+                        "polling its object list every %g s",
+                        session.device,
+                        HANDLE_POLL,
+                    )
+                    self._added_events_missing = True
+                    polled = True
+                handles.extend(new)
+                next_poll = time.monotonic() + HANDLE_POLL
+            if expected is not None and len(handles) >= expected:
+                break
             if handles and not vendor.reports_capture_complete and grace_until is None:
                 grace_until = time.monotonic() + PAIR_GRACE
         if not handles:
@@ -568,7 +678,7 @@ class Camera:
                 "shutter release; check that it can fire (focus: set the lens to MF; card "
                 "present and writable; battery) and retry"
             )
-        if until and not complete:
+        if until and not complete and not (expected and len(handles) >= expected):
             log.warning(
                 "%s: no CaptureComplete within %g s; got %d file(s)",
                 session.device,
@@ -576,6 +686,11 @@ class Camera:
                 len(handles),
             )
         return handles
+
+    def object_info(self, handle: int) -> ObjectInfo:
+        """ObjectInfo of a captured object (cached from the shot when known)."""
+        info = self._infos.pop(handle, None)
+        return info if info is not None else self.vendor.object_info(self.session, handle)
 
     def capture(
         self,
@@ -604,7 +719,7 @@ class Camera:
         handles = self.trigger(object_format=self.raw_format() if raw else 0, timeout=timeout)
         files = []
         for handle in handles:
-            info = self.session.get_object_info(handle)
+            info = self.object_info(handle)
             if info.object_format == ObjectFormat.ASSOCIATION:
                 continue  # a folder the shot created, not a frame
             files.append(self.download(handle, directory, info=info, progress=progress))
@@ -627,9 +742,10 @@ class Camera:
         The bytes go to a temporary file in ``directory``, are fsynced, then renamed to
         the camera's (sanitised) filename, or ``name``; an existing file is never
         overwritten (``-1``, ``-2`` suffixes). On any failure the temporary file is
-        removed and nothing else is touched.
+        removed and nothing else is touched. Once the file is on disk the vendor is told
+        (Canon EOS: TransferComplete; Nikon: the SDRAM object is dropped).
         """
-        info = info if info is not None else self.session.get_object_info(handle)
+        info = info if info is not None else self.object_info(handle)
         ext = _EXTENSIONS.get(info.object_format, ".BIN")
         fallback = f"OBJ_{handle:08X}{ext}"
         final_name = sanitize_filename(
@@ -644,17 +760,18 @@ class Camera:
         sink = _FileSink(out, final_name, progress)
         try:
             # an object of unknown (>= 4 GiB) size gets the timeout of a 4 GiB transfer
-            self.session.get_object(handle, sink, size=size if size is not None else 1 << 32)
+            self.vendor.download(self.session, handle, sink, size if size is not None else 1 << 32)
             if size is not None and sink.count != size:
                 raise PTPProtocolError(
                     f"camera {self.session.device}: {info.filename!r} should be {size} bytes "
-                    f"(ObjectInfo), GetObject sent {sink.count}",
+                    f"(ObjectInfo), the camera sent {sink.count}",
                     field="ObjectInfo.object_compressed_size",
                 )
             path, digest = sink.finish()
         except BaseException:
             sink.abort()
             raise
+        self.vendor.finish_download(self.session, handle)
         return DownloadedFile(
             handle=handle,
             path=path,
@@ -665,9 +782,34 @@ class Camera:
             info=info,
         )
 
+    def read(self, handle: int, sink: DataSink, *, size: int) -> None:
+        """Read an object into ``sink`` the vendor's way, without releasing it.
+
+        For a look at a shot before it is saved (metering a JPEG): a Canon EOS shot held
+        for the PC stays held until :meth:`download` has it on disk.
+        """
+        self.vendor.download(self.session, handle, sink, size)
+
     def delete(self, handle: int) -> None:
-        """Delete an object from the card."""
-        self.session.delete_object(handle)
+        """Delete an object from the card (the vendor's way; see ``Vendor.delete``)."""
+        self.vendor.delete(self.session, handle)
+
+    # ------------------------------------------------------------------ live view
+    def liveview_start(self) -> None:
+        """Start live view (Canon EVF to PC, Nikon StartLiveView, Sony's live handle).
+
+        Raises :class:`~drivers.ptp.vendors.generic.LiveViewUnsupported` on a body or
+        module without live view.
+        """
+        self.vendor.liveview_start(self.session)
+
+    def liveview_frame(self) -> bytes:
+        """One live-view frame as JPEG bytes."""
+        return self.vendor.liveview_frame(self.session)
+
+    def liveview_stop(self) -> None:
+        """Stop live view."""
+        self.vendor.liveview_stop(self.session)
 
 
 def _is_number(v: Any) -> bool:
@@ -682,6 +824,8 @@ def _distance(spec: PropertySpec, a: Any, b: Any) -> float:
 
 
 __all__ = [
+    "ADDED_EVENT_GRACE",
+    "HANDLE_POLL",
     "PAIR_GRACE",
     "Camera",
     "DownloadedFile",

@@ -16,6 +16,7 @@ USB Still Image Capture Device Definition 1.0 section 7 (containers).
 from __future__ import annotations
 
 import dataclasses
+import logging
 import struct
 from collections.abc import Sequence
 from typing import Any, ClassVar, Self
@@ -437,6 +438,12 @@ class ObjectInfo(_Dataset):
 
     ``object_compressed_size`` is a u32: devices report 0xFFFFFFFF for objects of
     4 GiB or more. Dates are PTP date-time strings (``YYYYMMDDThhmmss[.s]``).
+
+    :meth:`unpack` is strict about the 52-byte fixed part and lenient about the four
+    strings after it: real responders send ObjectInfo that ends after the fixed part or
+    lacks the Keywords string, and libgphoto2 (``ptp-pack.c`` ``ptp_unpack_OI``) checks
+    only the fixed part's length. Missing strings read as empty; the first such dataset
+    is logged once.
     """
 
     storage_id: int = 0
@@ -480,6 +487,49 @@ class ObjectInfo(_Dataset):
         ("modification_date", _STR),
         ("keywords", _STR),
     )
+
+    #: bytes before the first string
+    FIXED_SIZE: ClassVar[int] = 52
+
+    @classmethod
+    def unpack(cls, buf: bytes | memoryview) -> Self:
+        """Decode: the fixed part strictly, the trailing strings leniently (see class doc)."""
+        r = Reader(buf, what=cls.__name__)
+        fields = cls._FIELDS
+        values: dict[str, Any] = {}
+        strings = [(n, d) for n, d in fields if d == _STR]
+        for name, dtype in fields:
+            if dtype == _STR:
+                break
+            values[name] = r.value(dtype, name)
+        missing = []
+        for name, _ in strings:
+            if r.remaining() == 0:
+                missing.append(name)
+                continue
+            start = r.offset
+            try:
+                values[name] = r.string(name)
+            except PTPProtocolError:
+                r.offset = start
+                missing.append(name)
+                r.offset = len(r.buf)
+        if missing:
+            _note_short_object_info(missing)
+        return cls(**values)
+
+
+_short_object_info_noted = False
+
+
+def _note_short_object_info(missing: list[str]) -> None:
+    global _short_object_info_noted
+    if not _short_object_info_noted:
+        _short_object_info_noted = True
+        logging.getLogger("drivers.ptp.codec").warning(
+            "the camera sent ObjectInfo without %s; reading them as empty (logged once)",
+            ", ".join(missing),
+        )
 
 
 @dataclasses.dataclass(frozen=True)

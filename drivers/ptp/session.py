@@ -145,14 +145,46 @@ RESPONSE_ERRORS: dict[int, tuple[type[PTPResponseError], str]] = {
 }
 
 
-def response_error(response: Response, operation: int, device: str) -> PTPResponseError:
-    """The typed error for a non-OK ``response`` to ``operation`` from ``device``."""
+def response_error(
+    response: Response, operation: int, device: str, names: dict[int, str] | None = None
+) -> PTPResponseError:
+    """The typed error for a non-OK ``response`` to ``operation`` from ``device``.
+
+    ``names`` adds the vendor's names of its own operation codes (``RemoteReleaseOn``).
+    """
     cls, hint = RESPONSE_ERRORS.get(response.code, (PTPResponseError, ""))
     params = f" {response.params}" if response.params else ""
-    msg = f"camera {device}: {name_of(operation)} answered {name_of(response.code)}{params}"
+    op = _named(operation, names)
+    msg = f"camera {device}: {op} answered {name_of(response.code)}{params}"
     if hint:
         msg += f"; {hint}"
     return cls(msg, code=response.code, operation=operation, params=tuple(response.params))
+
+
+def _named(code: int, names: dict[int, str] | None) -> str:
+    if names and code in names:
+        return f"{names[code]} (0x{code:04X})"
+    return name_of(code)
+
+
+class WallClock:
+    """Real time: what a :class:`Session` waits with unless given another clock.
+
+    A session takes any object with ``now()`` (seconds) and ``sleep(seconds)``; tests
+    hand it the simulator's clock so waits and the body's busy windows share one time
+    base.
+    """
+
+    @staticmethod
+    def now() -> float:
+        """Seconds on the monotonic clock."""
+        return time.monotonic()
+
+    @staticmethod
+    def sleep(seconds: float) -> None:
+        """Sleep ``seconds`` (nothing if not positive)."""
+        if seconds > 0:
+            time.sleep(seconds)
 
 
 # --------------------------------------------------------------------------- timeouts
@@ -327,7 +359,13 @@ class Session:
         Per-class timeouts.
     events : bool
         Read events in a background thread (the default). Byte-exact tests turn it off.
+    clock : object, optional
+        ``now()``/``sleep()`` used for DeviceBusy retries and vendor polling
+        (:class:`WallClock` if omitted).
     """
+
+    #: longest pause between DeviceBusy retries, seconds (vendors may lower it)
+    busy_backoff_max = 1.0
 
     def __init__(
         self,
@@ -336,6 +374,7 @@ class Session:
         session_id: int = 1,
         timeouts: Timeouts | None = None,
         events: bool = True,
+        clock: object | None = None,
     ) -> None:
         if not 0 < session_id <= 0xFFFFFFFF:
             raise ValueError(f"session id must be a non-zero u32, got {session_id}")
@@ -346,6 +385,9 @@ class Session:
         self.is_open = False
         self.recoveries = 0
         self.events = EventQueue()
+        self.clock: WallClock = clock if clock is not None else WallClock()  # type: ignore[assignment]
+        #: vendor names of vendor operation codes, for messages
+        self.names: dict[int, str] = {}
         self._want_events = events
         self._pump: _EventPump | None = None
         self._tid = 0
@@ -396,6 +438,14 @@ class Session:
             self._pump = None
 
     # ------------------------------------------------------------------ transactions
+    def name(self, code: int) -> str:
+        """Human name of an operation code, vendor names included."""
+        return _named(code, self.names)
+
+    def error(self, response: Response, code: int) -> PTPResponseError:
+        """The typed error for a non-OK ``response`` to operation ``code``."""
+        return response_error(response, code, self.device, self.names)
+
     @property
     def next_transaction_id(self) -> int:
         """The id the next transaction will carry."""
@@ -442,17 +492,18 @@ class Session:
         timeout: float | None,
     ) -> Response:
         timeout = timeout if timeout is not None else self.timeouts.for_operation(code)
-        deadline = time.monotonic() + self.timeouts.busy
+        clock = self.clock
+        deadline = clock.now() + self.timeouts.busy
         delay = 0.02
         while True:
             response = self._once(code, params, data, sink, timeout)
             if response.code != RC.DEVICE_BUSY:
                 return response
-            if time.monotonic() + delay > deadline:
+            if clock.now() + delay > deadline:
                 return response
-            log.info("%s: %s busy; retrying in %.2f s", self.device, name_of(code), delay)
-            time.sleep(delay)
-            delay = min(delay * 2, 1.0)
+            log.info("%s: %s busy; retrying in %.2f s", self.device, self.name(code), delay)
+            clock.sleep(delay)
+            delay = min(delay * 2, self.busy_backoff_max)
 
     def transact(
         self,
@@ -500,7 +551,7 @@ class Session:
                 except (TransportError, PTPProtocolError) as exc:
                     self._recover(exc)
                     if repeatable and attempt == 1:
-                        log.warning("%s: retrying %s after recovery", self.device, name_of(code))
+                        log.warning("%s: retrying %s after recovery", self.device, self.name(code))
                         continue
                     raise _after_recovery(exc, code, repeated=attempt > 1) from exc
                 except BaseException as exc:
@@ -510,13 +561,13 @@ class Session:
                         self._recover(exc)
                     raise
                 if response.code in (RC.SESSION_NOT_OPEN, RC.INVALID_TRANSACTION_ID):
-                    err = response_error(response, code, self.device)
+                    err = self.error(response, code)
                     self._recover(err)
                     if repeatable and attempt == 1:
                         continue
                     raise err
                 if check and response.code != RC.OK:
-                    raise response_error(response, code, self.device)
+                    raise self.error(response, code)
                 return response
 
     def request(
@@ -528,7 +579,7 @@ class Session:
         limit: int = DATASET_LIMIT,
     ) -> tuple[Response, bytes]:
         """Run a transaction whose data phase (a dataset) is returned in memory."""
-        sink = BytesSink(limit, what=f"{name_of(code)} data")
+        sink = BytesSink(limit, what=f"{self.name(code)} data")
         response = self.transact(code, params, sink=sink, timeout=timeout)
         return response, sink.data
 
@@ -671,5 +722,6 @@ __all__ = [
     "PTPTransactionCancelled",
     "Session",
     "Timeouts",
+    "WallClock",
     "response_error",
 ]

@@ -18,7 +18,10 @@ import typer
 
 from rig.errors import ConfigError
 
-CAMERA_HELP = "Camera URL: usb:, usb:VID:PID, usb:BUS.ADDR, ptpip://HOST[:PORT] or sim:"
+CAMERA_HELP = (
+    "Camera URL: usb:, usb:VID:PID, usb:BUS.ADDR, ptpip://HOST[:PORT], sim: or "
+    "sim:canon-eos|nikon|sony"
+)
 
 
 def _camera_option() -> Any:
@@ -56,7 +59,6 @@ def info_command(camera: str = _camera_option()) -> None:
     from rich.table import Table
 
     from drivers.ptp.constants import name_of
-    from drivers.ptp.vendors import vendor_name
     from rig.camera_url import open_camera
 
     console = _console()
@@ -71,9 +73,10 @@ def info_command(camera: str = _camera_option()) -> None:
             ("Serial number", i.serial_number),
             ("Firmware", i.device_version),
             ("PTP version", f"{i.standard_version / 100:.2f}"),
-            ("Vendor extension", vendor_name(i.vendor_extension_id)),
-            ("Driver module", cam.vendor.name),
-            ("Operations", ", ".join(name_of(c) for c in i.operations_supported)),
+            ("Vendor extension", _extension(i)),
+            ("Driver module", f"{cam.vendor.name} ({cam.vendor.key})"),
+            ("Can do", _capabilities(cam.capabilities())),
+            ("Operations", ", ".join(cam.session.name(c) for c in i.operations_supported)),
             ("Events", ", ".join(name_of(c) for c in i.events_supported)),
             ("Properties", ", ".join(name_of(c) for c in i.device_properties_supported)),
             ("Capture formats", ", ".join(name_of(c) for c in i.capture_formats)),
@@ -85,9 +88,34 @@ def info_command(camera: str = _camera_option()) -> None:
             cap = st.max_capacity / 1e9
             label = st.volume_label or st.storage_description or "storage"
             rows.append((f"Storage 0x{sid:08X}", f"{label}: {free:.1f} GB free of {cap:.1f} GB"))
+        if cam.vendor.unsupported:
+            rows.insert(8, ("Not supported", cam.vendor.unsupported))
         for k, v in rows:
             table.add_row(k, str(v))
         console.print(table)
+
+
+def _extension(info: Any) -> str:
+    """The VendorExtensionID, and the maker it stands for when the body is in MTP mode."""
+    from drivers.ptp.vendors import effective_vendor_id, vendor_name
+
+    text = vendor_name(info.vendor_extension_id)
+    real = effective_vendor_id(info)
+    if real != info.vendor_extension_id:
+        text += f", read as {vendor_name(real)} from Manufacturer {info.manufacturer!r}"
+    return text
+
+
+def _capabilities(caps: dict[str, Any]) -> str:
+    """One line: settings, capture, RAW format, live view."""
+    parts = [f"settings: {', '.join(caps.get('exposure') or ['none'])}"]
+    parts.append("capture" if caps.get("capture") else "no capture")
+    if caps.get("raw"):
+        parts.append(f"RAW {caps['raw']}")
+    parts.append("live view" if caps.get("liveview") else "no live view")
+    if caps.get("bulb"):
+        parts.append("bulb")
+    return "; ".join(parts)
 
 
 def props_command(camera: str = _camera_option()) -> None:
@@ -104,7 +132,12 @@ def props_command(camera: str = _camera_option()) -> None:
         table.add_column("current")
         table.add_column("writable")
         table.add_column("allowed values")
-        for st in cam.properties().values():
+        states = cam.properties()
+        if not states:
+            why = cam.vendor.unsupported or "its driver module exposes no settings"
+            console.print(f"{cam.name} at {cam.url}: no exposure settings over PTP ({why})")
+            return
+        for st in states.values():
             allowed = ", ".join(st.formatted(v) for v in st.allowed) or "(any)"
             table.add_row(
                 st.label,

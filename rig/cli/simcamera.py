@@ -2,10 +2,16 @@
 
     rig sim camera                                  # ptpip://127.0.0.1:15740, test pattern
     rig sim camera --ptpip 127.0.0.1:0 --scene probe --time-scale 0.1
+    rig sim camera --vendor canon-eos               # a Canon EOS body (nikon, sony too)
 
 It prints the camera URL (``ptpip://HOST:PORT``) that ``rig camera ... --camera`` takes,
 and the matching gphoto2 port (``ptpip:HOST:PORT:PORT``: libgphoto2 reads the event port
 from the fourth field and would otherwise use 15740). Port 0 picks a free port.
+
+Vendors (``--vendor``): ``generic`` is a standard ISO 15740 body; ``canon-eos``,
+``nikon`` and ``sony`` follow those makers' protocols as libgphoto2 records them (see
+:mod:`simulators.ptp.personalities`), so gphoto2 and ``rig camera`` drive them through
+their vendor paths.
 
 Scenes: ``pattern`` is the built-in test pattern scaled by exposure
 (:mod:`simulators.ptp.pattern`); every other name (``probe``, ``lightfield``, ``wedge``,
@@ -60,6 +66,9 @@ def camera_command(
     width: int = typer.Option(1200, "--width", help="Frame width in pixels."),
     height: int = typer.Option(800, "--height", help="Frame height in pixels."),
     seed: int = typer.Option(0, "--seed", help="Seed of the scene and sensor noise."),
+    vendor: str = typer.Option(
+        "generic", "--vendor", help="Camera personality: generic, canon-eos, nikon or sony."
+    ),
     link_speed: float | None = typer.Option(
         None,
         "--link-speed",
@@ -69,7 +78,8 @@ def camera_command(
 ) -> None:
     """Serve the simulated camera over PTP/IP until Ctrl-C."""
     from simulators.clock import Clock
-    from simulators.ptp import PtpIpServer, SimulatedCamera
+    from simulators.ptp import PtpIpServer
+    from simulators.ptp.personalities import make_camera, personality_name
     from simulators.ptp.ptpip import parse_hostport
     from simulators.world import World
 
@@ -83,11 +93,15 @@ def camera_command(
         host, port = parse_hostport(ptpip)
     except ValueError as exc:
         raise ConfigError(f"--ptpip {exc}") from exc
+    try:
+        personality = personality_name(vendor)
+    except ValueError as exc:
+        raise ConfigError(f"--vendor: {exc}") from None
     source = _frame_source(scene, width, height, seed)
     clock = Clock(time_scale)
     world = World(scene=getattr(source, "scene", None), clock=clock, seed=seed)
     extra = {} if link_speed is None else {"link_bytes_per_s": link_speed * 1e6}
-    cam = SimulatedCamera(world, frame_source=source, clock=clock, **extra)
+    cam = make_camera(personality, world, frame_source=source, clock=clock, **extra)
     server = PtpIpServer(cam, host, port)
     try:
         server.start()
@@ -97,7 +111,8 @@ def camera_command(
     host, port = server.address
     typer.echo(server.url, color=False)
     typer.echo(
-        f"simulated camera {cam.vendor} {cam.model} (scene {scene}, time scale {time_scale:g}); "
+        f"simulated camera {cam.vendor} {cam.model} ({personality}, scene {scene}, time "
+        f"scale {time_scale:g}); "
         f"gphoto2: --port ptpip:{host}:{port}:{port} --camera 'PTP/IP Camera'; Ctrl-C stops",
         err=True,
     )

@@ -27,6 +27,16 @@ knob                   what the initiator sees
 ``slow_link``          the link moves ``bytes_per_s`` instead of the modelled bandwidth
 ``claimed_elsewhere``  USB: claim_interface fails with ``EBUSY`` (another process, e.g.
                        gvfs or ptpcamerad, holds the interface) until switched off
+``busy_after_shot_s``  the body answers DeviceBusy to releases and property writes for
+                       that many simulated seconds after each shot's files are written
+                       (a card write; stays set)
+``no_object_added``    the body writes the shot's files but never sends ObjectAdded or
+                       CaptureComplete (reported for Fujifilm bodies; stays set)
+``silent_status``      a Canon EOS body reports no CameraStatusChanged records, so a
+                       release during a busy window meets DeviceBusy (stays set)
+``short_object_info``  ObjectInfo ends after the fixed part (``"fixed"``) or lacks the
+                       Keywords string (``"keywords"``), as some responders send it
+                       (stays set)
 =====================  ===================================================================
 """
 
@@ -68,6 +78,14 @@ class Faults:
         self._slow: float | None = None
         self._claimed = False
         self.fired: list[str] = []  # which knobs went off, in order (for test messages)
+        #: simulated seconds of DeviceBusy after each shot (0: none)
+        self.busy_after_shot_s = 0.0
+        #: never send ObjectAdded / CaptureComplete after a capture
+        self.no_object_added = False
+        #: None, "fixed" (ObjectInfo without its strings) or "keywords" (without Keywords)
+        self.short_object_info: str | None = None
+        #: Canon EOS: leave CameraStatusChanged out of GetEvent
+        self.silent_status = False
 
     # ------------------------------------------------------------------ arming
     def busy(self, n_calls: int, op: int | None = None) -> None:

@@ -49,7 +49,14 @@ from simulators.ptp.exposure import (
     shutter_code,
 )
 from simulators.ptp.faults import Faults
-from simulators.ptp.storage import ALL_HANDLES, STORAGE_ID, Card, ptp_datetime, sha256_hex
+from simulators.ptp.storage import (
+    ALL_HANDLES,
+    STORAGE_ID,
+    Card,
+    CardObject,
+    ptp_datetime,
+    sha256_hex,
+)
 from simulators.ptp.timing import USB2_BYTES_PER_S, Link
 from simulators.world import World
 
@@ -92,6 +99,8 @@ _SUPPORTED_EVENTS = (
     EventCode.CAPTURE_COMPLETE,
 )
 _EVENT_QUEUE_LIMIT = 4096
+#: bytes of ObjectInfo before its first string (ISO 15740 5.5.2: 15 fixed fields)
+OBJECT_INFO_FIXED = 52
 
 
 @dataclasses.dataclass(frozen=True)
@@ -220,6 +229,14 @@ class SimulatedCamera:
         self._event_cv = threading.Condition()
         self._base_time = _dt.datetime(2026, 1, 1, 12, 0, 0)
         self._base_clock = clock.now()
+        self._busy_until = -1.0
+        #: how many operations were answered DeviceBusy by a busy window
+        self.busy_answers = 0
+        #: objects held in camera RAM, not on the card (Canon PC transfer, Nikon SDRAM)
+        self.ram: dict[int, CardObject] = {}
+        #: every (operation, params) the camera executed, for sequence tests
+        self.log: list[tuple[int, tuple[int, ...]]] = []
+        self._liveview_frames = 0
         self._props = self._make_props()
         self._usb_backend: SimUsbBackend | None = None
 
@@ -246,6 +263,13 @@ class SimulatedCamera:
             if code == PropertyCode.DATE_TIME:
                 return self._now_string()
             return self._props[code].value
+
+    def vendor_value(self, code: int) -> object:
+        """Current value of property ``code`` in the body's own encoding (for tests).
+
+        A vendor personality answers for its vendor properties (Canon Tv 0xD102...).
+        """
+        return self.property_value(code)
 
     def turn_dial(self, code: int, value: object) -> None:
         """Change a property on the camera body, as the photographer would.
@@ -349,10 +373,26 @@ class SimulatedCamera:
             self._event_cv.notify_all()
 
     # ------------------------------------------------------------------ operations
-    @staticmethod
-    def expects_data_out(op: int) -> bool:
+    #: operations whose data phase goes from the initiator to the camera
+    data_out_operations: frozenset[int] = DATA_OUT_OPERATIONS
+    #: operations answered DeviceBusy while the body is busy (writing to its card)
+    busy_operations: frozenset[int] = frozenset({Op.INITIATE_CAPTURE})
+    #: the personality name (``rig sim camera --vendor``)
+    personality = "generic"
+
+    def expects_data_out(self, op: int) -> bool:
         """Whether operation ``op`` is followed by a data phase from the initiator."""
-        return op in DATA_OUT_OPERATIONS
+        return op in self.data_out_operations
+
+    def busy_for(self, seconds: float) -> None:
+        """Answer DeviceBusy to :attr:`busy_operations` for ``seconds`` (simulated) from now."""
+        with self._lock:
+            self._busy_until = max(self._busy_until, self.clock.now() + float(seconds))
+
+    @property
+    def busy(self) -> bool:
+        """Whether the body is inside a busy window now."""
+        return self.clock.now() < self._busy_until
 
     def execute(
         self,
@@ -376,6 +416,7 @@ class SimulatedCamera:
         """
         p = [*(int(x) for x in params), 0, 0, 0, 0, 0][:5]
         with self._lock:
+            self.log.append((int(op), tuple(int(x) for x in params)))
             if op == Op.GET_DEVICE_INFO:
                 if self.faults.take_busy(op):
                     return Reply(Resp.DEVICE_BUSY)
@@ -395,6 +436,9 @@ class SimulatedCamera:
                 return Reply(Resp.INVALID_TRANSACTION_ID)
             self._last_tid = transaction_id
             if self.faults.take_busy(op):
+                return Reply(Resp.DEVICE_BUSY)
+            if op in self.busy_operations and self.clock.now() < self._busy_until:
+                self.busy_answers += 1
                 return Reply(Resp.DEVICE_BUSY)
             handler = self._HANDLERS.get(op)
             if handler is None:
@@ -439,20 +483,31 @@ class SimulatedCamera:
         handles = self.card.handles(p[1], p[2])
         return Reply(Resp.OK, data=codec.pack_value(DataType.AUINT32, handles))
 
+    def lookup(self, handle: int) -> CardObject | None:
+        """The object with ``handle`` on the card or in camera RAM."""
+        obj = self.card.get(handle)
+        return obj if obj is not None else self.ram.get(handle)
+
     def _get_object_info(self, tid: int, p: list[int], data: bytes | None) -> Reply:
-        obj = self.card.get(p[0])
+        obj = self.lookup(p[0])
         if obj is None:
             return Reply(Resp.INVALID_OBJECT_HANDLE)
-        return Reply(Resp.OK, data=obj.info().pack())
+        data = obj.info().pack()
+        short = self.faults.short_object_info
+        if short == "fixed":
+            data = data[:OBJECT_INFO_FIXED]
+        elif short == "keywords":
+            data = data[:-1]  # the empty Keywords string is the single byte 0x00
+        return Reply(Resp.OK, data=data)
 
     def _get_object(self, tid: int, p: list[int], data: bytes | None) -> Reply:
-        obj = self.card.get(p[0])
+        obj = self.lookup(p[0])
         if obj is None or obj.is_folder:
             return Reply(Resp.INVALID_OBJECT_HANDLE)
         return Reply(Resp.OK, data=memoryview(obj.data))
 
     def _get_partial_object(self, tid: int, p: list[int], data: bytes | None) -> Reply:
-        obj = self.card.get(p[0])
+        obj = self.lookup(p[0])
         if obj is None or obj.is_folder:
             return Reply(Resp.INVALID_OBJECT_HANDLE)
         offset, max_bytes = p[1], p[2]
@@ -463,7 +518,7 @@ class SimulatedCamera:
         return Reply(Resp.OK, (len(chunk),), data=chunk)
 
     def _get_thumb(self, tid: int, p: list[int], data: bytes | None) -> Reply:
-        obj = self.card.get(p[0])
+        obj = self.lookup(p[0])
         if obj is None:
             return Reply(Resp.INVALID_OBJECT_HANDLE)
         if not obj.thumbnail:
@@ -471,6 +526,9 @@ class SimulatedCamera:
         return Reply(Resp.OK, data=obj.thumbnail)
 
     def _delete_object(self, tid: int, p: list[int], data: bytes | None) -> Reply:
+        if p[0] in self.ram:
+            del self.ram[p[0]]
+            return Reply(Resp.OK)
         if p[0] != ALL_HANDLES:
             obj = self.card.get(p[0])
             if obj is None:
@@ -576,29 +634,79 @@ class SimulatedCamera:
         return form.values if isinstance(form, EnumForm) else ()
 
     def _expose(
-        self, tid: int, settings: ExposureSettings, index: int, formats: tuple[str, ...]
+        self,
+        tid: int,
+        settings: ExposureSettings,
+        index: int,
+        formats: tuple[str, ...],
+        open_s: float | None = None,
     ) -> None:
+        """Expose, write and announce one shot (on a worker thread).
+
+        ``open_s`` is how long the shutter is still to stay open (the exposure time
+        when None; 0 for a bulb shot whose shutter was already open).
+        """
         try:
             # the pose is read once, when the shutter opens (FrameSource contract)
             files = self.frame_source.capture(
                 settings, self.world, frame_index=index, formats=formats
             )
-            self.clock.sleep(settings.exposure_time_s)
+            files = [self.name_file(f) for f in files]
+            self.clock.sleep(settings.exposure_time_s if open_s is None else open_s)
             total = sum(len(f.data) for f in files)
             self.clock.sleep(self.processing_s + total / self.card_write_bytes_per_s)
-            stamp = self._now_string()
-            added = [self._store(f, settings, index, stamp) for f in files]
-            for handle in added:
-                self.post_event(EventCode.OBJECT_ADDED, (handle,), tid)
+            self.deliver(tid, files, settings, index)
         finally:
             with self._lock:
                 self._capturing = False
-        self.post_event(EventCode.CAPTURE_COMPLETE, (), tid)
+        self.after_shot(tid)
 
-    def _store(self, f: SimFile, settings: ExposureSettings, index: int, stamp: str) -> int:
-        obj = self.card.add_file(
-            f.filename, f.data, f.object_format, thumbnail=f.thumbnail, captured_at=stamp
-        )
+    def name_file(self, f: SimFile) -> SimFile:
+        """The file as this body names and labels it (a vendor renames its RAW)."""
+        return f
+
+    def deliver(
+        self, tid: int, files: list[SimFile], settings: ExposureSettings, index: int
+    ) -> None:
+        """Write the shot's files and tell the initiator (standard: ObjectAdded each)."""
+        stamp = self._now_string()
+        added = [self._store(f, settings, index, stamp) for f in files]
+        if not self.faults.no_object_added:
+            for handle in added:
+                self.post_event(EventCode.OBJECT_ADDED, (handle,), tid)
+
+    def after_shot(self, tid: int) -> None:
+        """After the files are written (standard: CaptureComplete)."""
+        if not self.faults.no_object_added:
+            self.post_event(EventCode.CAPTURE_COMPLETE, (), tid)
+
+    def _store(
+        self,
+        f: SimFile,
+        settings: ExposureSettings,
+        index: int,
+        stamp: str,
+        *,
+        handle: int | None = None,
+        record: bool = True,
+    ) -> int:
+        """Put a shot's file on the card (or, with ``handle``, into camera RAM).
+
+        ``record=False`` keeps it out of :attr:`captured` (a second copy of a file
+        already recorded, such as the RAM copy of a shot also written to the card).
+        """
+        if handle is None:
+            obj = self.card.add_file(
+                f.filename, f.data, f.object_format, thumbnail=f.thumbnail, captured_at=stamp
+            )
+        else:
+            obj = CardObject(
+                handle, 0, f.filename, f.object_format, bytes(f.data), f.thumbnail, stamp
+            )
+            obj.storage_id = 0
+            self.ram[handle] = obj
+        if not record:
+            return obj.handle
         with self._lock:
             self.captured.append(
                 CapturedFile(
@@ -612,6 +720,38 @@ class SimulatedCamera:
                 )
             )
         return obj.handle
+
+    def liveview_jpeg(self, max_width: int = 960) -> bytes:
+        """One live-view frame: a JPEG of what the sensor sees now, at most ``max_width``.
+
+        It is exposed at the current settings like a shot (noise from its own frame
+        counter), but nothing is stored, counted or announced, and no ground truth is
+        written.
+        """
+        import copy
+
+        import cv2
+        import numpy as np
+
+        source = self.frame_source
+        if getattr(source, "truth_dir", None) is not None:
+            source = copy.copy(source)
+            source.truth_dir = None  # type: ignore[attr-defined]
+        with self._lock:
+            self._liveview_frames += 1
+            index = 1_000_000 + self._liveview_frames
+            settings = self.settings
+        if settings.exposure_time_s <= 0:  # bulb: preview at 1/30 s
+            settings = ExposureSettings(1 / 30, settings.f_number, settings.iso)
+        files = source.capture(settings, self.world, frame_index=index, formats=("jpeg",))
+        jpeg = bytes(files[0].data)
+        img = cv2.imdecode(np.frombuffer(jpeg, np.uint8), cv2.IMREAD_COLOR)
+        if img is None or img.shape[1] <= max_width:
+            return jpeg
+        h = max(1, round(img.shape[0] * max_width / img.shape[1]))
+        small = cv2.resize(img, (max_width, h), interpolation=cv2.INTER_AREA)
+        ok, enc = cv2.imencode(".jpg", small, [cv2.IMWRITE_JPEG_QUALITY, 85])
+        return enc.tobytes() if ok else jpeg
 
     def store_file(self, file: SimFile) -> int:
         """Put a file on the card as if shot earlier (no event); return its handle."""

@@ -38,6 +38,8 @@ class CardObject:
     thumbnail: bytes | None = None
     captured_at: str = ""
     sequence_number: int = 0
+    #: 0 for an object held in camera RAM (Canon PC transfer, Nikon SDRAM)
+    storage_id: int = STORAGE_ID
 
     @property
     def is_folder(self) -> bool:
@@ -49,7 +51,7 @@ class CardObject:
         width, height, depth = image_size(self.data, self.object_format)
         tw, th, _ = image_size(self.thumbnail or b"", ObjectFormat.EXIF_JPEG)
         return ObjectInfo(
-            storage_id=STORAGE_ID,
+            storage_id=self.storage_id,
             object_format=self.object_format,
             protection_status=0,
             object_compressed_size=min(len(self.data), 0xFFFFFFFF),

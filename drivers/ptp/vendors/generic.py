@@ -9,7 +9,8 @@ Standard properties (ISO 15740 §13.5):
   ``Fraction(code, 10000)`` seconds; 0xFFFFFFFF is bulb (Nikon, libgphoto2
   ``_get_ExpTime``);
 - FNumber 0x5007, u16 f-number x 100;
-- ExposureIndex 0x500F, u16 ISO speed; 0xFFFF is auto ISO on bodies that offer it.
+- ExposureIndex 0x500F, u16 ISO speed; 0xFFFF is auto ISO on bodies that offer it;
+- ExposureBiasCompensation 0x5010, i16 in units of 0.001 EV.
 
 Snapping a requested value to an allowed one uses the distance in stops,
 ``|log2(a / b)|`` (an f-number's stop is a factor of sqrt 2, so its distance uses
@@ -25,13 +26,13 @@ from collections.abc import Callable
 from fractions import Fraction
 from typing import TYPE_CHECKING, Any, Protocol
 
-from drivers.ptp.codec import DeviceInfo
-from drivers.ptp.constants import EventCode, PropertyCode
-from rig.errors import ConfigError
+from drivers.ptp.codec import DeviceInfo, DevicePropDesc, ObjectInfo
+from drivers.ptp.constants import EventCode, ObjectFormat, OperationCode, PropertyCode, name_of
+from rig.errors import ConfigError, LimitError
 
 if TYPE_CHECKING:
     from drivers.ptp.session import Session
-    from drivers.ptp.transport import Event
+    from drivers.ptp.transport import DataSink, Event
 
 BULB = "bulb"
 AUTO = "auto"
@@ -76,15 +77,42 @@ class PropertySpec:
 
 
 class Vendor(Protocol):
-    """What a vendor module provides to :class:`drivers.ptp.camera.Camera`."""
+    """What a vendor module provides to :class:`drivers.ptp.camera.Camera`.
 
+    :class:`GenericVendor` implements every method with the standard ISO 15740
+    operations; a vendor module subclasses it and replaces what its bodies do
+    differently (Canon EOS: properties from the GetEvent stream, release by
+    RemoteReleaseOn; Nikon: capture to SDRAM; Sony: SDIO control).
+    """
+
+    #: human name of the driver module (``Canon EOS``)
     name: str
+    #: short key used on the command line and in session.json (``canon-eos``)
+    key: str
+    #: the maker recognised from DeviceInfo (``Canon``), ``""`` when none
+    maker: str
+    #: one line saying why a recognised body is not driven by a vendor module, or None
+    unsupported: str | None
     properties: dict[str, PropertySpec]
     #: whether the body reports CaptureComplete (0x400D) after the last ObjectAdded
     reports_capture_complete: bool
 
     def prepare(self, session: Session) -> None:
         """Set the body up after OpenSession (Canon: SetRemoteMode, SetEventMode)."""
+        ...
+
+    def read_desc(self, session: Session, spec: PropertySpec) -> DevicePropDesc:
+        """The property's current value, datatype, writability and allowed values."""
+        ...
+
+    def read_value(self, session: Session, spec: PropertySpec, desc: DevicePropDesc) -> Any:
+        """The property's wire value as the body reports it now (after a write)."""
+        ...
+
+    def write_value(
+        self, session: Session, spec: PropertySpec, desc: DevicePropDesc, raw: Any
+    ) -> None:
+        """Send a new wire value for the property."""
         ...
 
     def trigger(self, session: Session, object_format: int = 0) -> None:
@@ -98,6 +126,50 @@ class Vendor(Protocol):
     def poll_events(self, session: Session) -> list[Event]:
         """Events the body only reports when asked (Canon GetEvent); [] otherwise."""
         ...
+
+    def files_per_shot(self) -> int | None:
+        """Files one release writes when the body's settings say so (RAW+JPEG: 2)."""
+        ...
+
+    def object_info(self, session: Session, handle: int) -> ObjectInfo:
+        """ObjectInfo of a captured object (a vendor may know it from its events)."""
+        ...
+
+    def download(self, session: Session, handle: int, sink: DataSink, size: int) -> None:
+        """Stream the object into ``sink`` (standard: GetObject)."""
+        ...
+
+    def finish_download(self, session: Session, handle: int) -> None:
+        """What the body needs once an object is safely on disk (Canon TransferComplete)."""
+        ...
+
+    def delete(self, session: Session, handle: int) -> None:
+        """Delete a captured object from the card (standard: DeleteObject)."""
+        ...
+
+    def raw_format(self, info: DeviceInfo) -> int:
+        """The RAW ObjectFormat this body writes; LimitError when it has none."""
+        ...
+
+    def capabilities(self) -> dict[str, Any]:
+        """What the module can do with this body, for ``rig camera info``."""
+        ...
+
+    def liveview_start(self, session: Session) -> None:
+        """Start live view output to the host; LiveViewUnsupported if the body has none."""
+        ...
+
+    def liveview_frame(self, session: Session) -> bytes:
+        """One live-view JPEG."""
+        ...
+
+    def liveview_stop(self, session: Session) -> None:
+        """Stop live view."""
+        ...
+
+
+class LiveViewUnsupported(LimitError):
+    """The camera (or its driver module) offers no live view over PTP."""
 
 
 # --------------------------------------------------------------------------- values
@@ -184,6 +256,33 @@ def parse_iso(value: Any) -> int | str:
     return int(f)
 
 
+def parse_ev(value: Any) -> float:
+    """``+1``, ``-0.7``, ``1/3``, ``-2/3 EV`` -> exposure compensation in EV."""
+    text = str(value).strip().lower().removesuffix("ev").strip()
+    sign = -1.0 if text.startswith("-") else 1.0
+    body = text.lstrip("+-").strip()
+    try:
+        ev = float(Fraction(body))
+    except (ValueError, ZeroDivisionError):
+        raise ConfigError(
+            f"exposure compensation {value!r} is not a number of stops; write +1, -0.7 or 1/3"
+        ) from None
+    if not math.isfinite(ev) or ev > 10:
+        raise ConfigError(f"exposure compensation {value!r} is outside +/-10 EV")
+    return sign * ev
+
+
+def format_ev(ev: Any) -> str:
+    """``+0.7 EV``, ``-1 EV``, ``0 EV``."""
+    if not isinstance(ev, int | float):
+        return str(ev)
+    return f"{ev:+.2g} EV" if ev else "0 EV"
+
+
+def _ev_distance(a: Any, b: Any) -> float:
+    return abs(float(a) - float(b))
+
+
 def _log_stops(a: Any, b: Any) -> float:
     return abs(math.log2(float(a) / float(b)))
 
@@ -223,25 +322,94 @@ STANDARD_PROPERTIES: dict[str, PropertySpec] = {
         stops=_log_stops,
         encode=int,
     ),
+    "exposure_compensation": PropertySpec(
+        name="exposure_compensation",
+        code=PropertyCode.EXPOSURE_BIAS_COMPENSATION,
+        label="Exposure compensation",
+        decode=lambda code: round(int(code) / 1000, 3),
+        parse=parse_ev,
+        format=format_ev,
+        stops=_ev_distance,
+        encode=lambda ev: round(float(ev) * 1000),
+    ),
 }
 
 
+#: ObjectFormats that are never a camera's RAW file
+_NOT_RAW = frozenset(
+    {
+        ObjectFormat.UNDEFINED_IMAGE,
+        ObjectFormat.EXIF_JPEG,
+        ObjectFormat.JFIF,
+        ObjectFormat.ASSOCIATION,
+        ObjectFormat.UNDEFINED,
+        ObjectFormat.TIFF,
+        ObjectFormat.PNG,
+        ObjectFormat.BMP,
+        ObjectFormat.GIF,
+    }
+)
+
+
 class GenericVendor:
-    """Standard ISO 15740 behaviour; the fallback for every VendorExtensionID."""
+    """Standard ISO 15740 behaviour; the fallback for every VendorExtensionID.
+
+    Parameters
+    ----------
+    info : DeviceInfo
+        The body's DeviceInfo.
+    maker : str
+        Maker recognised from DeviceInfo (``Fujifilm``) when no module drives it.
+    unsupported : str, optional
+        One line saying what a recognised body needs that this module lacks.
+    """
 
     name = "generic PTP"
+    key = "generic"
+    #: read the object handle list around a release when ObjectAdded may not come
+    polls_handles = True
+    #: seconds between two looks for the shot's files while waiting
+    event_poll_interval = 0.5
+    #: vendor names of vendor operation codes, for messages
+    names: dict[int, str] = {}  # noqa: RUF012 - read-only class table
 
-    def __init__(self, info: DeviceInfo) -> None:
+    def __init__(
+        self, info: DeviceInfo, *, maker: str = "", unsupported: str | None = None
+    ) -> None:
         self.info = info
+        self.maker = maker
+        self.unsupported = unsupported
+        self.operations = frozenset(int(c) for c in info.operations_supported)
         supported = set(info.device_properties_supported)
         self.properties = {
             k: spec for k, spec in STANDARD_PROPERTIES.items() if spec.code in supported
         }
         self.reports_capture_complete = EventCode.CAPTURE_COMPLETE in set(info.events_supported)
 
+    def supports(self, op: int) -> bool:
+        """Whether DeviceInfo lists operation ``op``."""
+        return int(op) in self.operations
+
+    # ------------------------------------------------------------------ session
     def prepare(self, session: Session) -> None:
         """Nothing to do for a standard body."""
 
+    # ------------------------------------------------------------------ properties
+    def read_desc(self, session: Session, spec: PropertySpec) -> DevicePropDesc:
+        """GetDevicePropDesc (0x1014)."""
+        return session.get_prop_desc(spec.code)
+
+    def read_value(self, session: Session, spec: PropertySpec, desc: DevicePropDesc) -> Any:
+        """GetDevicePropValue (0x1015)."""
+        return session.get_prop_value(spec.code, desc.datatype)
+
+    def write_value(
+        self, session: Session, spec: PropertySpec, desc: DevicePropDesc, raw: Any
+    ) -> None:
+        """SetDevicePropValue (0x1016)."""
+        session.set_prop_value(spec.code, desc.datatype, raw)
+
+    # ------------------------------------------------------------------ capture
     def trigger(self, session: Session, object_format: int = 0) -> None:
         """InitiateCapture (0x100E) to the default storage, in ``object_format``."""
         session.initiate_capture(0, object_format)
@@ -250,16 +418,87 @@ class GenericVendor:
         """Standard bodies push events on the interrupt endpoint / event channel."""
         return []
 
+    def files_per_shot(self) -> int | None:
+        """Unknown for a standard body: wait for CaptureComplete or a short grace."""
+        return None
+
+    def object_info(self, session: Session, handle: int) -> ObjectInfo:
+        """GetObjectInfo (0x1008)."""
+        return session.get_object_info(handle)
+
+    def download(self, session: Session, handle: int, sink: DataSink, size: int) -> None:
+        """GetObject (0x1009) streamed into ``sink``."""
+        session.get_object(handle, sink, size=size)
+
+    def finish_download(self, session: Session, handle: int) -> None:
+        """Nothing: the file stays on the card."""
+
+    def delete(self, session: Session, handle: int) -> None:
+        """DeleteObject 0x100B."""
+        session.delete_object(handle)
+
+    def raw_format(self, info: DeviceInfo) -> int:
+        """DNG when offered, else the first capture format that is not JPEG or undefined.
+
+        UndefinedImage (0x3800) is never a RAW choice: bodies list it for "anything",
+        and InitiateCapture with it is answered InvalidObjectFormatCode.
+        """
+        formats = [int(f) for f in info.capture_formats]
+        if ObjectFormat.DNG in formats:
+            return int(ObjectFormat.DNG)
+        for f in formats:
+            if f not in _NOT_RAW:
+                return f
+        shown = ", ".join(name_of(f) for f in formats) or "none"
+        raise LimitError(
+            f"camera {info.manufacturer} {info.model} lists no RAW capture format "
+            f"({shown}); shoot JPEG"
+        )
+
+    def capabilities(self) -> dict[str, Any]:
+        """Settable exposure, capture, RAW and live view as this module sees the body."""
+        settable = sorted(self.properties)
+        try:
+            raw = name_of(self.raw_format(self.info))
+        except LimitError:
+            raw = None
+        return {
+            "exposure": settable,
+            "capture": self.supports(OperationCode.INITIATE_CAPTURE),
+            "raw": raw,
+            "liveview": False,
+        }
+
+    # ------------------------------------------------------------------ live view
+    def liveview_start(self, session: Session) -> None:
+        """Standard PTP has no live view; say so plainly."""
+        raise LiveViewUnsupported(
+            f"camera {session.device}: live view is not available over standard PTP "
+            f"(driver module {self.name}); frame the ball through the viewfinder or "
+            "the camera's own screen"
+        )
+
+    def liveview_frame(self, session: Session) -> bytes:
+        """Unsupported (see :meth:`liveview_start`)."""
+        self.liveview_start(session)
+        return b""
+
+    def liveview_stop(self, session: Session) -> None:
+        """Nothing to stop."""
+
 
 __all__ = [
     "AUTO",
     "BULB",
     "STANDARD_PROPERTIES",
     "GenericVendor",
+    "LiveViewUnsupported",
     "PropertySpec",
     "Vendor",
     "decode_exposure_time",
+    "format_ev",
     "format_exposure_time",
+    "parse_ev",
     "parse_exposure_time",
     "parse_f_number",
     "parse_iso",
