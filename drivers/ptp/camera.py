@@ -638,7 +638,7 @@ class Camera:
                 until if grace_until is None else {EventCode.CAPTURE_COMPLETE},
                 timeout=wait,
             )
-            events += vendor.poll_events(session)
+            events = vendor.poll_events(session, events)
             for ev in events:
                 if ev.code == EventCode.OBJECT_ADDED and ev.params:
                     if ev.params[0] not in handles:

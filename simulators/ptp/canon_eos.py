@@ -48,7 +48,6 @@ from __future__ import annotations
 
 import dataclasses
 import struct
-import threading
 from fractions import Fraction
 from typing import Any
 
@@ -463,29 +462,19 @@ class SimulatedCanonEOS(SimulatedCamera):
         del self.ram[p[0]]
         return Reply(Resp.OK)
 
-    def _formats(self) -> tuple[str, ...]:
+    def shot_formats(self) -> tuple[str, ...]:
+        """File kinds the next shot writes, from the ImageFormat property 0xD120."""
         return IMAGE_FILES.get(int(self.eos[IMAGE_FORMAT].value), ("jpeg",))
 
     def _start(self, tid: int, settings: ExposureSettings, open_s: float | None = None) -> Reply:
         if self._capturing:
             return Reply(Resp.DEVICE_BUSY)
-        formats = self._formats()
+        formats = self.shot_formats()
         if self.card.free_bytes < self._typical_file_bytes() * len(formats):
             return Reply(Resp.STORE_FULL)
-        self._capturing = True
-        index = self.frame_count
-        self.frame_count += 1
         self._records.append(status_record(1))
         self._reported_status = 1
-        worker = threading.Thread(
-            target=self._expose,
-            args=(tid, settings, index, formats, open_s),
-            name=f"simeos-capture-{index}",
-            daemon=True,
-        )
-        self._capture_threads = [t for t in self._capture_threads if t.is_alive()]
-        self._capture_threads.append(worker)
-        worker.start()
+        self.start_shot(tid, settings, formats, open_s)
         return Reply(Resp.OK)
 
     def _release_on(self, tid: int, p: list[int], data: bytes | None) -> Reply:

@@ -602,7 +602,7 @@ class SimulatedCamera:
         if storage not in (0, STORAGE_ID):
             return Reply(Resp.INVALID_STORAGE_ID)
         if fmt == 0:
-            formats = IMAGE_FORMATS[int(self._props[PropertyCode.COMPRESSION_SETTING].value)]
+            formats = self.shot_formats()
         elif fmt == ObjectFormat.EXIF_JPEG:
             formats = ("jpeg",)
         elif fmt == ObjectFormat.DNG and 4 in self._compression_choices():
@@ -614,20 +614,36 @@ class SimulatedCamera:
         if self.card.free_bytes < self._typical_file_bytes() * len(formats):
             self.post_event(EventCode.STORE_FULL, (STORAGE_ID,), tid)
             return Reply(Resp.STORE_FULL)
+        self.start_shot(tid, self.settings, formats)
+        return Reply(Resp.OK)
+
+    def start_shot(
+        self,
+        tid: int,
+        settings: ExposureSettings,
+        formats: tuple[str, ...],
+        open_s: float | None = None,
+    ) -> None:
+        """Release the shutter: expose, write and announce on a worker thread.
+
+        The caller holds the lock and has checked that no capture is in progress.
+        """
         self._capturing = True
-        settings = self.settings
         index = self.frame_count
         self.frame_count += 1
         worker = threading.Thread(
             target=self._expose,
-            args=(tid, settings, index, formats),
-            name=f"simcam-capture-{index}",
+            args=(tid, settings, index, formats, open_s),
+            name=f"simcam-{self.personality}-capture-{index}",
             daemon=True,
         )
         self._capture_threads = [t for t in self._capture_threads if t.is_alive()]
         self._capture_threads.append(worker)
         worker.start()
-        return Reply(Resp.OK)
+
+    def shot_formats(self) -> tuple[str, ...]:
+        """File kinds the next shot writes, from CompressionSetting 0x5004."""
+        return IMAGE_FORMATS[int(self._props[PropertyCode.COMPRESSION_SETTING].value)]
 
     def _compression_choices(self) -> tuple[int, ...]:
         form = self._props[PropertyCode.COMPRESSION_SETTING].form

@@ -24,7 +24,7 @@ from simulators.ptp.personalities import make_camera
 from simulators.ptp.ptpip import PtpIpServer
 
 FAST = Timeouts(open=5.0, operation=5.0, capture=10.0, busy=10.0)
-VENDORS = ["canon-eos"]
+VENDORS = ["canon-eos", "nikon"]
 MODULE_KEYS = {"canon-eos": "canon-eos", "nikon": "nikon", "sony": "sony"}
 BRACKET = ["1/250", "1/125", "1/60", "1/30", "1/15"]
 

@@ -30,9 +30,19 @@ VENDORS = {
     "canon-eos": {
         "summary": ["Vendor Extension ID: 0xb", "Canon EOS Capture"],
         "shutterspeed": (0xD102, 0x78),  # config.c canon_shutterspeed: 0x78 = 1/250
-        "aperture": ("5.6", 0xD101, 0x30),  # canon_aperture: 0x30 = f/5.6
+        "aperture": ("aperture=5.6", 0xD101, 0x30),  # canon_aperture: 0x30 = f/5.6
         "iso": (0xD103, 0x58),  # canon_isospeed: 0x58 = 400
         "capture_ops": {0x9116, 0x9128, 0x9129, 0x101B, 0x9117},  # GetEvent ... Complete
+    },
+    "nikon": {
+        "summary": ["Vendor Extension ID: 0xa", "Nikon Capture 1"],
+        # _put_ExpTime on 0x500D (0.1 ms units); the body keeps 0xD100 in step
+        "shutterspeed": (0x500D, 40),
+        # config.c names the Nikon aperture "f-number" (FNumber 0x5007, f x 100)
+        "aperture": ("f-number=5.6", 0x5007, 560),
+        "iso": (0x500F, 400),
+        # InitiateCaptureRecInSdram, DeviceReady, GetObject, DeleteObject
+        "capture_ops": {0x90C0, 0x90C8, 0x1009, 0x100B},
     },
 }
 
@@ -89,13 +99,14 @@ def test_set_shutterspeed_aperture_and_iso(gphoto2) -> None:
     code, want = v["shutterspeed"]
     assert _value(cam, code) == want
     assert cam.settings.exposure_time_s == pytest.approx(1 / 250)
-    text, code, want = v["aperture"]
-    gphoto2("--set-config", f"aperture={text}", "--set-config", "iso=400")
+    setting, code, want = v["aperture"]
+    gphoto2("--set-config", setting, "--set-config", "iso=400")
     assert _value(cam, code) == want
     code, want = v["iso"]
     assert _value(cam, code) == want
     assert cam.settings.iso == 400 and cam.settings.f_number == 5.6
-    assert "Current: 1/250" in gphoto2("--get-config", "shutterspeed")
+    current = gphoto2("--get-config", "shutterspeed")
+    assert "Current: 1/250" in current or "Current: 0.0040s" in current
 
 
 def test_capture_image_and_download_is_byte_exact(gphoto2) -> None:

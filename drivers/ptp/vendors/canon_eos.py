@@ -874,11 +874,16 @@ class CanonEosVendor(GenericVendor):
         finally:
             session.transact(BULB_END, idempotent=False)
 
-    def poll_events(self, session: Session) -> list[Event]:
-        """GetEvent; shots become ObjectAdded events (PC transfers when the PC is a target)."""
+    def poll_events(self, session: Session, pushed: list[Event]) -> list[Event]:
+        """GetEvent; shots become ObjectAdded events (PC transfers when the PC is a target).
+
+        An ObjectAdded pushed on the standard channel is ignored (the shot is taken
+        from its GetEvent record, which says whether it is on the card or held for the
+        PC); other pushed events (StoreFull) pass through.
+        """
         self.get_event(session)
         out, self._pending = self._pending, []
-        return out
+        return [e for e in pushed if e.code != EventCode.OBJECT_ADDED] + out
 
     def object_info(self, session: Session, handle: int) -> ObjectInfo:
         """ObjectInfo built from the shot's event record (GetObjectInfo for others)."""

@@ -123,8 +123,13 @@ class Vendor(Protocol):
         """
         ...
 
-    def poll_events(self, session: Session) -> list[Event]:
-        """Events the body only reports when asked (Canon GetEvent); [] otherwise."""
+    def poll_events(self, session: Session, pushed: list[Event]) -> list[Event]:
+        """The events to act on while waiting for a shot's files.
+
+        ``pushed`` are the events the transport delivered (interrupt endpoint, PTP/IP
+        event channel); a vendor adds the ones its body only reports when asked
+        (Canon GetEvent, Nikon CheckEvent) and turns vendor events into ObjectAdded.
+        """
         ...
 
     def files_per_shot(self) -> int | None:
@@ -335,6 +340,45 @@ STANDARD_PROPERTIES: dict[str, PropertySpec] = {
 }
 
 
+def _same(a: Any, b: Any) -> float:
+    return 0.0 if a == b else float("inf")
+
+
+def named_spec(
+    name: str, code: int, label: str, table: dict[int, str], aliases: dict[str, str]
+) -> PropertySpec:
+    """A setting whose values are names (image formats): wire code <-> table name.
+
+    ``aliases`` maps short spellings (``raw+jpeg``) to table names; matching ignores
+    case and spaces.
+    """
+
+    def key(text: Any) -> str:
+        return "".join(str(text).lower().split())
+
+    by_key = {key(v): v for v in table.values()}
+    by_key.update({key(a): v for a, v in aliases.items()})
+
+    def parse(value: Any) -> str:
+        found = by_key.get(key(value))
+        if found is None:
+            raise ConfigError(
+                f"{label.lower()} {value!r}: choose one of {', '.join(table.values())}"
+            )
+        return found
+
+    def encode(value: Any) -> int:
+        for c, text in table.items():
+            if text == value:
+                return c
+        raise ConfigError(f"{label.lower()} {value!r} has no code")
+
+    return PropertySpec(
+        name, code, label, lambda c: table.get(int(c), f"0x{int(c):04X}"), parse, str,
+        _same, encode,
+    )  # fmt: skip
+
+
 #: ObjectFormats that are never a camera's RAW file
 _NOT_RAW = frozenset(
     {
@@ -414,9 +458,9 @@ class GenericVendor:
         """InitiateCapture (0x100E) to the default storage, in ``object_format``."""
         session.initiate_capture(0, object_format)
 
-    def poll_events(self, session: Session) -> list[Event]:
-        """Standard bodies push events on the interrupt endpoint / event channel."""
-        return []
+    def poll_events(self, session: Session, pushed: list[Event]) -> list[Event]:
+        """Standard bodies push every event on the interrupt endpoint / event channel."""
+        return pushed
 
     def files_per_shot(self) -> int | None:
         """Unknown for a standard body: wait for CaptureComplete or a short grace."""
@@ -498,6 +542,7 @@ __all__ = [
     "decode_exposure_time",
     "format_ev",
     "format_exposure_time",
+    "named_spec",
     "parse_ev",
     "parse_exposure_time",
     "parse_f_number",
