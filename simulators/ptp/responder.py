@@ -721,12 +721,18 @@ class SimulatedCamera:
             )
             obj.storage_id = 0
             self.ram[handle] = obj
-        if not record:
-            return obj.handle
+        if record:
+            self.record_capture(obj.handle, f, settings, index)
+        return obj.handle
+
+    def record_capture(
+        self, handle: int, f: SimFile, settings: ExposureSettings, index: int
+    ) -> None:
+        """Note a written file in :attr:`captured` (what the initiator must get back)."""
         with self._lock:
             self.captured.append(
                 CapturedFile(
-                    obj.handle,
+                    handle,
                     f.filename,
                     sha256_hex(f.data),
                     len(f.data),
@@ -735,7 +741,6 @@ class SimulatedCamera:
                     index,
                 )
             )
-        return obj.handle
 
     def liveview_jpeg(self, max_width: int = 960) -> bytes:
         """One live-view frame: a JPEG of what the sensor sees now, at most ``max_width``.

@@ -24,7 +24,7 @@ from simulators.ptp.personalities import make_camera
 from simulators.ptp.ptpip import PtpIpServer
 
 FAST = Timeouts(open=5.0, operation=5.0, capture=10.0, busy=10.0)
-VENDORS = ["canon-eos", "nikon"]
+VENDORS = ["canon-eos", "nikon", "sony"]
 MODULE_KEYS = {"canon-eos": "canon-eos", "nikon": "nikon", "sony": "sony"}
 BRACKET = ["1/250", "1/125", "1/60", "1/30", "1/15"]
 
@@ -176,3 +176,24 @@ def test_eos_busy_for_2_s_after_each_shot_loses_nothing(kind: str, silent: bool,
     assert elapsed >= bound - 0.05  # the busy windows were really there
     if silent:
         assert sim.busy_answers > 0  # the releases met DeviceBusy and were retried
+
+
+@pytest.mark.parametrize("kind", ["usb", "ptpip"])
+def test_sony_protocol_200_body_is_stepped_to_each_value(kind: str, tmp_path: Path) -> None:
+    """A pre-2020 Sony ignores absolute exposure writes; the module steps by notches."""
+    lk = Link("sony", kind, protocol=200)
+    try:
+        with lk.camera() as cam:
+            assert cam.vendor.version == 0xC8
+            for name, value in (("f_number", 5.6), ("iso", 400), ("exposure_time", "1/60")):
+                result = cam.set(name, value)
+                assert result.stops_off == 0.0
+            files = cam.capture(tmp_path)
+    finally:
+        lk.close()
+    steps = [p for op, p in lk.sim.log if op == 0x9207 and p and p[0] in (0x5007, 0xD21E, 0xD20D)]
+    assert {p[0] for p in steps} == {0x5007, 0xD21E, 0xD20D}
+    rec = lk.sim.captured[-1]
+    assert (rec.settings.f_number, rec.settings.iso) == (5.6, 400)
+    assert rec.settings.exposure_time_s == pytest.approx(1 / 60)
+    assert files[0].sha256 == rec.sha256

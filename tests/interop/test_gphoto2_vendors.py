@@ -1,11 +1,11 @@
 """gphoto2 drives the vendor personalities over PTP/IP through its own vendor paths.
 
-libgphoto2 picks its Canon EOS or Nikon code from DeviceInfo alone (``library.c``
-``fixup_cached_deviceinfo`` maps an MTP-mode body with a Canon or Nikon Manufacturer
-to that vendor; ``camera_init`` and ``config.c`` then use the EOS GetEvent / Nikon
-SDRAM sequences). These tests run the real ``gphoto2`` binary against each simulated
-body and check, on the simulator's side, that the vendor operations were the ones used
-and that the values and bytes arrived exactly.
+libgphoto2 picks its Canon EOS, Nikon or Sony code from DeviceInfo alone (``library.c``
+``fixup_cached_deviceinfo`` maps an MTP-mode body with a Canon, Nikon or Sony
+Manufacturer to that vendor; ``camera_init`` and ``config.c`` then use the EOS GetEvent,
+Nikon SDRAM and Sony SDIO sequences). These tests run the real ``gphoto2`` binary
+against each simulated body and check, on the simulator's side, that the vendor
+operations were the ones used and that the values and bytes arrived exactly.
 """
 
 from __future__ import annotations
@@ -43,6 +43,15 @@ VENDORS = {
         "iso": (0x500F, 400),
         # InitiateCaptureRecInSdram, DeviceReady, GetObject, DeleteObject
         "capture_ops": {0x90C0, 0x90C8, 0x1009, 0x100B},
+    },
+    "sony": {
+        "summary": ["Vendor Extension ID: 0x11", "Sony Capture"],
+        # config.c steps a protocol-200 body (libgphoto2 asks for 0xC8) by notches
+        "shutterspeed": (0xD20D, (1 << 16) | 250),
+        "aperture": ("f-number=5.6", 0x5007, 560),
+        "iso": (0xD21E, 400),
+        # SetControlDeviceB presses, GetAllDevicePropData polls, GetObject 0xFFFFC001
+        "capture_ops": {0x9201, 0x9207, 0x9209, 0x1009},
     },
 }
 

@@ -14,7 +14,7 @@ things, as libgphoto2 does (``camlibs/ptp2/library.c`` ``fixup_cached_deviceinfo
    RemoteRelease 0x910F); a Nikon body through the Nikon module if it lists
    InitiateCaptureRecInSdram 0x90C0 or InitiateCapture with DeviceReady 0x90C8; a Sony
    body through the Sony module if it lists SDIO_Connect 0x9201 and
-   GetAllDevicePropData 0x9209;
+   GetSDIOGetExtDeviceInfo 0x9202;
 3. otherwise the standard module (:mod:`drivers.ptp.vendors.generic`), which says in
    one line when it recognises a maker whose own protocol it does not speak
    (a Fujifilm body, a Canon PowerShot).
@@ -141,7 +141,7 @@ def _unsupported_note(info: DeviceInfo, vid: int) -> tuple[str, str | None]:
         "Nikon": "Nikon capture (the Nikon module needs InitiateCaptureRecInSdram 0x90C0 "
         "or InitiateCapture with DeviceReady 0x90C8)",
         "Sony": "Sony PC-remote control (the Sony module needs SDIO_Connect 0x9201 and "
-        "GetAllDevicePropData 0x9209; set the body to PC Remote)",
+        "GetSDIOGetExtDeviceInfo 0x9202; set the body to PC Remote)",
         "Fujifilm": "Fujifilm's own exposure properties (0xD0xx/0xD1xx) and capture sequence",
     }.get(maker, f"{maker}'s own protocol")
     return maker, (
