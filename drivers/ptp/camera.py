@@ -624,7 +624,8 @@ class Camera:
         handles: list[int] = []
         complete = False
         grace_until: float | None = None
-        next_poll = start + ADDED_EVENT_GRACE
+        # a body known to send no ObjectAdded is polled from the start
+        next_poll = start + (HANDLE_POLL if self._added_events_missing else ADDED_EVENT_GRACE)
         polled = False
         while not complete:
             now = time.monotonic()
@@ -658,19 +659,23 @@ class Camera:
             if before is not None and time.monotonic() >= next_poll and (not handles or polled):
                 new = self._new_handles(before, handles)
                 if new and not polled:
-                    log.warning(
-                        "%s: the camera sent no ObjectAdded; found the shot's files by "
-                        "polling its object list every %g s",
-                        session.device,
-                        HANDLE_POLL,
-                    )
+                    if not self._added_events_missing:  # say it once per session
+                        log.warning(
+                            "%s: the camera sent no ObjectAdded; found the shot's files by "
+                            "polling its object list every %g s",
+                            session.device,
+                            HANDLE_POLL,
+                        )
                     self._added_events_missing = True
                     polled = True
                 handles.extend(new)
                 next_poll = time.monotonic() + HANDLE_POLL
             if expected is not None and len(handles) >= expected:
                 break
-            if handles and not vendor.reports_capture_complete and grace_until is None:
+            # without CaptureComplete to wait for (or from a body that sends no events
+            # at all), take what arrives within PAIR_GRACE of the first file
+            silent = polled or not vendor.reports_capture_complete
+            if handles and silent and grace_until is None:
                 grace_until = time.monotonic() + PAIR_GRACE
         if not handles:
             raise DeviceTimeout(
@@ -678,7 +683,7 @@ class Camera:
                 "shutter release; check that it can fire (focus: set the lens to MF; card "
                 "present and writable; battery) and retry"
             )
-        if until and not complete and not (expected and len(handles) >= expected):
+        if until and not polled and not complete and not (expected and len(handles) >= expected):
             log.warning(
                 "%s: no CaptureComplete within %g s; got %d file(s)",
                 session.device,

@@ -41,6 +41,10 @@ from drivers.ptp.transport import (
 from rig.errors import DeviceInUse, DeviceNotFound
 
 DEFAULT_PORT = 15740
+#: Fujifilm's own network protocol: command, event and JPEG pipes (libgphoto2
+#: camlibs/ptp2/fujiptpip.c). Only the set-up packet resembles PTP/IP; the rest is
+#: framed like the USB bulk protocol, so a PTP/IP initiator must not talk to it.
+FUJI_PORTS = {55740: "command", 55741: "event", 55742: "JPEG"}
 #: payload bytes per socket read of a data phase, and per Data packet we send
 CHUNK = 1 << 20
 #: chunks in flight between the socket reads and the sink's worker thread
@@ -86,7 +90,15 @@ def _port(p: str, text: str) -> int:
 
     if not p.isdigit() or not 0 < int(p) < 65536:
         raise ConfigError(f"ptpip://{text}: port {p!r} is not a number from 1 to 65535")
-    return int(p)
+    port = int(p)
+    if port in FUJI_PORTS:
+        raise ConfigError(
+            f"ptpip://{text}: port {port} is the {FUJI_PORTS[port]} pipe of Fujifilm's own "
+            "network protocol (its packets are framed like USB, not like PTP/IP), which "
+            "hdrig does not speak; connect the body by USB, or use its standard PTP/IP "
+            f"port {DEFAULT_PORT} if it offers one"
+        )
+    return port
 
 
 class PtpIpTransport:
@@ -113,6 +125,8 @@ class PtpIpTransport:
         friendly_name: str | None = None,
         connect_timeout: float = 8.0,
     ) -> None:
+        if int(port) in FUJI_PORTS:
+            _port(str(int(port)), f"{host}:{port}")  # raises the one-line refusal
         self.host, self.port = host, port
         self.url = f"ptpip://{host}:{port}" if ":" not in host else f"ptpip://[{host}]:{port}"
         self.guid = guid if guid is not None else default_guid()

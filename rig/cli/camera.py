@@ -4,6 +4,8 @@
     rig camera props --camera ptpip://192.168.1.1
     rig camera set   --camera usb:04a9:3218 --exposure-time 1/250 --f-number 8 --iso 100
     rig camera shoot --camera sim: --times 1/250,1/60,1/15 [--raw] -o DIR
+    rig camera liveview --camera usb: [--port 8080] [--fps 10] [--save DIR]
+    rig camera frame-check --camera usb: --probe [--json] [--save FILE]
 
 Camera URLs: ``usb:``, ``usb:VID:PID``, ``usb:BUS.ADDR``, ``ptpip://HOST[:PORT]``,
 ``sim:`` (see :mod:`rig.camera_url`). ``RIG_CAMERA`` sets the default.
@@ -11,6 +13,7 @@ Camera URLs: ``usb:``, ``usb:VID:PID``, ``usb:BUS.ADDR``, ``ptpip://HOST[:PORT]`
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
 from typing import Any
 
@@ -244,13 +247,94 @@ def shoot_command(
     console.print(table)
 
 
+def liveview_command(
+    camera: str = _camera_option(),
+    port: int = typer.Option(0, "--port", help="Port on 127.0.0.1 (0: any free port)."),
+    fps: float = typer.Option(10.0, "--fps", help="Frames per second to pull at most."),
+    save: Path | None = typer.Option(None, "--save", help="Also write frames to this folder."),
+    every: int = typer.Option(1, "--every", help="With --save: keep every N-th frame."),
+    frames: int | None = typer.Option(
+        None, "--frames", help="Stop after this many frames (default: until Ctrl-C)."
+    ),
+) -> None:
+    """Serve the camera's live view as MJPEG on 127.0.0.1 (open the printed URL)."""
+    from rig.camera_url import open_camera
+    from rig.liveview import LiveView, MjpegServer, frame_saver
+
+    if not fps > 0:
+        raise ConfigError(f"--fps must be > 0, got {fps:g}")
+    if every < 1:
+        raise ConfigError(f"--every must be at least 1, got {every}")
+    if not 0 <= port <= 65535:
+        raise ConfigError(f"--port must be 0..65535, got {port}")
+    with open_camera(camera) as cam:
+        saver = frame_saver(save, every) if save is not None else None
+        live = LiveView(cam, fps=fps, on_frame=saver).start()
+        try:
+            try:
+                server = MjpegServer(live, port).start()
+            except OSError as exc:
+                raise ConfigError(
+                    f"cannot serve live view on 127.0.0.1:{port}: {exc.strerror or exc}; "
+                    "--port 0 picks a free port"
+                ) from exc
+            typer.echo(server.url, color=False)
+            typer.echo(
+                f"live view of {cam.name} at {server.url} (MJPEG: {server.url}stream.mjpg); "
+                "Ctrl-C stops",
+                err=True,
+            )
+            try:
+                while live.error is None and (frames is None or live.frames < frames):
+                    time.sleep(0.1)
+            except KeyboardInterrupt:
+                typer.echo("stopping live view", err=True)
+            finally:
+                server.stop()
+            if live.error is not None:
+                raise live.error
+        finally:
+            live.stop()
+
+
+def frame_check_command(
+    camera: str = _camera_option(),
+    probe: bool = typer.Option(
+        False, "--probe", help="Check the framing of a mirror ball (light probe)."
+    ),
+    as_json: bool = typer.Option(False, "--json", help="Print the report as JSON."),
+    save: Path | None = typer.Option(None, "--save", help="Write the checked frame (JPEG)."),
+) -> None:
+    """Check one live-view frame: ball centre, diameter, margin and focus; GO or NO-GO."""
+    import json
+
+    from rig.camera_url import open_camera
+    from rig.framecheck import check_camera, format_report
+
+    if not probe:
+        raise ConfigError("say what to check: --probe (a mirror ball for a light probe)")
+    with open_camera(camera) as cam:
+        report, jpeg = check_camera(cam)
+    if save is not None:
+        save.write_bytes(jpeg)
+    if as_json:
+        typer.echo(json.dumps(report.as_dict()))
+    else:
+        for line in format_report(report):
+            typer.echo(line)
+    if not report.go:
+        raise typer.Exit(1)
+
+
 def register(app: typer.Typer, sim: typer.Typer) -> None:
-    """Add ``rig camera info|props|set|shoot``."""
+    """Add ``rig camera info|props|set|shoot|liveview|frame-check``."""
     camera = typer.Typer(help="PTP cameras over USB or PTP/IP.", no_args_is_help=True)
     camera.command("info")(info_command)
     camera.command("props")(props_command)
     camera.command("set")(set_command)
     camera.command("shoot")(shoot_command)
+    camera.command("liveview")(liveview_command)
+    camera.command("frame-check")(frame_check_command)
     app.add_typer(camera, name="camera")
 
 

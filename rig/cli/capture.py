@@ -216,6 +216,7 @@ def run_session(
     time_scale: float | None = None,
     sim_size: str | None = None,
     accept_position: bool = False,
+    check_frame: bool = False,
 ) -> int:
     """Start (``spec`` given) or resume (``spec`` None) a session; print the summary."""
     from rig import devices
@@ -288,6 +289,14 @@ def run_session(
         if rig is not None:
             for move in summary.moves:  # an impossible plan fails before anything moves
                 rig.check(move.target)
+        if check_frame:  # the ball's framing, before anything moves or is written
+            from rig.framecheck import check_camera, format_report
+
+            report, _ = check_camera(camera.camera)
+            for line in format_report(report):
+                _console.print(escape(line), highlight=False)
+            if not report.go:
+                return 1
         if dry_run:
             _print_dry_run(summary, spec)
             return 0
@@ -432,6 +441,9 @@ def capture_probe(
     as_json: bool = _JSON,
     time_scale: float | None = _SCALE,
     sim_size: str | None = _SIMSIZE,
+    check_frame: bool = typer.Option(
+        False, "--check-frame", help="First check the ball's framing and focus in live view."
+    ),
 ) -> None:
     """A light probe: a bracket of the mirror ball at each azimuth (0 and 90 by default)."""
     try:
@@ -456,6 +468,7 @@ def capture_probe(
             as_json=as_json,
             time_scale=time_scale,
             sim_size=sim_size,
+            check_frame=check_frame,
         )
     )
 

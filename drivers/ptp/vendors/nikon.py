@@ -101,6 +101,15 @@ RC_INVALID_STATUS = 0xA004
 RC_SHUTTER_SPEED_BULB = 0xA008
 RC_NOT_LIVE_VIEW = 0xA00B
 
+#: LiveViewProhibitCondition bits (library.c camera_capture_preview, Nikon)
+PROHIBIT_BITS: dict[int, str] = {
+    2: "sequence error", 4: "the shutter button is fully pressed",
+    5: "minimum aperture warning", 9: "TTL error", 12: "an SDRAM image is not yet read",
+    14: "recording to a card, but no card or a protected one",
+    15: "a shot is being processed", 17: "temperature too high", 18: "card protected",
+    19: "card error", 20: "card unformatted", 21: "bulb warning", 22: "mirror up",
+    24: "the lens is retracting", 31: "the exposure program is not P/A/S/M",
+}  # fmt: skip
 #: first SDRAM object handle (library.c camera_nikon_capture)
 SDRAM_HANDLE = 0xFFFF0001
 #: release parameter meaning "no autofocus" (library.c: ptp_nikon_capture(params, 0xffffffff))
@@ -384,9 +393,10 @@ class NikonVendor(GenericVendor):
         if LIVE_VIEW_PROHIBIT in self._all_props():
             why = int(session.get_prop_value(LIVE_VIEW_PROHIBIT, DataType.UINT32))
             if why:
+                said = [text for bit, text in PROHIBIT_BITS.items() if why & (1 << bit)]
                 raise LiveViewUnsupported(
-                    f"camera {session.device} refuses live view now (prohibit condition "
-                    f"0x{why:08X}: mirror up, card door, battery or a menu open?)"
+                    f"camera {session.device} refuses live view now: "
+                    f"{'; '.join(said) or 'reason not named'} (prohibit condition 0x{why:08X})"
                 )
         response = session.transact(START_LIVE_VIEW, check=False)
         if response.code not in (0x2001, 0x2019):
