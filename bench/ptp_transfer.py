@@ -21,6 +21,12 @@ PTP/IP on loopback. Columns:
   mark the simulator's own copy of the object has already raised, so it shows only
   growth beyond that (the in-memory download does);
 - error against ground truth: the file's SHA-256 equals the simulator's record.
+
+Vendor rows run the same object through each vendor personality's own download path
+over simulated USB: Canon EOS (held for the PC, read by GetPartialObject in 1 MiB
+blocks, released with TransferComplete), Nikon (GetObject from SDRAM, then
+DeleteObject) and Sony (GetObject of 0xFFFFC001). They time the download the same way
+(the release and the wait for the shot are not in the time).
 """
 
 from __future__ import annotations
@@ -42,10 +48,11 @@ from drivers.ptp.constants import ObjectFormat
 from drivers.ptp.ptpip import PtpIpTransport
 from drivers.ptp.session import Timeouts
 from drivers.ptp.transport import BytesSink
-from drivers.ptp.usb import UsbTransport
+from drivers.ptp.usb import DEFAULT_CHUNK, UsbTransport
 from simulators.clock import Clock
 from simulators.frames import SimFile
 from simulators.ptp import SimulatedCamera
+from simulators.ptp.personalities import make_camera
 from simulators.ptp.ptpip import PtpIpServer
 
 LINK = 35e6
@@ -90,8 +97,16 @@ def run_once(
     cam: Camera, sim: SimulatedCamera, out: Path, mode: str, timer, *, trace_memory: bool
 ) -> dict:
     handle = cam.trigger(timeout=120)[0]
-    info = cam.session.get_object_info(handle)
-    rec = next(r for r in sim.captured if r.handle == handle)
+    info = cam.object_info(handle)
+    rec = sim.captured[-1]
+    block_s = None
+    if cam.vendor.key == "canon-eos" and not trace_memory:
+        # the cost of one GetPartialObject round trip apart from its bytes: the bound on
+        # a download made of 1 MiB blocks
+        t = time.perf_counter()
+        for _ in range(10):
+            cam.session.get_partial_object(handle, 0, 1)
+        block_s = (time.perf_counter() - t) / 10
     if trace_memory:
         tracemalloc.start()
     base, _ = tracemalloc.get_traced_memory()
@@ -133,6 +148,7 @@ def run_once(
         "rss_mb": rss_mb() - rss0,
         "ok": digest == rec.sha256,
         "size": size,
+        "block_s": block_s,
     }
 
 
@@ -140,16 +156,21 @@ def bench(size: int, runs: int) -> list[dict]:
     rows = []
     timeouts = Timeouts(capture=120.0)
     cases = [
-        ("hdrig USB, streamed to disk, 4 MiB reads", "usb", 4 << 20, "disk"),
-        ("hdrig USB, streamed to disk, 1 MiB reads", "usb", 1 << 20, "disk"),
-        ("hdrig USB, streamed to disk, 64 KiB reads", "usb", 64 << 10, "disk"),
-        ("ptpy-style: whole object in memory", "usb", 1 << 20, "memory"),
-        ("hdrig PTP/IP loopback, streamed to disk", "ptpip", 0, "disk"),
+        ("hdrig USB, streamed to disk, 4 MiB reads", "usb", 4 << 20, "disk", "generic"),
+        ("hdrig USB, streamed to disk, 1 MiB reads", "usb", 1 << 20, "disk", "generic"),
+        ("hdrig USB, streamed to disk, 64 KiB reads", "usb", 64 << 10, "disk", "generic"),
+        ("ptpy-style: whole object in memory", "usb", 1 << 20, "memory", "generic"),
+        ("hdrig PTP/IP loopback, streamed to disk", "ptpip", 0, "disk", "generic"),
+        ("Canon EOS USB: 1 MiB GetPartialObject", "usb", DEFAULT_CHUNK, "disk", "canon-eos"),
+        ("Canon EOS PTP/IP: 1 MiB GetPartialObject", "ptpip", 0, "disk", "canon-eos"),
+        ("Nikon USB: GetObject from SDRAM", "usb", DEFAULT_CHUNK, "disk", "nikon"),
+        ("Sony USB: GetObject 0xFFFFC001", "usb", DEFAULT_CHUNK, "disk", "sony"),
     ]
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp)
-        for label, link, chunk, mode in cases:
-            sim = SimulatedCamera(
+        for label, link, chunk, mode, vendor in cases:
+            sim = make_camera(
+                vendor,
                 clock=Clock(1.0),
                 frame_source=RandomObject(size),
                 link_bytes_per_s=LINK,
@@ -188,6 +209,11 @@ def bench(size: int, runs: int) -> list[dict]:
                     "peak": traced["peak_mb"],
                     "rss": max(r["rss_mb"] for r in [*results, traced]),
                     "ok": all(r["ok"] for r in [*results, traced]),
+                    "block_s": statistics.median(
+                        r["block_s"] for r in results if r["block_s"] is not None
+                    )
+                    if vendor == "canon-eos"
+                    else None,
                 }
             )
     return rows
@@ -213,6 +239,15 @@ def print_table(rows: list[dict], runs: int) -> None:
             f"{r['link_pct']:6.1f}% {r['cpu']:11.3f} {r['peak']:8.2f} {r['rss']:7.1f} "
             f"{'ok' if r['ok'] else 'WRONG':>7}"
         )
+    for r in rows:
+        if r.get("block_s"):
+            blocks = r["size_mb"] * 1e6 / (1 << 20)
+            wire = r["size_mb"] * 1e6 / LINK
+            bound = 100 * wire / (wire + blocks * r["block_s"])
+            print(
+                f"bound for {r['method']}: {blocks:.0f} round trips of "
+                f"{1e3 * r['block_s']:.2f} ms beside the bytes -> at most {bound:.1f}% of link"
+            )
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -626,14 +626,17 @@ class Camera:
         grace_until: float | None = None
         # a body known to send no ObjectAdded is polled from the start
         next_poll = start + (HANDLE_POLL if self._added_events_missing else ADDED_EVENT_GRACE)
-        polled = False
+        # polled: this shot relies on polling (its files came without ObjectAdded)
+        polled = self._added_events_missing
+        event_seen = False
+        found_by_poll: float | None = None  # when polling first found a file of the shot
         while not complete:
             now = time.monotonic()
             end = deadline if grace_until is None else min(deadline, grace_until)
             if now >= end:
                 break
             wait = min(end - now, interval)
-            if before is not None and not handles:
+            if before is not None and (not handles or found_by_poll is not None):
                 wait = min(wait, max(0.0, next_poll - now))
             events: list[Event] = session.wait_events(
                 until if grace_until is None else {EventCode.CAPTURE_COMPLETE},
@@ -642,9 +645,10 @@ class Camera:
             events = vendor.poll_events(session, events)
             for ev in events:
                 if ev.code == EventCode.OBJECT_ADDED and ev.params:
+                    event_seen = True
+                    self._added_events_seen = True
                     if ev.params[0] not in handles:
                         handles.append(ev.params[0])
-                        self._added_events_seen = True
                 elif ev.code == EventCode.CAPTURE_COMPLETE:
                     complete = True
                 elif ev.code == EventCode.STORE_FULL:
@@ -656,34 +660,44 @@ class Camera:
                     )
                 else:
                     log.debug("%s: event %s %s", session.device, ev.name, ev.params)
-            if before is not None and time.monotonic() >= next_poll and (not handles or polled):
+            now = time.monotonic()
+            if before is not None and not event_seen and now >= next_poll:
                 new = self._new_handles(before, handles)
-                if new and not polled:
-                    if not self._added_events_missing:  # say it once per session
-                        log.warning(
-                            "%s: the camera sent no ObjectAdded; found the shot's files by "
-                            "polling its object list every %g s",
-                            session.device,
-                            HANDLE_POLL,
-                        )
-                    self._added_events_missing = True
-                    polled = True
+                if new and found_by_poll is None:
+                    found_by_poll = now
                 handles.extend(new)
-                next_poll = time.monotonic() + HANDLE_POLL
+                next_poll = now + HANDLE_POLL
+            # a file found by polling may just have beaten its ObjectAdded: conclude that
+            # the body sends none only when the event stays away for ADDED_EVENT_GRACE
+            if (
+                found_by_poll is not None
+                and not event_seen
+                and not polled
+                and now - found_by_poll >= ADDED_EVENT_GRACE
+            ):
+                if not self._added_events_missing:  # say it once per session
+                    log.warning(
+                        "%s: the camera sent no ObjectAdded; found the shot's files by "
+                        "polling its object list every %g s",
+                        session.device,
+                        HANDLE_POLL,
+                    )
+                self._added_events_missing = True
+                polled = True
             if expected is not None and len(handles) >= expected:
                 break
             # without CaptureComplete to wait for (or from a body that sends no events
             # at all), take what arrives within PAIR_GRACE of the first file
-            silent = polled or not vendor.reports_capture_complete
+            silent = (polled and not event_seen) or not vendor.reports_capture_complete
             if handles and silent and grace_until is None:
-                grace_until = time.monotonic() + PAIR_GRACE
+                grace_until = now + PAIR_GRACE
         if not handles:
             raise DeviceTimeout(
                 f"camera {session.device} reported no new file within {limit:g} s of the "
                 "shutter release; check that it can fire (focus: set the lens to MF; card "
                 "present and writable; battery) and retry"
             )
-        if until and not polled and not complete and not (expected and len(handles) >= expected):
+        if until and event_seen and not complete and not (expected and len(handles) >= expected):
             log.warning(
                 "%s: no CaptureComplete within %g s; got %d file(s)",
                 session.device,

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import hashlib
 import logging
+import time
 from pathlib import Path
 
 import pytest
@@ -27,6 +28,7 @@ from simulators.clock import Clock
 from simulators.frames import SimFile
 from simulators.ptp import PtpIpServer
 from simulators.ptp.personalities import make_camera
+from simulators.ptp.responder import SimulatedCamera
 
 FAST = Timeouts(open=5.0, operation=5.0, capture=15.0, busy=5.0)
 
@@ -130,3 +132,29 @@ def test_camera_file_names_lose_control_and_bidi_characters(name, saved, tmp_pat
         f = cam.download(handle, tmp_path)
     assert f.path.name == saved and f.path.parent == tmp_path
     assert f.camera_filename == name  # the journal keeps what the camera said
+
+
+class _LateEvents(SimulatedCamera):
+    """A body whose ObjectAdded lags the file on its card by 1.5 s (wall clock)."""
+
+    def deliver(self, tid, files, settings, index):
+        stamp = self._now_string()
+        added = [self._store(f, settings, index, stamp) for f in files]
+        time.sleep(1.5)
+        for handle in added:
+            self.post_event(0x4002, (handle,), tid)
+
+
+@pytest.mark.slow
+def test_a_late_object_added_is_not_taken_for_none(tmp_path: Path, caplog) -> None:
+    """Polling may find the file first; the event that follows proves events work."""
+    sim = _LateEvents(clock=Clock(0.0))
+    caplog.set_level(logging.WARNING, logger="drivers.ptp.camera")
+    with _open(sim) as cam:
+        first = cam.capture(tmp_path)
+        polls = sum(1 for op, _ in sim.log if op == 0x1007)
+        second = cam.capture(tmp_path)
+    assert [f.sha256 for f in first + second] == [r.sha256 for r in sim.captured]
+    assert not [r for r in caplog.records if "sent no ObjectAdded" in r.getMessage()]
+    assert polls >= 2  # the first shot was polled for (snapshot + at least one look)
+    assert sum(1 for op, _ in sim.log if op == 0x1007) == polls  # the second was not

@@ -197,6 +197,8 @@ def test_capture_probe_check_frame_runs_before_anything_moves(tmp_path, capsys) 
 def test_nikon_names_why_it_refuses_live_view() -> None:
     sim = make_camera("nikon", clock=Clock(0.0), frame_source=TestPatternSource(64, 48))
     sim.turn_dial(0xD1A4, (1 << 22) | (1 << 18))  # mirror up, card protected
-    with _open(sim, "usb", []) as cam:
-        with pytest.raises(LiveViewUnsupported, match="card protected; mirror up"):
-            cam.liveview_start()
+    with (
+        _open(sim, "usb", []) as cam,
+        pytest.raises(LiveViewUnsupported, match="card protected; mirror up"),
+    ):
+        cam.liveview_start()

@@ -197,3 +197,34 @@ def test_sony_protocol_200_body_is_stepped_to_each_value(kind: str, tmp_path: Pa
     assert (rec.settings.f_number, rec.settings.iso) == (5.6, 400)
     assert rec.settings.exposure_time_s == pytest.approx(1 / 60)
     assert files[0].sha256 == rec.sha256
+
+
+def test_eos_block_download_passes_a_failing_sink_on(tmp_path: Path) -> None:
+    """A sink that fails (a full disk) mid-object stops the download with its own error."""
+    from simulators.ptp import TestPatternSource
+
+    class FullDisk:
+        def __init__(self) -> None:
+            self.count = 0
+
+        def start(self, total: int | None) -> None:
+            self.count = 0
+
+        def write(self, chunk: memoryview) -> None:
+            if self.count > 1 << 20:
+                raise OSError(28, "No space left on device")
+            self.count += len(chunk)
+
+    lk = Link("canon-eos", "usb", frame_source=TestPatternSource(1600, 1200))
+    try:
+        with lk.camera() as cam:
+            cam.set("image_format", "raw")  # a DNG of several MiB: several blocks
+            (handle,) = cam.trigger()
+            size = cam.object_info(handle).object_compressed_size
+            assert size > 3 << 20
+            with pytest.raises(OSError, match="No space left"):
+                cam.read(handle, FullDisk(), size=size)
+            f = cam.download(handle, tmp_path)  # still held by the body: a retry works
+        assert f.sha256 == lk.sim.captured[-1].sha256
+    finally:
+        lk.close()

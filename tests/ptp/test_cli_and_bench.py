@@ -48,4 +48,6 @@ def test_bench_ptp_transfer_quick_runs() -> None:
     )
     assert proc.returncode == 0, proc.stderr
     assert "% link" in proc.stdout and "WRONG" not in proc.stdout
-    assert proc.stdout.count(" ok") == 5
+    assert proc.stdout.count(" ok") == 9  # 5 generic rows, then one per vendor path
+    for vendor in ("Canon EOS USB", "Canon EOS PTP/IP", "Nikon USB", "Sony USB"):
+        assert vendor in proc.stdout

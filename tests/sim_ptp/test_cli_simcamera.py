@@ -55,3 +55,42 @@ def test_other_scenes_come_from_the_camera_source(monkeypatch):
     with pytest.raises(ConfigError, match="use --scene pattern"):
         _frame_source("probe", 64, 48, 0)
     assert _frame_source("pattern", 64, 48, 0).width == 64
+
+
+def test_vendor_personality_is_served_and_a_bad_one_is_one_line(capsys):
+    assert main(["sim", "camera", "--vendor", "leica", "--ptpip", "127.0.0.1:0"]) == 2
+    err = capsys.readouterr().err
+    assert "unknown camera personality 'leica'" in err and "canon-eos" in err
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "rig.cli.main", "sim", "camera", "--ptpip", "127.0.0.1:0",
+         "--vendor", "canon-eos", "--time-scale", "0", "--width", "64", "--height", "48"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )  # fmt: skip
+    try:
+        url = proc.stdout.readline().strip()
+        port = int(url.rsplit(":", 1)[1])
+        h = PtpIpHost(("127.0.0.1", port))
+        assert h.ack.friendly_name == "Canon EOS 5D Mark IV"
+        h.close()
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=30)
+        assert proc.returncode == 0 and "canon-eos" in err
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+
+
+def test_sim_urls_name_the_personality():
+    import pytest
+
+    from rig.camera_url import open_camera
+    from rig.errors import ConfigError
+
+    for url, key in (("sim:", "generic"), ("sim:canon", "canon-eos"), ("sim:sony", "sony")):
+        with open_camera(url) as cam:
+            assert cam.vendor.key == key
+    with pytest.raises(ConfigError, match="unknown simulated camera 'pentax'"):
+        open_camera("sim:pentax")

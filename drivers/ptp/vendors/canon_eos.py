@@ -51,7 +51,9 @@ from __future__ import annotations
 
 import dataclasses
 import logging
+import queue
 import struct
+import threading
 from fractions import Fraction
 from typing import TYPE_CHECKING, Any
 
@@ -753,6 +755,9 @@ class CanonEosVendor(GenericVendor):
         session.transact(SET_REMOTE_MODE, (1,))
         session.transact(SET_EVENT_MODE, (1,))
         self.drain(session)
+        reported = {k: spec for k, spec in EOS_PROPERTIES.items() if spec.code in self.cache}
+        if reported:  # offer what the body reported (a body that said nothing keeps all)
+            self.properties = reported
         dest = self.cache.get(CAPTURE_DESTINATION)
         if dest is not None and int(dest.value) != DEST_BOTH:
             wanted = DEST_BOTH if (not dest.allowed or DEST_BOTH in dest.allowed) else None
@@ -905,18 +910,40 @@ class CanonEosVendor(GenericVendor):
             session.get_object(handle, sink, size=size)
             return
         sink.start(rec.size)
-        offset = 0
-        while offset < rec.size:
-            n = min(BLOCK, rec.size - offset)
-            chunk = session.get_partial_object(handle, offset, n)
-            if not chunk:
-                raise PTPProtocolError(
-                    f"camera {session.device}: GetPartialObject returned nothing at offset "
-                    f"{offset} of {rec.size}",
-                    field="GetPartialObject.data",
-                )
-            sink.write(memoryview(chunk))
-            offset += len(chunk)
+        # each block is read whole (a block retried after a link recovery is read again,
+        # not appended twice) and handed to a writer thread, so hashing and writing the
+        # block overlap with reading the next one
+        blocks: queue.Queue[bytes | None] = queue.Queue(maxsize=2)
+        failed: list[BaseException] = []
+
+        def writer() -> None:
+            while (block := blocks.get()) is not None:
+                if not failed:
+                    try:
+                        sink.write(memoryview(block))
+                    except BaseException as exc:  # re-raised in the reading thread
+                        failed.append(exc)
+
+        thread = threading.Thread(target=writer, name="eos-block-writer", daemon=True)
+        thread.start()
+        try:
+            offset = 0
+            while offset < rec.size and not failed:
+                n = min(BLOCK, rec.size - offset)
+                chunk = session.get_partial_object(handle, offset, n)
+                if not chunk:
+                    raise PTPProtocolError(
+                        f"camera {session.device}: GetPartialObject returned nothing at "
+                        f"offset {offset} of {rec.size}",
+                        field="GetPartialObject.data",
+                    )
+                blocks.put(chunk)
+                offset += len(chunk)
+        finally:
+            blocks.put(None)
+            thread.join()
+        if failed:
+            raise failed[0]
 
     def finish_download(self, session: Session, handle: int) -> None:
         """TransferComplete 0x9117 for a shot the body held for the PC."""

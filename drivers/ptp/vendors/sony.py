@@ -38,7 +38,8 @@ camera RAM when ObjectInMemory 0xD215 reads 0x8000 + n (n files); the oldest is 
 0xFFFFC001, read with GetObjectInfo and GetObject, after which the next takes its place.
 The module names the files of one shot ``0xFFFFC001 | k << 32`` (k = 0, 1) so that a
 RAW + JPEG pair has two handles; reading the second before the first makes it hold the
-first in memory. RAW files are ARW, 0xB101.
+first in memory, and a JPEG is kept after it is read so that it can be read again (a
+metering look, then the download). RAW files are ARW, 0xB101.
 """
 
 from __future__ import annotations
@@ -54,7 +55,7 @@ from drivers.ptp import codec
 from drivers.ptp.codec import DeviceInfo, DevicePropDesc, EnumForm, ObjectInfo, RangeForm, Reader
 from drivers.ptp.constants import DataType, EventCode, PropertyCode
 from drivers.ptp.errors import PTPProtocolError
-from drivers.ptp.transport import BytesSink, Event
+from drivers.ptp.transport import BytesSink, DiscardSink, Event
 from drivers.ptp.vendors.generic import (
     AUTO,
     BULB,
@@ -109,6 +110,8 @@ STEPPED = frozenset({SHUTTER_SPEED, PropertyCode.F_NUMBER, ISO, 0x5010})
 #: CompressionSetting values (library.c camera_sony_capture: 0x13 = RAW + JPEG)
 COMPRESSION: dict[int, str] = {0x03: "JPEG Fine", 0x10: "RAW", 0x13: "RAW+JPEG"}
 _COMPRESSION_ALIASES = {"jpeg": "JPEG Fine", "arw": "RAW", "raw+jpeg": "RAW+JPEG"}
+#: JPEGs up to this size are kept after GetObject hands them over (a second read)
+KEEP_JPEG = 64 << 20
 #: seconds a Sony body may take to apply a write (it is asynchronous)
 APPLY_TIMEOUT = 1.0
 
@@ -402,6 +405,7 @@ class SonyVendor(GenericVendor):
     def trigger(self, session: Session, object_format: int = 0) -> None:
         """Half press, full press, (hold for focus when not MF), release both."""
         props = self.refresh(session)
+        self._drop_leftovers(session, props)
         comp = props.get(PropertyCode.COMPRESSION_SETTING)
         value = int(comp.desc.current_value) if comp else 0x03
         self._expected = 2 if (value & 0x10 and value & 0x0F) else 1
@@ -417,6 +421,26 @@ class SonyVendor(GenericVendor):
             self._await(session, FOCUS_FOUND, lambda v: int(v) in (2, 3))
         self._control(session, SET_CONTROL_B, CAPTURE, u16, 1)
         self._control(session, SET_CONTROL_B, AUTO_FOCUS, u16, 1)
+
+    def _drop_leftovers(self, session: Session, props: dict[int, SonyDesc]) -> None:
+        """Read out files an earlier shot left in camera RAM (logged, not kept).
+
+        0xFFFFC001 is always the oldest file, so one left over would be taken as this
+        shot's.
+        """
+        found = props.get(OBJECT_IN_MEMORY)
+        count = int(found.desc.current_value) if found is not None else 0
+        for _ in range(max(0, count - 0x8000)):
+            info = session.get_object_info(SHOT_HANDLE)
+            session.get_object(SHOT_HANDLE, DiscardSink(), size=info.object_compressed_size)
+            log.warning(
+                "%s: dropped %r (%d bytes), left unread in camera RAM by an earlier shot",
+                session.device,
+                info.filename,
+                info.object_compressed_size,
+            )
+        if count > 0x8000:
+            self.refresh(session)
 
     def poll_events(self, session: Session, pushed: list[Event]) -> list[Event]:
         """ObjectInMemory 0xD215 >= 0x8000: the shot's files are at 0xFFFFC001."""
@@ -485,7 +509,18 @@ class SonyVendor(GenericVendor):
         if k < self._next:
             raise LimitError(f"camera {session.device}: file {k} of the shot was already read")
         self._advance_to(session, k)
-        self._info_now(session)
+        info = self._info_now(session)
+        if info.object_format in (0x3801, 0x3808) and size <= KEEP_JPEG:
+            # a JPEG may be looked at (metering) before it is saved, and GetObject hands
+            # it over: keep a copy for a second read (dropped at the next release)
+            keep = BytesSink(size + 1, what="Sony JPEG")
+            session.get_object(SHOT_HANDLE, keep, size=size)
+            self._next += 1
+            data = keep.data
+            self._held[k] = data
+            sink.start(len(data))
+            sink.write(memoryview(data))
+            return
         session.get_object(SHOT_HANDLE, sink, size=size)
         self._next += 1
 
@@ -493,7 +528,18 @@ class SonyVendor(GenericVendor):
         """Nothing: GetObject handed the file over."""
 
     def delete(self, session: Session, handle: int) -> None:
-        """Nothing to delete: a PC-remote shot lives only in camera RAM until read."""
+        """A file of the shot not wanted (a metering shot's RAW): read it out of RAM.
+
+        A PC-remote shot lives only in camera RAM until it is read; one that is never
+        read would come back as the first file of the next shot.
+        """
+        k = self._index(handle)
+        if self._held.pop(k, None) is not None or k < self._next:
+            return
+        self._advance_to(session, k)
+        info = self._info_now(session)
+        session.get_object(SHOT_HANDLE, DiscardSink(), size=info.object_compressed_size)
+        self._next += 1
 
     def raw_format(self, info: DeviceInfo) -> int:
         """ARW, 0xB101."""
