@@ -88,7 +88,7 @@ class LiveView:
                 self._publish(self.camera.liveview_frame())
             except RigError as exc:
                 self.error = exc
-                log.error("live view stopped: %s", exc)
+                log.debug("live view stopped: %s", exc)
                 with self._cv:
                     self._cv.notify_all()
                 return

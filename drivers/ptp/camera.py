@@ -19,7 +19,11 @@ bodies; libgphoto2 ``camera_fuji_capture`` works around it the same way): when a
 standard body has not yet proven that it sends the event, the object handle list is
 read before the release, and if no ObjectAdded arrives within
 :data:`ADDED_EVENT_GRACE` seconds the list is polled every :data:`HANDLE_POLL` seconds
-and the new handles are the shot's files.
+and the new handles are the shot's files. A file found by polling may only have beaten
+its event: the body is taken to send none (said once, and polled from the start of
+every later shot, without waiting for CaptureComplete) only when the event stays away
+for another :data:`ADDED_EVENT_GRACE` seconds; once an ObjectAdded arrives, polling
+stops for good.
 """
 
 from __future__ import annotations
