@@ -26,7 +26,11 @@ Vendor rows run the same object through each vendor personality's own download p
 over simulated USB: Canon EOS (held for the PC, read by GetPartialObject in 1 MiB
 blocks, released with TransferComplete), Nikon (GetObject from SDRAM, then
 DeleteObject) and Sony (GetObject of 0xFFFFC001). They time the download the same way
-(the release and the wait for the shot are not in the time).
+(the release and the wait for the shot are not in the time). For the EOS rows the
+cost of one GetPartialObject round trip apart from its bytes (ten 1-byte reads) is
+measured too, and the bound it puts on a download of 1 MiB blocks is printed; what is
+lost beyond it is the host's gap between one block's response and the next request,
+which the link model charges as idle time (it grows with the machine's load).
 """
 
 from __future__ import annotations
