@@ -121,9 +121,10 @@ def test_shots_survive_on_the_card_and_delete_removes_them(link: Link, tmp_path:
     assert not link.sim.ram
 
 
+@pytest.mark.parametrize("link", [("canon-eos", "usb"), ("canon-eos", "ptpip")], indirect=True,
+                         ids=str)  # fmt: skip
 def test_exposure_longer_than_30_s_is_bulb_timed_by_the_host(link: Link, tmp_path: Path):
-    if link.sim.personality != "canon-eos":
-        pytest.skip("bulb by BulbStart/BulbEnd is the EOS module's")
+    """Bulb by BulbStart/BulbEnd is the EOS module's (the only vendor path that has it)."""
     with link.camera(clock=link.sim.clock) as cam:
         result = cam.set("exposure_time", 45)
         assert result.applied == 45 and result.raw in (0x0C, 0x04)
