@@ -4,8 +4,8 @@ It starts the simulated camera and turntable in this process (one shared world: 
 chrome ball in an analytic sky, with the camera and tripod visible in the reflection),
 shoots a light probe (two views 90 degrees apart, each a scene-metered bracket) through
 the real PTP and GRBL drivers, then runs every processing stage on the session
-directory and prints where each output is, with its time and, where the simulator
-knows the truth, its error.
+directory, writes the probe's real-time viewer page (``rig view``) and prints where each
+output is, with its time and, where the simulator knows the truth, its error.
 """
 
 from __future__ import annotations
@@ -167,7 +167,28 @@ def run(
     result = DemoResult(session=session, capture_seconds=seconds)
     result.frames = sum(1 for r in _records(session) if r["kind"] == "saved")
     result.stages = run_stages(session, context=context, on_stage=stage_callback)
+    _add_viewer(result, stage_callback)
     return result
+
+
+def _add_viewer(result: DemoResult, stage_callback: Callable[[StageResult], None] | None) -> None:
+    """Write the probe's viewer page, then the report again so that it links the page."""
+    from rig.session import Session
+    from rig.stages import stage_report
+    from rig.viewer.page import stage_viewer
+
+    viewer = stage_viewer(result.session)
+    if stage_callback is not None:
+        stage_callback(viewer)
+    stages_file = result.session / "derived" / "stages.json"
+    entries = [e for e in json.loads(stages_file.read_text()) if e["name"] != "report"]
+    stages_file.write_text(json.dumps([*entries, viewer.as_json(result.session)], indent=2) + "\n")
+    report = stage_report(Session(result.session))
+    stages_file.write_text(
+        json.dumps([*entries, viewer.as_json(result.session), report.as_json(result.session)],
+                   indent=2) + "\n"
+    )  # fmt: skip
+    result.stages = [s for s in result.stages if s.name != "report"] + [viewer, report]
 
 
 def _records(session: Path) -> list[dict[str, Any]]:

@@ -8,7 +8,8 @@ opens in any browser on a field laptop with no network. Sections:
 2. each bracket: its frames, with a histogram of each (matplotlib);
 3. response curves recovered from the JPEG frames (raw is linear and needs none);
 4. merged previews; the probe's lat-long and cube cross; a diffuse sphere lit by the
-   SH9 irradiance (Ramamoorthi & Hanrahan 2001); light-field previews when present;
+   SH9 irradiance (Ramamoorthi & Hanrahan 2001); a link to the real-time viewer page
+   (``rig view``) when there is one; light-field previews when present;
 5. per-stage time and estimated error (``derived/stages.json``).
 """
 
@@ -259,6 +260,26 @@ def _img(uri: str, caption: str, *, wide: bool = False) -> str:
     )
 
 
+def _viewer_link(session: Session, report_path: Path) -> str:
+    """A link to the session's real-time viewer page, or how to make one (probe sessions)."""
+    import os
+
+    viewer = session.dir.derived / "viewer.html"
+    if viewer.exists():
+        href = os.path.relpath(viewer.resolve(), report_path.resolve().parent)
+        return (
+            f'<p><a href="{html.escape(Path(href).as_posix())}">open the real-time viewer</a>: '
+            "the probe lighting a mirror and a diffuse sphere, at any exposure (WebGL2)</p>"
+        )
+    if (session.dir.derived / "probe" / "latlong.exr").exists():
+        return (
+            "<p>real-time viewer: make it with <code>rig view "
+            + html.escape(str(session.root))
+            + "</code></p>"
+        )
+    return ""
+
+
 def build_report(session_path: str | Path, out: str | Path | None = None) -> Path:
     """Write the session's report; return its path (``derived/report.html`` by default)."""
     session = Session(session_path)
@@ -335,6 +356,7 @@ def build_report(session_path: str | Path, out: str | Path | None = None) -> Pat
                 parts.append(
                     _img(_png_uri(_lit_sphere_png(sh9)), "diffuse sphere lit by the SH9 irradiance")
                 )
+    parts.append(_viewer_link(session, out_path))
     lf = (
         sorted((session.dir.derived / "lightfield").glob("*.png"))
         if (session.dir.derived / "lightfield").exists()

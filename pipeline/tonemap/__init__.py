@@ -19,6 +19,7 @@ name                    operator (module)
 ``reinhard-local``      photographic, dodging and burning, Reinhard et al. 2002
 ``durand``              bilateral base/detail, Durand & Dorsey 2002
 ``retinex``             multiscale retinex, Rahman, Jobson & Woodell 1996
+``retinex-pyramid``     the same on a blur pyramid, fixed gain/offset (``pyramid``)
 ``mertens``             exposure fusion of a virtual bracket, Mertens et al. 2007
 ``bloom``               glare above a threshold, then another operator
 ======================  =====================================================
@@ -50,6 +51,7 @@ from pipeline.tonemap.linear import tonemap_linear
 from pipeline.tonemap.logarithmic import tonemap_log
 from pipeline.tonemap.mertens2007 import fuse as exposure_fusion
 from pipeline.tonemap.mertens2007 import tonemap_mertens, virtual_bracket
+from pipeline.tonemap.pyramid import add_pyramid_bloom, tonemap_retinex_pyramid
 from pipeline.tonemap.rahman1996 import tonemap_retinex
 from pipeline.tonemap.reinhard2002 import tonemap_reinhard_global, tonemap_reinhard_local
 from pipeline.tonemap.reinhard_devlin2005 import tonemap_photoreceptor
@@ -67,6 +69,7 @@ METHODS: dict[str, Operator] = {
     "reinhard-local": tonemap_reinhard_local,
     "durand": tonemap_durand,
     "retinex": tonemap_retinex,
+    "retinex-pyramid": tonemap_retinex_pyramid,
     "mertens": tonemap_mertens,
     "bloom": tonemap_bloom,
 }
@@ -134,6 +137,7 @@ __all__ = [
     "TonemapInputError",
     "TonemapParameterError",
     "add_bloom",
+    "add_pyramid_bloom",
     "exposure_fusion",
     "invalid_pixels",
     "operator_parameters",

@@ -4,7 +4,8 @@ The baseline every camera preview uses:
 
     D = clip(2^EV * I / W, 0, 1)^(1 / gamma)
 
-with ``W`` the white point (default: the 99th percentile of luminance, so hot pixels
+(or the sRGB transfer curve of IEC 61966-2-1 in place of the power, ``gamma=None``) with
+``W`` the white point (default: the 99th percentile of luminance, so hot pixels
 clip instead of darkening the frame) and ``EV`` an exposure offset in stops.
 Monotone: a brighter input channel never gives a darker output channel.
 """
@@ -31,7 +32,7 @@ def tonemap_linear(
     image: np.ndarray,
     *,
     exposure: float = 0.0,
-    gamma: float = 2.2,
+    gamma: float | None = 2.2,
     white: float | None = None,
     white_percentile: float = 99.0,
 ) -> np.ndarray:
@@ -43,8 +44,9 @@ def tonemap_linear(
         Scene-linear values.
     exposure : float
         Offset in stops (EV) applied after the white point: +1 doubles brightness.
-    gamma : float
-        Display gamma; the output is ``x^(1/gamma)``. 1 leaves it linear.
+    gamma : float, optional
+        Display gamma; the output is ``x^(1/gamma)``. 1 leaves it linear; None applies
+        the sRGB curve instead (what a real-time viewer writes to an sRGB display).
     white : float, optional
         Scene value that maps to display 1 at ``exposure=0`` (absolute units).
     white_percentile : float
@@ -56,7 +58,8 @@ def tonemap_linear(
     """
     if not math.isfinite(float(exposure)) or abs(float(exposure)) > 64:
         raise TonemapParameterError(f"exposure must be a finite EV in [-64, 64], got {exposure!r}")
-    check_positive("gamma", gamma)
+    if gamma is not None:
+        check_positive("gamma", gamma)
     check_range("white_percentile", white_percentile, 0.0, 100.0)
     rgb = sanitize(image)
     ref = check_positive("white", white) if white is not None else None

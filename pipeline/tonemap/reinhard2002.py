@@ -47,9 +47,13 @@ ALPHA_1 = 1.0 / (2.0 * math.sqrt(2.0))
 ALPHA_2 = 1.6 * ALPHA_1
 
 
-def scaled_luminance(lum: np.ndarray, key: float) -> np.ndarray:
-    """``L = a L_w / L_av`` (eqs. 1-2), clamped so later squares stay finite."""
-    return relative(lum, log_average(lum) / key)
+def scaled_luminance(lum: np.ndarray, key: float, lum_av: float | None = None) -> np.ndarray:
+    """``L = a L_w / L_av`` (eqs. 1-2), clamped so later squares stay finite.
+
+    ``lum_av`` is ``L_av`` when the caller fixes it; None computes eq. 1 on ``lum``.
+    """
+    av = log_average(lum) if lum_av is None else lum_av
+    return relative(lum, av / key)
 
 
 def white_point(scaled: np.ndarray, percentile: float) -> float:
@@ -86,6 +90,7 @@ def tonemap_reinhard_global(
     key: float = 0.18,
     white_percentile: float = 99.9,
     l_white: float | None = None,
+    log_average: float | None = None,
     saturation: float = 1.0,
     gamma: float | None = None,
 ) -> np.ndarray:
@@ -101,6 +106,10 @@ def tonemap_reinhard_global(
         Percentile of scaled luminance used as ``L_white`` when it is not given.
     l_white : float, optional
         ``L_white`` in scaled units (multiples of ``a``-scaled luminance).
+    log_average : float, optional
+        ``L_av`` of eq. 1 in scene units, when the adaptation is fixed by the caller (one
+        adaptation for every frame of a walk-through or a video, so the image does not
+        pump as the view changes); None computes it from ``image``.
     saturation : float
         Exponent on the colour ratio.
     gamma : float, optional
@@ -113,9 +122,10 @@ def tonemap_reinhard_global(
     check_positive("key", key)
     check_range("white_percentile", white_percentile, 0.0, 100.0)
     check_range("saturation", saturation, 0.0, 4.0)
+    lum_av = check_positive("log_average", log_average) if log_average is not None else None
     rgb = sanitize(image)
     lum = luminance(rgb)
-    scaled = scaled_luminance(lum, key)
+    scaled = scaled_luminance(lum, key, lum_av)
     lw = check_positive("l_white", l_white) if l_white is not None else None
     if lw is None:
         lw = white_point(scaled, white_percentile)

@@ -29,7 +29,7 @@ def demo_command(
 
     Two views 90 degrees apart, each a scene-metered bracket, through the real PTP and
     GRBL drivers; then merge, unwrap and fill, cube and angular maps, irradiance,
-    previews and the report. Prints where each output is.
+    previews, the real-time viewer page and the report. Prints where each output is.
     """
     from rig import demo
     from rig.cli.capture import _Display, parse_size
@@ -62,3 +62,6 @@ def demo_command(
     report = result.session / "derived" / "report.html"
     if report.exists():
         Console().print(f"report: {report.resolve()}")
+    viewer = result.session / "derived" / "viewer.html"
+    if viewer.exists():
+        Console().print(f"viewer: {viewer.resolve()}")
