@@ -94,8 +94,10 @@ def render_page(env: Environment, state: ViewState | None = None) -> str:
 
 
 def write_viewer(env: Environment, out: str | Path, state: ViewState | None = None) -> Path:
-    """Write the page for ``env`` to ``out`` (atomically); return its path."""
+    """Write the page for ``env`` to ``out`` (atomically; into a directory: ``viewer.html``)."""
     out = Path(out)
+    if out.is_dir():
+        out = out / "viewer.html"
     text = render_page(env, state)
     tmp = out.with_name(f".{out.name}.{os.getpid()}.part")
     try:

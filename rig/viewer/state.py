@@ -85,7 +85,7 @@ class ViewState:
     bloom: float = 0.1
     sigma: float = 0.6
     n: float = 1.5
-    gain: float = 0.25
+    gain: float = 0.5
     offset: float = 0.6
     white: float = 4.0
     albedo: float = GREY_CARD

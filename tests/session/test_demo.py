@@ -33,7 +33,7 @@ def test_rig_demo_runs_every_stage(tmp_path: Path) -> None:
     assert r.returncode == 0, r.stderr
     derived = out / "session" / "derived"
     stages = json.loads((derived / "stages.json").read_text())
-    assert [s["name"] for s in stages] == ["merge", "probe", "previews", "report"]
+    assert [s["name"] for s in stages] == ["merge", "probe", "previews", "viewer", "report"]
     probe = next(s for s in stages if s["name"] == "probe")
     assert "median |log2|" in probe["error"]
     for rel in (
@@ -44,9 +44,11 @@ def test_rig_demo_runs_every_stage(tmp_path: Path) -> None:
         "probe/angular.exr",
         "probe/irradiance.exr",
         "report.html",
+        "viewer.html",
     ):
         assert (derived / rel).is_file(), rel
-    assert "report:" in r.stdout
+    assert "report:" in r.stdout and "viewer:" in r.stdout
+    assert 'href="viewer.html"' in (derived / "report.html").read_text()
     # a second run reuses its own output directory
     again = subprocess.run(
         [

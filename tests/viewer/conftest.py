@@ -78,11 +78,11 @@ def artefacts(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 @pytest.fixture(scope="session")
 def demo_session(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """``rig demo`` at 320 x 240, no simulated delays: a probe session with its viewer."""
+    """``rig demo`` at 160 x 120, no simulated delays: a probe session with its viewer."""
     from rig import demo
 
     out = tmp_path_factory.mktemp("demo") / "demo"
-    result = demo.run(out, time_scale=0.0, size=(320, 240))
+    result = demo.run(out, time_scale=0.0, size=(160, 120))
     return result.session
 
 

@@ -565,7 +565,12 @@
       addSample(performance.now() - t0);
     }
   }
+  let skipped = 0;
   function addSample(ms) {
+    if (skipped < 2) { // the first frames compile programs and allocate targets
+      skipped += 1;
+      return;
+    }
     samples.push(ms);
     if (samples.length > 30) samples.shift();
   }
@@ -879,7 +884,7 @@
       one();
       gl.readPixels(0, 0, 1, 1, gl.RGBA, gl.UNSIGNED_BYTE, px); // wait for the frame
     };
-    for (let i = 0; i < Math.min(10, n); i++) step();
+    for (let i = 0; i < Math.min(3, n); i++) step(); // warm-up: programs, targets, caches
     const t0 = performance.now();
     for (let i = 0; i < n; i++) step();
     const mean = (performance.now() - t0) / n;
