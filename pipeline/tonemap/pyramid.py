@@ -191,7 +191,12 @@ def collapse(
 def _weights(weights: Sequence[float] | None, levels: int, default) -> np.ndarray:
     if weights is None:
         return default(levels)
-    w = np.asarray(weights, np.float64).reshape(-1)
+    if isinstance(weights, str):  # "0.2,0.3,..." from a command line
+        weights = [v for v in weights.replace(" ", "").split(",") if v]
+    try:
+        w = np.asarray(weights, np.float64).reshape(-1)
+    except (TypeError, ValueError):
+        raise TonemapParameterError(f"weights must be numbers, got {weights!r}") from None
     if w.size != levels:
         raise TonemapParameterError(f"give {levels} weights (one per level), got {w.size}")
     if not (np.all(np.isfinite(w)) and np.all(w >= 0) and w.sum() > 0):

@@ -72,6 +72,18 @@ def test_constant_planes_collapse_to_the_weighted_sum():
         collapse(pyr, w[:3], (30, 50))
 
 
+def test_bad_weights_are_parameter_errors():
+    img = _texture(16, 16)
+    with pytest.raises(TonemapParameterError, match="weights must be numbers"):
+        tonemap(img, "retinex-pyramid", weights="abc", levels=4)
+    with pytest.raises(TonemapParameterError, match="give 4 weights"):
+        tonemap(img, "retinex-pyramid", weights="0.2,0.3", levels=4)
+    with pytest.raises(TonemapParameterError, match=">= 0 and not all 0"):
+        tonemap(img, "retinex-pyramid", weights=(0, 0, 0, 0), levels=4)
+    out = tonemap(img, "retinex-pyramid", weights="0,0.5,0,0.5", levels=4)
+    assert out.shape == (16, 16, 3)
+
+
 def test_bloom_spreads_only_the_energy_above_the_threshold():
     img = np.full((64, 96, 3), 0.5, np.float32)
     assert np.array_equal(add_pyramid_bloom(img, threshold=1.0, strength=0.5), img)

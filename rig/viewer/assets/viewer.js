@@ -1,11 +1,14 @@
 // hdrig viewer: the captured probe lighting a mirror and a diffuse sphere, in WebGL2.
 //
 // Passes per frame (rig/viewer/reference.py defines the same frame on the CPU):
-//   scene    exposure-scaled radiance of the environment and the two spheres (RGBA16F)
+//   scene    exposure-scaled radiance into a float target: the environment over the whole
+//            view, then the two spheres over their screen rectangles
 //   pyramid  K levels of (bright pass, retinex luminance): down, blur x, blur y; then
 //            collapsed coarsest-first into (bloom, log surround)   [bloom > 0 or retinex]
 //   final    bloom added, one tone-mapping operator, the sRGB curve, to the canvas
-// Everything the page needs is inside it: no network.
+// Float targets and textures are RGBA32F where float32 can be filtered
+// (OES_texture_float_linear), else RGBA16F (#buffers=16 forces it). Everything the page
+// needs is inside it: no network. Test and benchmark hook: window.hdrig.
 'use strict';
 (() => {
   const $ = (id) => document.getElementById(id);
