@@ -38,7 +38,14 @@ def test_bench_prints_its_tables(sky_exr):
     assert {"floor", "cube", "viewer reinhard", "viewer retinex", "viewer reinhard 16F"} <= set(
         rows
     )
-    for label in ("viewer linear", "viewer scurve", "viewer retinex", "viewer reinhard"):
+    labels = (
+        "viewer linear",
+        "viewer scurve",
+        "viewer retinex",
+        "viewer reinhard",
+        "viewer reinhard 16F",
+    )  # the RGBA16F fallback holds the floors too
+    for label in labels:
         bg, mirror, diffuse, _cpu_s = rows[label]
         assert bg >= 40 and mirror >= 40 and diffuse >= 35, (label, rows[label])
     assert re.search(r"^goal: .* (MET|MISSED) \(\d+\.\d+x\)$", out, re.M)

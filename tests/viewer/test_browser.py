@@ -189,6 +189,7 @@ def test_demo_viewer_loads_and_every_control_changes_the_look(
         "el.dispatchEvent(new Event('input'));"
     )
     assert _state(chrome)["bloom"] == pytest.approx(0.5)
+    assert chrome.find_element(By.ID, "val-bloom").text == "0.5"
     # frame time is reported as a moving average once frames were rendered
     deadline = time.monotonic() + 10
     while time.monotonic() < deadline and chrome.execute_script("return isNaN(hdrig.frameMs())"):

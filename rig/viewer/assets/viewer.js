@@ -685,15 +685,16 @@
     });
   }
 
+  // show the state in the panel; `skip` is the control being edited (left as typed)
   function syncPanel(skip) {
     for (const [key, el] of Object.entries(inputs)) {
-      if (key === skip) continue;
       const v = state[key];
+      const out = $('val-' + key);
+      if (out) out.textContent = typeof v === 'number' ? fmt(v) : String(v);
+      if (key === skip) continue;
       if (el.type === 'checkbox') el.checked = v;
       else if (Array.isArray(v)) el.value = v.map(fmt).join(', ');
       else el.value = typeof v === 'number' ? fmt(v) : v;
-      const out = $('val-' + key);
-      if (out) out.textContent = typeof v === 'number' ? fmt(v) : String(v);
     }
   }
 
