@@ -42,8 +42,9 @@ def _b64(half: np.ndarray) -> str:
 
 
 def _script_json(data: object) -> str:
-    # inside <script>, "</" would end the element: escape it the JSON way
-    return json.dumps(data, separators=(",", ":")).replace("</", "<\\/")
+    # inside <script>, "</script" or "<!--" would change how the page parses: JSON may
+    # write every "<" as \u003c, and so it does
+    return json.dumps(data, separators=(",", ":")).replace("<", "\\u003c")
 
 
 def env_max_lod(env: Environment) -> int:
@@ -74,8 +75,8 @@ def render_page(env: Environment, state: ViewState | None = None) -> str:
     files = [("common", "common.glsl")] + [(v, f"{v}.vert") for v in VERTEX_SHADERS]
     files += [(f, f"{f}.frag") for f in SHADERS]
     shaders = [
-        f'<script type="x-shader/x-glsl" id="glsl-{name}">{_asset("shaders", file)}</script>'
-        for name, file in files
+        f'<script type="x-shader/x-glsl" id="glsl-{key}">{_asset("shaders", file)}</script>'
+        for key, file in files
     ]
     parts = {
         "TITLE": html.escape(f"hdrig viewer: {name}"),

@@ -153,3 +153,14 @@ def test_serve_prints_a_local_url_that_serves_the_page(sky_exr: Path, tmp_path: 
         proc.wait(timeout=30)
         proc.stdout.close()
         proc.stderr.close()
+
+
+def test_a_file_name_cannot_break_the_page(sky_exr: Path, tmp_path: Path):
+    odd = tmp_path / "<!--a<" / "script>&b.exr"  # the path holds "</script>"
+    odd.parent.mkdir()
+    odd.write_bytes(sky_exr.read_bytes())
+    path, _env = build_viewer(odd, tmp_path / "odd.html")
+    page = path.read_text()
+    assert "<!--a" not in page and "</script>&b" not in page
+    assert _scene_json(page)["source"] == str(odd)
+    assert "&lt;/script&gt;&amp;b.exr" in page  # the panel's source line, escaped
