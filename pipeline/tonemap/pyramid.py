@@ -97,16 +97,22 @@ def bloom_weights(levels: int) -> np.ndarray:
     return np.full(levels, 1.0 / levels)
 
 
-def retinex_weights(levels: int) -> np.ndarray:
-    """Rahman's three equal surrounds at levels ``K - 4, K - 2, K`` (1-based; at least 1).
+def retinex_weights(levels: int, surrounds: Sequence[float] = (1.0, 1.0, 1.0)) -> np.ndarray:
+    """Rahman's three surrounds at levels ``K - 4, K - 2, K`` (1-based; at least 1).
 
-    At 1280 x 720 (K = 7) these are levels 3, 5, 7, Gaussian radii of roughly 10, 40
-    and 150 pixels, near the paper's 15, 80 and 250 at 1024 pixels.
+    ``surrounds`` weighs the fine, middle and coarse surround (equal in the paper); the
+    result sums to 1. At 1280 x 720 (K = 7) these are levels 3, 5, 7, Gaussian radii of
+    roughly 10, 40 and 150 pixels, near the paper's 15, 80 and 250 at 1024 pixels.
     """
+    s = np.asarray(surrounds, np.float64).reshape(-1)
+    if s.size != 3 or not (np.all(np.isfinite(s)) and np.all(s >= 0) and s.sum() > 0):
+        raise TonemapParameterError(
+            f"give three surround weights >= 0, not all 0 (fine, middle, coarse); got {surrounds}"
+        )
     w = np.zeros(levels)
-    for k in (max(1, levels - 4), max(1, levels - 2), levels):
-        w[k - 1] += 1.0 / 3.0
-    return w
+    for k, v in zip((max(1, levels - 4), max(1, levels - 2), levels), s, strict=True):
+        w[k - 1] += v
+    return w / w.sum()
 
 
 def resize_bilinear(image: np.ndarray, size: tuple[int, int]) -> np.ndarray:

@@ -179,6 +179,7 @@ def tone_map(scene: np.ndarray, state: ViewState) -> np.ndarray:
         default_levels,
         retinex_display,
         retinex_surround,
+        retinex_weights,
     )
     from pipeline.tonemap.reinhard2002 import tonemap_reinhard_global
     from pipeline.tonemap.reinhard_devlin2005 import tonemap_photoreceptor
@@ -193,7 +194,8 @@ def tone_map(scene: np.ndarray, state: ViewState) -> np.ndarray:
         return tonemap_photoreceptor(glared, sigma=state.sigma, n=state.n, normalize=False)
     if state.op == "reinhard":
         return tonemap_reinhard_global(glared, key=1.0, log_average=1.0, l_white=state.white)
-    surround = retinex_surround(scene, white=1.0, levels=levels)
+    weights = retinex_weights(levels, state.surrounds)
+    surround = retinex_surround(scene, white=1.0, levels=levels, weights=weights)
     return retinex_display(glared, surround, white=1.0, gain=state.gain, offset=state.offset)
 
 

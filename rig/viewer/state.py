@@ -61,6 +61,9 @@ class ViewState:
         S-curve ``V = I^n / (I^n + sigma^n)`` per channel (display-linear ``I``).
     gain, offset : float
         Retinex display ``D = clip(gain R + offset, 0, 1)``.
+    surrounds : (fine, middle, coarse)
+        Weights of the retinex's three surrounds (pyramid levels ``K - 4, K - 2, K``;
+        normalised to sum 1).
     white : float
         Reinhard's ``L_white`` (display-linear luminance that maps to white).
     albedo : float
@@ -87,6 +90,7 @@ class ViewState:
     n: float = 1.5
     gain: float = 0.5
     offset: float = 0.6
+    surrounds: tuple[float, float, float] = (1.0, 1.0, 1.0)
     white: float = 4.0
     albedo: float = GREY_CARD
     fresnel: bool = False
@@ -116,6 +120,9 @@ class ViewState:
                 raise ConfigError(f"{name} must be > 0, got {getattr(self, name)}")
         if self.bloom < 0:
             raise ConfigError(f"bloom must be >= 0, got {self.bloom}")
+        w = self.surrounds
+        if len(w) != 3 or not all(math.isfinite(v) and v >= 0 for v in w) or not sum(w) > 0:
+            raise ConfigError(f"surrounds must be three weights >= 0, not all 0; got {w}")
         for name in ("mirror", "matte"):
             s = getattr(self, name)
             if len(s) != 4 or not s[3] > 0:

@@ -57,6 +57,10 @@ def test_level_sizes_and_default_levels():
     assert default_levels((1, 1)) == 4 and default_levels((40000, 40000)) == 10
     w = retinex_weights(7)
     assert w.sum() == pytest.approx(1.0) and list(np.flatnonzero(w)) == [2, 4, 6]
+    np.testing.assert_allclose(retinex_weights(7, (0, 1, 3))[[2, 4, 6]], [0, 0.25, 0.75])
+    np.testing.assert_allclose(retinex_weights(2, (1, 1, 2)), [0.5, 0.5])  # K - 4, K - 2 meet
+    with pytest.raises(TonemapParameterError, match="three surround weights"):
+        retinex_weights(7, (0, 0, 0))
 
 
 def test_constant_planes_collapse_to_the_weighted_sum():

@@ -88,6 +88,7 @@ DEMO_CASES = {
     "linear": {"op": "linear"},
     "scurve": {"op": "scurve"},
     "retinex": {"op": "retinex"},
+    "retinex-surrounds": {"op": "retinex", "surrounds": (0.0, 1.0, 3.0), "gain": 0.8},
     "reinhard": {"op": "reinhard"},
     "reinhard-sh9-fresnel": {"op": "reinhard", "irradiance": "sh9", "fresnel": True},
     "scurve-moved": {"op": "scurve", "pos": (0.4, 0.3, 2.2), "yaw": 8.0, "pitch": -6.0,

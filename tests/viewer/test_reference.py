@@ -128,7 +128,8 @@ def test_view_state_round_trip_and_checks():
     np.testing.assert_allclose(ViewState(pitch=90.0 - 1e-9).rays(3, 3)[1, 1], [0, 1, 0],
                                atol=1e-6)  # fmt: skip
     for bad in ({"op": "drago"}, {"fov": 0.5}, {"sigma": 0.0}, {"matte": (0, 0, 0, -1)},
-                {"ev": float("nan")}, {"irradiance": "sh4"}, {"bloom": -1}):  # fmt: skip
+                {"ev": float("nan")}, {"irradiance": "sh4"}, {"bloom": -1},
+                {"surrounds": (0, 0, 0)}, {"surrounds": (1, 1)}):  # fmt: skip
         with pytest.raises(ConfigError):
             ViewState().replace(**bad)
     with pytest.raises(ConfigError, match="unknown view settings"):

@@ -62,6 +62,9 @@
       const parts = (Array.isArray(value) ? value : String(value).split(',')).map(Number);
       if (parts.length !== ref.length || !parts.every(Number.isFinite)) return undefined;
       if (ref.length === 4 && !(parts[3] > 0)) return undefined;
+      if (key === 'surrounds' && !(parts.every((v) => v >= 0) && parts.some((v) => v > 0))) {
+        return undefined;
+      }
       return parts;
     }
     if (typeof ref === 'boolean') {
@@ -319,7 +322,15 @@
     return Math.min(10, Math.max(4, Math.floor(Math.log2(Math.max(w, h, 1))) - 3));
   }
 
-  let T = null; // { w, h, K, sizes, scene, A: [], B: [], bloomW, retinexW }
+  // Rahman's three surrounds at levels K-4, K-2, K weighed fine, middle, coarse (sum 1)
+  function retinexWeights(K, surrounds) {
+    const w = new Array(K + 1).fill(0);
+    [Math.max(1, K - 4), Math.max(1, K - 2), K].forEach((k, i) => { w[k] += surrounds[i]; });
+    const sum = w.reduce((a, b) => a + b, 0);
+    return w.map((v) => v / sum);
+  }
+
+  let T = null; // { w, h, K, sizes, scene, A: [], B: [], bloomW }
   function ensureTargets(w, h) {
     if (T && T.w === w && T.h === h) return;
     if (T) {
@@ -341,9 +352,7 @@
       B.push(target(sizes[k][0], sizes[k][1]));
     }
     const bloomW = new Array(K + 1).fill(1 / K);
-    const retinexW = new Array(K + 1).fill(0);
-    for (const k of [Math.max(1, K - 4), Math.max(1, K - 2), K]) retinexW[k] += 1 / 3;
-    T = { w, h, K, sizes, scene: target(w, h), A, B, bloomW, retinexW };
+    T = { w, h, K, sizes, scene: target(w, h), A, B, bloomW };
   }
 
   function bindTex(unit, kind, tex) {
@@ -482,6 +491,7 @@
       }
       prog = P.combine();
       u = prog.u;
+      const retinexW = retinexWeights(K, s.surrounds);
       for (let k = K; k >= 1; k--) {
         const [w, h] = sizes[k];
         pass(prog, B[k], w, h);
@@ -495,7 +505,7 @@
         gl.uniform2f(u.uDstSize, w, h);
         gl.uniform1i(u.uHasCoarser, k < K ? 1 : 0);
         gl.uniform1f(u.uBloomWeight, T.bloomW[k]);
-        gl.uniform1f(u.uRetinexWeight, T.retinexW[k]);
+        gl.uniform1f(u.uRetinexWeight, retinexW[k]);
         gl.drawArrays(gl.TRIANGLES, 0, 3);
       }
       mark('pyramid');
@@ -616,6 +626,7 @@
     ['n', 'S-curve n', 'number', [0.05, 16, 0.1]],
     ['gain', 'retinex gain', 'number', [0, 100, 0.01]],
     ['offset', 'retinex offset', 'number', [-10, 10, 0.01]],
+    ['surrounds', 'retinex surrounds: fine middle coarse', 'vec'],
     ['white', 'Reinhard white', 'number', [1e-3, 1e6, 0.1]],
     ['albedo', 'diffuse albedo', 'range', [0, 1, 0.01]],
     ['irradiance', 'diffuse light', 'select', [['cube', 'irradiance map'], ['sh9', 'SH9']]],
