@@ -5,34 +5,74 @@ through the ``send`` callable given to :meth:`GrblSim.attach`. The front ends in
 :mod:`simulators.grbl.serve` put this on a pty, a TCP socket or the ``sim://`` pyserial
 scheme.
 
-What is modelled (GRBL 1.1h behaviour, gnea/grbl ``doc/markdown`` and source):
+What is modelled (GRBL 1.1h, gnea/grbl ``grbl/*.c`` and ``doc/markdown``); each fact
+names the source file (and function) it follows:
 
 * line protocol: one ``ok`` / ``error:N`` per line, lines up to 80 characters
   (``error:11``), a 128-byte receive buffer whose overflow loses bytes, a 15-block
-  planner (a line waits, without ``ok``, while it is full);
+  planner (a line waits, without ``ok``, while it is full) (protocol.c
+  ``protocol_main_loop``, serial.c);
 * real-time bytes picked off before the buffer: ``?``, ``!``, ``~``, ``0x18``, ``0x85``
-  (the override bytes ``0x90..0x9D`` are accepted and ignored: overrides stay 100 %);
-* G-code: G0, G1, G4, G17, G20, G21, G53, G54, G90, G91, G92, G92.1, G94, M0-M9/M30 as
-  no-ops, F, N; anything else is ``error:20``;
+  (serial.c ``ISR(SERIAL_RX)``); the override bytes ``0x90..0x9D`` are accepted and
+  ignored: overrides stay 100 %;
+* G-code: G0, G1, G4, G10 L2/L20, G17, G20, G21, G53, G54..G59, G90, G91, G92, G92.1,
+  G94, M0-M9/M30 as no-ops, F, N, S, T (the tool number is only tracked, gcode.c step
+  5); anything else is ``error:20``. Coordinate systems G54..G59 live in EEPROM and
+  survive resets and power loss; the G92 offset and the whole parser state (modal
+  groups, T, F) do not (gcode.h ``coord_offset``: "Cleared upon reset and boot";
+  gcode.c ``gc_init``);
 * ``$``: ``$``, ``$$``, ``$#``, ``$G``, ``$I``, ``$N``, ``$C``, ``$X``, ``$H``, ``$J=``,
-  ``$N=value``;
+  ``$N=value`` (system.c ``system_execute_line``);
 * motion: trapezoidal profiles limited per axis by ``$110..`` (units/min) and
   ``$120..`` (units/s^2), targets rounded to whole steps (``$100..``); feed hold
-  decelerates and resumes; jog cancel decelerates and flushes;
+  decelerates and resumes (a hold while Idle completes at once, protocol.c
+  ``protocol_exec_rt_system``); jog cancel decelerates and flushes;
+* machine coordinates: the allowed range of every axis is ``[-$13x, 0]`` whatever
+  ``$23`` says (system.c ``system_check_travel_limits`` without the
+  ``HOMING_FORCE_SET_ORIGIN`` build option, which config.h leaves off); soft limits
+  (``$20``) give ``ALARM:2`` for G-code and ``error:15`` for jogs (limits.c
+  ``limits_soft_check``, gcode.c);
+* homing (``$H``; ``error:5`` when ``$22=0``): cycles in the build's order, by default
+  Z first, then X and Y together (config.h ``HOMING_CYCLE_0``/``HOMING_CYCLE_1``); each
+  cycle seeks the switches at ``$25`` over at most 1.5 x ``$13x``, pulls off ``$27``,
+  locates again at ``$24``, pulls off ``$27``, with a ``$26`` ms debounce after each
+  phase; an axis without a switch in reach is ``ALARM:9``, a pull-off that does not
+  clear its switch ``ALARM:8``. Afterwards the machine position of a homed axis is
+  ``-$27``, or ``-($13x - $27)`` when ``$23`` inverts its direction; nothing sets it to
+  0 (limits.c ``limits_go_home``);
 * states Idle, Run, Hold:0/1, Jog, Alarm, Check, Home; status reports with MPos or WPos
-  and Bf per ``$10``, FS, Pn, WCO and Ov at GRBL's refresh counts;
-* homing (``$H``, ``error:5`` when ``$22=0``), soft limits (``$20``: ``ALARM:2`` for
-  G-code, ``error:15`` for jogs), start-up alarm lock when homing is enabled, critical
-  alarms that need a reset (``[MSG:Reset to continue]``);
-* quirks: the reset-on-open with a bootloader delay before the banner (bytes sent
-  meanwhile are lost), ``[MSG:...]`` lines;
+  and Bf per ``$10``, FS, Pn, WCO and Ov at GRBL's refresh counts (report.c);
+* alarms: every ``ALARM:N`` is followed by a 500 ms pause in which nothing else runs
+  (report.c ``report_alarm_message``: ``delay_ms(500)``); after ALARM:1 and ALARM:2 the
+  firmware then prints ``[MSG:Reset to continue]``, drops any soft reset that arrived
+  meanwhile and sits in its critical-event loop, answering nothing (not even ``?``)
+  until a reset (protocol.c ``protocol_exec_rt_system``). A reset during motion is
+  ``ALARM:3`` (``ALARM:6`` during homing), then the banner; a failed homing cycle
+  answers its ``$H`` with ``ok`` after the alarm, then resets (system.c, limits.c);
+* start-up: homing enabled means the start-up alarm lock (main.c ``HOMING_INIT_LOCK``);
+  power-up zeroes the machine position (main.c, ``sys_position``); the welcome banner
+  follows every reset (main.c ``report_init_message``);
+* the board around the firmware: an Arduino resets when DTR rises (the auto-reset
+  capacitor on its DTR line), so opening the port resets it unless DTR was kept
+  asserted (the front ends decide, see :mod:`simulators.grbl.serve`), and its
+  bootloader eats bytes for ``boot_delay`` before the banner;
+* ``buffered_input``: a line is executed only once the next byte (any byte, real-time
+  bytes included) arrives after its line end, the way grbl-sim as shipped and some
+  USB-serial bridges hold input;
 * fault knobs (:class:`Faults` and the ``arm_*`` methods): dropped or corrupted bytes
   either way, a spurious reset mid-move, an alarm mid-move, a stall that never reaches
-  Idle; the front ends add disconnect / replug.
+  Idle, a move that stops short and reports Idle with the rest still queued, an axis
+  pushed by hand; the front ends add disconnect / replug.
+
+Physical frame: positions "physical" are those of a homed machine (a homed axis reads
+its physical position as MPos). The switch of an axis homing toward + sits at physical
+0, that of an axis homing toward - at physical ``-$13x``. At power-up the axes are at
+``SimConfig.start`` while MPos reads 0.
 
 Truth for tests: :attr:`GrblSim.stops` records the simulated time each motion truly
-came to rest. The machine position drives the shared :class:`~simulators.world.World`
-through ``World.set_axis(logical_name, value)``.
+came to rest, :attr:`GrblSim.homing_log` each homing phase. The physical position
+drives the shared :class:`~simulators.world.World` through
+``World.set_axis(logical_name, physical - world_zero)``.
 """
 
 from __future__ import annotations
@@ -53,6 +93,13 @@ AXES = "XYZ"
 RX_BUFFER_SIZE = 128
 PLANNER_BLOCKS = 15
 LINE_MAX = 80
+#: report.c report_alarm_message: delay_ms(500) after every ALARM:N
+ALARM_DELAY = 0.5
+#: limits.c HOMING_AXIS_SEARCH_SCALAR / HOMING_AXIS_LOCATE_SCALAR
+HOMING_SEARCH_SCALAR = 1.5
+HOMING_LOCATE_SCALAR = 5.0
+MAX_TOOL_NUMBER = 255
+COORD_SYSTEMS = ("G54", "G55", "G56", "G57", "G58", "G59")
 
 #: GRBL 1.1 defaults (grbl/defaults.h, DEFAULTS_GENERIC)
 DEFAULT_SETTINGS: dict[int, float] = {
@@ -102,11 +149,29 @@ class SimConfig:
     boot_delay : float
         Simulated seconds between a hardware reset and the banner (bootloader).
     reset_on_open : bool
-        Opening the port resets the board (Arduino DTR); False for boards that don't.
+        The board resets when the host raises DTR by opening the port (Arduino
+        auto-reset); False for boards that do not (ESP32 builds, a bridge).
     version, build : str
         Reported by the banner and ``$I``.
     seed : int
         Seed of the fault generator.
+    homing_cycles : tuple of str
+        The build's homing cycles in order (config.h ``HOMING_CYCLE_0..2``); the
+        default build homes ``"Z"`` then ``"XY"``.
+    switches : str
+        Axes fitted with a homing switch.
+    start : dict
+        Axis letter -> physical position at power-up (default 0).
+    world_zero : dict
+        Axis letter -> physical position the World reads as 0 (default 0).
+    switch_release : float
+        Distance (units) an axis must back off its switch before it opens again; a
+        pull-off ``$27`` not larger than this is ``ALARM:8``.
+    force_set_origin : bool
+        The ``HOMING_FORCE_SET_ORIGIN`` build option (``[OPT:...Z...]``): homing sets 0
+        at the switch and axes homed toward - use ``[0, $13x]``.
+    buffered_input : bool
+        Execute a line only after the next byte arrives (grbl-sim's buffered input).
     """
 
     settings: Mapping[int, float] = dataclasses.field(default_factory=dict)
@@ -116,6 +181,13 @@ class SimConfig:
     version: str = "1.1h"
     build: str = "20190830"
     seed: int = 0
+    homing_cycles: tuple[str, ...] = ("Z", "XY")
+    switches: str = "XYZ"
+    start: Mapping[str, float] = dataclasses.field(default_factory=dict)
+    world_zero: Mapping[str, float] = dataclasses.field(default_factory=dict)
+    switch_release: float = 0.1
+    force_set_origin: bool = False
+    buffered_input: bool = False
 
 
 @dataclasses.dataclass(frozen=True)
@@ -128,40 +200,89 @@ class Stop:
     started: float = math.nan
 
 
+@dataclasses.dataclass(frozen=True)
+class HomingPhase:
+    """One phase of a homing cycle as it ran (simulated seconds)."""
+
+    started: float
+    ended: float
+    axes: str
+    phase: str  # "seek", "pull-off", "locate", "pull-off 2"
+
+
 @dataclasses.dataclass
 class _Block:
     target: list[float]
     vmax: float
     accel: float
-    kind: str  # "run", "jog", "home"
+    kind: str  # "run", "jog", "home", "hold", "pause"
     feed: float  # units/min for FS
     start: list[float] = dataclasses.field(default_factory=list)
     t0: float = math.nan
     profile: Trapezoid | None = None
     stall_at: float | None = None  # fraction of the duration
+    short_at: float | None = None  # fraction at which it stops short (fault)
     v0: float = 0.0
+    axis_accel: list[float] | None = None  # homing: each axis on its own profile
+    pause: float = 0.0  # kind "pause": seconds at rest
+    phase: str = ""
+    axes: str = ""
+    _profiles: list[Trapezoid] = dataclasses.field(default_factory=list)
 
     def begin(self, start: list[float], t0: float) -> None:
         self.start = list(start)
         self.t0 = t0
+        if self.axis_accel is not None:
+            self._profiles = [
+                Trapezoid(abs(b - a), self.vmax, acc)
+                for a, b, acc in zip(start, self.target, self.axis_accel, strict=True)
+            ]
+            self.profile = None
+            return
         length = math.dist(start, self.target)
         self.profile = Trapezoid(length, self.vmax, self.accel, self.v0)
 
     @property
-    def end_time(self) -> float:
+    def duration(self) -> float:
+        if self.kind == "pause":
+            return self.pause
+        if self.axis_accel is not None:
+            return max((p.duration for p in self._profiles), default=0.0)
         assert self.profile is not None
+        return self.profile.duration
+
+    @property
+    def end_time(self) -> float:
         if self.stall_at is not None:
             return math.inf
-        return self.t0 + self.profile.duration
+        if self.short_at is not None:
+            return self.t0 + self.short_at * self.duration
+        return self.t0 + self.duration
 
     def at(self, t: float) -> tuple[list[float], float]:
         """Position and speed at time ``t``."""
-        assert self.profile is not None
+        if self.kind == "pause":
+            return list(self.start), 0.0
+        frozen = None
         if self.stall_at is not None:
-            t = min(t, self.t0 + self.stall_at * self.profile.duration)
+            frozen = self.t0 + self.stall_at * self.duration
+        elif self.short_at is not None:
+            frozen = self.t0 + self.short_at * self.duration
+        if frozen is not None and t >= frozen:
+            pos, _ = self._at(frozen)
+            return pos, 0.0
+        return self._at(t)
+
+    def _at(self, t: float) -> tuple[list[float], float]:
+        if self.axis_accel is not None:
+            pos, speed2 = [], 0.0
+            for a, b, p in zip(self.start, self.target, self._profiles, strict=True):
+                s, v = p.at(t - self.t0)
+                pos.append(a + math.copysign(s, b - a) if p.length else b)
+                speed2 += v * v
+            return pos, math.sqrt(speed2)
+        assert self.profile is not None
         s, v = self.profile.at(t - self.t0)
-        if self.stall_at is not None and t >= self.t0 + self.stall_at * self.profile.duration:
-            v = 0.0
         length = self.profile.length
         if length == 0:
             return list(self.target), 0.0
@@ -194,13 +315,24 @@ class GrblSim:
         self.settings: dict[int, float] = {**DEFAULT_SETTINGS, **self.config.settings}
         self.faults = Faults()
         self.stops: list[Stop] = []
+        self.homing_log: list[HomingPhase] = []
         self.lines_received: list[str] = []
+        self.on_physical: Callable[[tuple[float, ...]], None] | None = None
         self._rng = random.Random(self.config.seed)
         self._cond = threading.Condition(threading.RLock())
         self._send: Callable[[bytes], None] | None = None
         self._rx = bytearray()
+        self._held_eol: int | None = None
         self._mpos = [0.0] * len(AXES)
-        self._phys_offset = [0.0] * len(AXES)  # physical = MPos + offset (lost on reset)
+        start = self.config.start
+        # physical = MPos + offset; power-up: MPos 0 wherever the axes stand
+        self._phys_offset = [float(start.get(a, 0.0)) for a in AXES]
+        # the switches are bolted to the frame: where $23 and $13x put them at build time
+        self._switch_at = [
+            -float(self.settings[130 + i]) if int(self.settings[23]) >> i & 1 else 0.0
+            for i in range(len(AXES))
+        ]
+        self._coords = {name: [0.0] * len(AXES) for name in COORD_SYSTEMS}  # EEPROM
         self._blocks: collections.deque[_Block] = collections.deque()
         self._active: _Block | None = None
         self._power = True
@@ -214,6 +346,11 @@ class GrblSim:
         self._pins = ""
         self._reports_wco = 0
         self._reports_ovr = 0
+        self._alarm_until: float | None = None  # the 500 ms after ALARM:N
+        self._after_alarm: list[str] = []
+        self._reset_after_alarm = False
+        self._status_deferred = False
+        self._homing: collections.deque[tuple[str, str]] | None = None
         self._set_initial_state()
         self._thread = threading.Thread(target=self._run, name="grbl-sim", daemon=True)
         self._thread.start()
@@ -222,16 +359,26 @@ class GrblSim:
     def _set_initial_state(self) -> None:
         self.state = "Alarm" if self.settings[22] else "Idle"
         self._hold: str | None = None  # None, "decel", "held"
+        self._short = False  # stopped short: held, but reporting Idle
         self._resume_pending = False
         self._critical = False
         self._check_mode = False
         self._wait: tuple[str, float] | None = None
-        self._after_dwell: tuple[list[float], float | None] | None = None
-        self._modal = {"motion": 0, "distance": 90, "units": 21, "feed": 0.0}
+        self._after_dwell: Callable[[float], None] | None = None
+        # gc_init: parser state back to defaults, G92 and the tool number cleared
+        self._modal = {"motion": 0, "distance": 90, "units": 21, "feed": 0.0, "coord": "G54"}
+        self._tool = 0
         self._g92 = [0.0] * len(AXES)
         self._rx.clear()
+        self._held_eol = None
         self._blocks.clear()
         self._active = None
+        self._homing = None
+        self._phase_check: Callable[[], str | None] | None = None
+        self._alarm_until = None
+        self._after_alarm = []
+        self._reset_after_alarm = False
+        self._status_deferred = False
 
     def close(self) -> None:
         """Stop the worker thread."""
@@ -240,11 +387,15 @@ class GrblSim:
             self._cond.notify_all()
         self._thread.join(timeout=2)
 
-    def attach(self, send: Callable[[bytes], None]) -> None:
-        """The host opened the port; output now goes to ``send``."""
+    def attach(self, send: Callable[[bytes], None], *, reset: bool | None = None) -> None:
+        """The host opened the port; output now goes to ``send``.
+
+        ``reset`` says whether the open reset the board (a DTR edge on a board that
+        resets on DTR); None means ``config.reset_on_open``.
+        """
         with self._cond:
             self._send = send
-            if self.config.reset_on_open:
+            if self.config.reset_on_open if reset is None else reset:
                 self._hardware_reset()
             self._cond.notify_all()
 
@@ -297,6 +448,22 @@ class GrblSim:
         with self._cond:
             self._arm["stall"] = (at, 0)
 
+    def arm_stop_short(self, at: float = 0.5) -> None:
+        """The next move stops at fraction ``at``, reports Idle and keeps the rest queued.
+
+        The line executor waits behind the queued rest (a dwell is not acknowledged); a
+        cycle start (``~``) finishes the move, a feed hold then a reset clears it.
+        """
+        with self._cond:
+            self._arm["short"] = (at, 0)
+
+    def push(self, axis: str, delta: float) -> None:
+        """Move an idle axis by hand (motors unpowered): the controller does not notice."""
+        with self._cond:
+            i = AXES.index(axis.upper())
+            self._phys_offset[i] += float(delta)
+            self._update_world()
+
     # ------------------------------------------------------------------ truth
     @property
     def position(self) -> tuple[float, ...]:
@@ -310,8 +477,15 @@ class GrblSim:
         """Where the axes physically are (differs from MPos after a lost position)."""
         with self._cond:
             self._advance(self.clock.now())
-            pos = self._current()[0]
-            return tuple(p + o for p, o in zip(pos, self._phys_offset, strict=True))
+            return self._physical()
+
+    @property
+    def world_position(self) -> tuple[float, ...]:
+        """Where the World sees each axis (physical minus ``world_zero``)."""
+        with self._cond:
+            self._advance(self.clock.now())
+            zero = self.config.world_zero
+            return tuple(p - zero.get(a, 0.0) for a, p in zip(AXES, self._physical(), strict=True))
 
     @property
     def is_moving(self) -> bool:
@@ -319,6 +493,10 @@ class GrblSim:
         with self._cond:
             self._advance(self.clock.now())
             return self._active is not None
+
+    def _physical(self) -> tuple[float, ...]:
+        pos = self._current()[0]
+        return tuple(p + o for p, o in zip(pos, self._phys_offset, strict=True))
 
     # ------------------------------------------------------------------ output
     def _noisy(self, data: bytes, direction: str) -> bytes:
@@ -350,26 +528,55 @@ class GrblSim:
             now = self.clock.now()
             if self._booting_until is not None and now < self._booting_until:
                 return  # the bootloader eats what arrives before GRBL runs
+            self._advance(now)
             data = self._noisy(data, "in")
             for b in data:
+                if self._held_eol is not None:  # the next byte releases a held line end
+                    self._buffer(self._held_eol)
+                    self._held_eol = None
                 if b == 0x3F:  # ?
-                    self._advance(self.clock.now())
-                    if self._booting_until is None:
-                        self._emit(self._status_report())
+                    self._status_query()
                 elif b == 0x21:  # !
                     self._feed_hold()
                 elif b == 0x7E:  # ~
                     self._cycle_start()
                 elif b == 0x18:
-                    self._soft_reset()
+                    self._reset_byte()
                 elif b == 0x85:
                     self._jog_cancel()
                 elif b >= 0x80:
                     pass  # overrides and other extended real-time commands: not modelled
-                elif len(self._rx) < RX_BUFFER_SIZE:
-                    self._rx.append(b)
-                # else: receive buffer overflow, the byte is lost (as on the real UART)
+                elif b in (0x0A, 0x0D) and self.config.buffered_input:
+                    self._held_eol = b
+                else:
+                    self._buffer(b)
             self._cond.notify_all()
+
+    def _buffer(self, b: int) -> None:
+        if len(self._rx) < RX_BUFFER_SIZE:
+            self._rx.append(b)
+        # else: receive buffer overflow, the byte is lost (as on the real UART)
+
+    def _in_alarm_pause(self) -> bool:
+        return self._alarm_until is not None
+
+    def _status_query(self) -> None:
+        if self._booting_until is not None:
+            return
+        if self._in_alarm_pause():
+            self._status_deferred = True  # EXEC_STATUS_REPORT waits for protocol.c
+            return
+        if self._critical:
+            return  # the critical-event loop reports nothing until a reset
+        self._emit(self._status_report())
+
+    def _reset_byte(self) -> None:
+        if self._in_alarm_pause():
+            if self._critical:
+                return  # protocol.c clears EXEC_RESET after the pause: this reset is lost
+            self._reset_after_alarm = True  # runs once the pause is over
+            return
+        self._soft_reset()
 
     # ------------------------------------------------------------------ time
     def _run(self) -> None:
@@ -391,12 +598,11 @@ class GrblSim:
             times.append(self._active.end_time)
         if self._wait is not None and self._wait[0] == "dwell":
             times.append(self._wait[1])
-        if self._booting_until is not None:
-            times.append(self._booting_until)
+        for t in (self._booting_until, self._pending_reset, self._alarm_until):
+            if t is not None:
+                times.append(t)
         if self._pending_alarm is not None:
             times.append(self._pending_alarm[0])
-        if self._pending_reset is not None:
-            times.append(self._pending_reset)
         finite = [t for t in times if math.isfinite(t)]
         if self.world is not None and self._active is not None:
             finite.append(now + 0.02)  # keep the world's pose fresh during motion
@@ -406,26 +612,50 @@ class GrblSim:
         """Bring every time-driven state change up to ``now``."""
         if not self._power:
             return
-        if self._booting_until is not None and now >= self._booting_until:
-            self._booting_until = None
-            self._boot_banner()
-        if self._pending_reset is not None and now >= self._pending_reset:
-            t, self._pending_reset = self._pending_reset, None
+        for _ in range(64):  # each step handles one event, in time order
+            events = []
+            if self._booting_until is not None:
+                events.append((self._booting_until, "boot"))
+            if self._pending_reset is not None:
+                events.append((self._pending_reset, "reset"))
+            if self._pending_alarm is not None:
+                events.append((self._pending_alarm[0], "alarm"))
+            if self._alarm_until is not None:
+                events.append((self._alarm_until, "pause"))
+            due = [e for e in events if e[0] <= now]
+            if not due:
+                break
+            t, kind = min(due)
             self._advance_motion(t)
-            self._hardware_reset(at=t)
-            return
-        if self._pending_alarm is not None and now >= self._pending_alarm[0]:
-            t, code = self._pending_alarm
-            self._pending_alarm = None
-            self._advance_motion(t)
-            self._raise_alarm(code, at=t)
-            return
+            if kind == "boot":
+                self._booting_until = None
+                self._boot_banner()
+            elif kind == "reset":
+                self._pending_reset = None
+                self._hardware_reset(at=t)
+            elif kind == "alarm":
+                assert self._pending_alarm is not None
+                code = self._pending_alarm[1]
+                self._pending_alarm = None
+                self._raise_alarm(code, at=t)
+            else:
+                self._end_alarm_pause(t)
         self._advance_motion(now)
 
     def _advance_motion(self, now: float) -> None:
         while self._active is not None and self._hold != "held" and now >= self._active.end_time:
             blk = self._active
             end = blk.end_time
+            if blk.short_at is not None:
+                # stopped short: rest where it stands, the rest of the block stays queued
+                self._mpos = blk.at(end)[0]
+                self._active = None
+                rest = _Block(list(blk.target), blk.vmax, blk.accel, blk.kind, blk.feed)
+                self._blocks.appendleft(rest)
+                self._hold, self._short = "held", True
+                self.state = "Idle"
+                self._stops_append(end, "short")
+                break
             self._mpos = list(blk.target)
             self._active = None
             if blk.kind == "hold":
@@ -434,14 +664,23 @@ class GrblSim:
                 if self._resume_pending:
                     self._resume(end)
                 break
-            if blk.kind == "home":
-                self._mpos = [0.0] * len(AXES)
-                self._phys_offset = [0.0] * len(AXES)
+            if blk.kind in ("home", "pause"):
+                self.homing_log.append(HomingPhase(blk.t0, end, blk.axes, blk.phase))
+                check, self._phase_check = self._phase_check, None
+                failure = check() if check is not None else None
+                if failure:
+                    self._homing_failed(failure, end)
+                    break
+                if self._blocks:
+                    self._start_next(end)  # the debounce pause after the phase
+                else:
+                    self._homing_step(end)
+                continue
             if self._blocks:
                 self._start_next(end)
             else:
                 self._stops_append(end, blk.kind)
-                if self.state in ("Run", "Jog", "Home"):
+                if self.state in ("Run", "Jog"):
                     self.state = "Idle"
         self._update_world()
 
@@ -455,18 +694,21 @@ class GrblSim:
         blk = self._blocks.popleft()
         blk.begin(self._mpos, t0)
         self._active = blk
-        assert blk.profile is not None
-        duration = blk.profile.duration
-        for name in ("reset", "alarm", "stall"):
-            if name in self._arm and blk.kind in ("run", "jog"):
-                at, code = self._arm.pop(name)
-                when = t0 + at * duration
-                if name == "reset":
-                    self._pending_reset = when
-                elif name == "alarm":
-                    self._pending_alarm = (when, code)
-                else:
-                    blk.stall_at = at
+        if blk.kind in ("run", "jog"):
+            self._pins = ""  # the axes leave whatever switch they sat on
+            duration = blk.duration
+            for name in ("reset", "alarm", "stall", "short"):
+                if name in self._arm:
+                    at, code = self._arm.pop(name)
+                    when = t0 + at * duration
+                    if name == "reset":
+                        self._pending_reset = when
+                    elif name == "alarm":
+                        self._pending_alarm = (when, code)
+                    elif name == "stall":
+                        blk.stall_at = at
+                    else:
+                        blk.short_at = at
 
     def _current(self) -> tuple[list[float], float]:
         if self._active is None:
@@ -476,13 +718,17 @@ class GrblSim:
         return self._active.at(self.clock.now())
 
     def _update_world(self) -> None:
-        if self.world is None:
+        if self.world is None and self.on_physical is None:
             return
-        pos = self._current()[0]
-        for i, letter in enumerate(AXES):
-            name = self.config.axis_map.get(letter)
-            if name:
-                self.world.set_axis(name, pos[i] + self._phys_offset[i])
+        phys = self._physical()
+        if self.world is not None:
+            zero = self.config.world_zero
+            for i, letter in enumerate(AXES):
+                name = self.config.axis_map.get(letter)
+                if name:
+                    self.world.set_axis(name, phys[i] - zero.get(letter, 0.0))
+        if self.on_physical is not None:
+            self.on_physical(phys)
 
     # ------------------------------------------------------------------ resets and alarms
     def _stop_all(self, kind: str, at: float | None = None) -> None:
@@ -495,13 +741,16 @@ class GrblSim:
             self._stops_append(t, kind)
         self._blocks.clear()
         self._hold = None
+        self._short = False
         self._wait = None
+        self._homing = None
+        self._phase_check = None
         self._pending_alarm = None
         self._pending_reset = None
         self._update_world()
 
     def _hardware_reset(self, at: float | None = None) -> None:
-        """Power-on / DTR reset: the position counter restarts at zero."""
+        """Power-on / DTR reset: the position counter restarts at zero (main.c)."""
         self._stop_all("reset", at)
         for i in range(len(AXES)):
             self._phys_offset[i] += self._mpos[i]
@@ -521,36 +770,70 @@ class GrblSim:
             self._emit(MSG_UNLOCK)
 
     def _soft_reset(self) -> None:
-        self._advance(self.clock.now())
+        """``0x18`` (serial.c -> mc_reset): stop; during motion that is ALARM:3 / ALARM:6."""
+        now = self.clock.now()
+        self._advance(now)
         moving = self._active is not None or self.state in ("Run", "Jog", "Home")
         homing = self.state == "Home"
+        if moving:
+            self._stop_all("reset")
+            self._raise_alarm(6 if homing else 3, at=now, reset_after=True)
+            if homing:
+                self._after_alarm.append("ok")  # the $H line returns after the alarm
+            return
+        self._reinit()
+
+    def _reinit(self) -> None:
+        """What main.c does after a system abort: re-initialise, banner, alarm lock."""
         was_alarm = self.state == "Alarm"
         self._stop_all("reset")
-        if moving:
-            self._emit(f"ALARM:{6 if homing else 3}")
         self._set_initial_state()
-        self._pins = ""
-        self.state = "Alarm" if (moving or was_alarm) else "Idle"
+        self.state = "Alarm" if was_alarm else "Idle"
         self._emit(self._banner())
         if self.state == "Alarm":
             self._emit(MSG_UNLOCK)
 
-    def _raise_alarm(self, code: int, *, at: float) -> None:
+    def _raise_alarm(self, code: int, *, at: float, reset_after: bool = False) -> None:
         self._stop_all("alarm", at)
         self.state = "Alarm"
         if code == 1:
             moving = [i for i in range(len(AXES)) if AXES[i] in self.config.axis_map]
             self._pins = AXES[moving[0]] if moving else "X"
         self._emit(f"ALARM:{code}")
-        if code in (1, 2):
-            self._critical = True
-            self._emit(MSG_RESET)
+        self._alarm_until = at + ALARM_DELAY
+        self._critical = code in (1, 2)
+        self._reset_after_alarm = reset_after
+        self._status_deferred = False
+
+    def _end_alarm_pause(self, t: float) -> None:
+        self._alarm_until = None
+        for line in self._after_alarm:
+            self._emit(line)
+        self._after_alarm = []
+        status, self._status_deferred = self._status_deferred, False
+        if self._critical:
+            self._emit(MSG_RESET)  # then the critical loop: a reset is the only way out
+            self._reset_after_alarm = False
+            return
+        if self._reset_after_alarm:
+            self._reset_after_alarm = False
+            self._reinit()  # EXEC_RESET: abort before any status report
+            return
+        if status:
+            self._emit(self._status_report())
 
     # ------------------------------------------------------------------ real-time
     def _feed_hold(self) -> None:
         self._advance(self.clock.now())
         if self.state == "Jog":
             self._jog_cancel()
+            return
+        if self.state == "Idle" and not self._check_mode:
+            # protocol.c: "If IDLE, Grbl is not in motion. Simply indicate suspend state
+            # and hold is complete."
+            self.state = "Hold"
+            self._hold = "held"
+            self._short = False
             return
         if self.state != "Run" or self._active is None or self._hold is not None:
             return
@@ -578,6 +861,9 @@ class GrblSim:
 
     def _cycle_start(self) -> None:
         self._advance(self.clock.now())
+        if self.state == "Idle" and self._short:
+            self._resume(self.clock.now())  # the stopped-short rest runs on
+            return
         if self.state != "Hold":
             return
         if self._hold == "held":
@@ -587,6 +873,7 @@ class GrblSim:
 
     def _resume(self, t: float) -> None:
         self._hold = None
+        self._short = False
         self._resume_pending = False
         self.state = "Run"
         if self._blocks:
@@ -620,6 +907,10 @@ class GrblSim:
         self._cond.notify_all()
 
     # ------------------------------------------------------------------ status
+    def _wco(self) -> list[float]:
+        coord = self._coords[self._modal["coord"]]
+        return [c + g for c, g in zip(coord, self._g92, strict=True)]
+
     def _status_report(self) -> str:
         pos, v = self._current()
         if self.state == "Hold":
@@ -630,7 +921,7 @@ class GrblSim:
             state = self.state
         inches = bool(self.settings[13])
         scale, nd = (1 / 25.4, 4) if inches else (1.0, 3)
-        wco = [o + g for o, g in zip([0.0] * len(AXES), self._g92, strict=True)]
+        wco = self._wco()
         mask = int(self.settings[10])
         if mask & 1:
             fields = ["MPos:" + ",".join(f"{p * scale:.{nd}f}" for p in pos)]
@@ -659,14 +950,17 @@ class GrblSim:
             fields.append("Ov:100,100,100")
         return "<" + state + "|" + "|".join(fields) + ">"
 
+    def _wco_changed(self) -> None:
+        self._reports_wco = 0  # system_flag_wco_change: in the next report
+
     # ------------------------------------------------------------------ lines
     def _execute_lines(self, now: float) -> None:
-        if not self._power or self._booting_until is not None:
+        if not self._power or self._booting_until is not None or self._in_alarm_pause():
             return
         while True:
             if self._wait is not None and not self._resolve_wait(now):
                 return
-            if self._critical:
+            if self._critical or self._in_alarm_pause():
                 return  # GRBL sits in its critical-event loop until reset
             end = -1
             for i, b in enumerate(self._rx):
@@ -705,19 +999,10 @@ class GrblSim:
             self._wait = None
             after, self._after_dwell = self._after_dwell, None
             if after is not None:
-                target, feed = after
-                if self._plan(target, feed, now, kind="run"):
-                    self.state = "Run"
+                after(now)
             self._emit("ok")
             return True
-        if kind == "home":
-            if self._active is not None:
-                return False
-            self._wait = None
-            self.state = "Idle"
-            self._emit("ok")
-            return True
-        return True
+        return kind != "home"  # the homing cycle answers its own line
 
     def _line(self, raw: str, now: float) -> None:
         self.lines_received.append(raw)
@@ -760,7 +1045,9 @@ class GrblSim:
                 emit("error:8")
                 return
             zero = ",".join("0.000" for _ in AXES)
-            for name in ("G54", "G55", "G56", "G57", "G58", "G59", "G28", "G30"):
+            for name in COORD_SYSTEMS:
+                emit(f"[{name}:" + ",".join(f"{c:.3f}" for c in self._coords[name]) + "]")
+            for name in ("G28", "G30"):
                 emit(f"[{name}:{zero}]")
             emit("[G92:" + ",".join(f"{g:.3f}" for g in self._g92) + "]")
             emit("[TLO:0.000]")
@@ -768,15 +1055,16 @@ class GrblSim:
         elif line == "$G":
             m = self._modal
             emit(
-                f"[GC:G{m['motion']} G54 G17 G{m['units']} G{m['distance']} G94 M5 M9 T0 "
-                f"F{m['feed']:g} S0]"
+                f"[GC:G{m['motion']} {m['coord']} G17 G{m['units']} G{m['distance']} G94 M5 "
+                f"M9 T{self._tool} F{m['feed']:g} S0]"
             )
         elif line == "$I":
             if not self._idle_or_alarm():
                 emit("error:8")
                 return
+            opt = "VZ" if self.config.force_set_origin else "V"
             emit(f"[VER:{self.config.version}.{self.config.build}:]")
-            emit(f"[OPT:V,{PLANNER_BLOCKS},{RX_BUFFER_SIZE}]")
+            emit(f"[OPT:{opt},{PLANNER_BLOCKS},{RX_BUFFER_SIZE}]")
         elif line == "$N":
             emit("$N0=")
             emit("$N1=")
@@ -784,7 +1072,7 @@ class GrblSim:
             if self._check_mode:
                 emit("[MSG:Disabled]")
                 emit("ok")
-                self._soft_reset()
+                self._reinit()
                 return
             if self.state != "Idle":
                 emit("error:8")
@@ -834,24 +1122,107 @@ class GrblSim:
         self.settings[key] = int(value) if key in _INT_SETTINGS else value
         return "ok"
 
+    # ------------------------------------------------------------------ homing
     def _home(self, now: float) -> None:
+        """``$H``: the build's homing cycles in order (limits.c ``limits_go_home``)."""
         self.state = "Home"
-        axes = [i for i, a in enumerate(AXES) if a in self.config.axis_map] or [0, 1, 2]
-        target = list(self._mpos)
-        for i in axes:
-            target[i] = -self._phys_offset[i]  # where the switch (physical zero) is
-        rate = self.settings[25] / 60.0
-        accel = min(self.settings[120 + i] for i in axes)
-        self._blocks.append(_Block(target, rate, accel, "home", self.settings[25]))
-        if self._active is None:
-            self._start_next(now)
+        self._pins = ""
+        self._homing = collections.deque()
+        for cycle in self.config.homing_cycles:
+            for phase in ("seek", "pull-off", "locate", "pull-off 2"):
+                self._homing.append((cycle, phase))
         self._wait = ("home", 0.0)
+        self._run_started = now
+        self._homing_step(now)
 
+    def _homing_step(self, t: float) -> None:
+        """Check how the phase that just ended went, then start the next one."""
+        assert self._homing is not None
+        if not self._homing:
+            self._homing_done(t)
+            return
+        cycle, phase = self._homing.popleft()
+        axes = [AXES.index(a) for a in cycle if a in AXES]
+        phys = self._physical()
+        pull = float(self.settings[27])
+        seek, feed = float(self.settings[25]) / 60.0, float(self.settings[24]) / 60.0
+        target = list(self._mpos)
+        direction = {i: -1.0 if int(self.settings[23]) >> i & 1 else 1.0 for i in axes}
+        reached: dict[int, bool] = {}
+        for i in axes:
+            d = direction[i]
+            if phase in ("seek", "locate"):
+                reach = (
+                    HOMING_SEARCH_SCALAR * float(self.settings[130 + i])
+                    if phase == "seek"
+                    else HOMING_LOCATE_SCALAR * pull
+                )
+                gap = (self._switch_at[i] - phys[i]) * d
+                found = AXES[i] in self.config.switches and 0 <= gap <= reach
+                reached[i] = found
+                target[i] = self._mpos[i] + d * (gap if found else reach)
+            else:
+                target[i] = self._mpos[i] - d * pull
+        rate = seek if phase != "locate" else feed
+        accel = [float(self.settings[120 + i]) for i in range(len(AXES))]
+        blk = _Block(target, max(rate, 1e-6), 1.0, "home", rate * 60, axis_accel=accel)
+        blk.phase, blk.axes = phase, cycle
+        debounce = float(self.settings[26]) / 1000.0
+
+        def check() -> str | None:
+            if phase in ("seek", "locate") and not all(reached.values()):
+                return "approach"
+            if phase.startswith("pull-off") and pull <= self.config.switch_release:
+                return "pull-off"
+            return None
+
+        self._phase_check = check
+        self._blocks.append(blk)
+        if debounce > 0:
+            pause = _Block(list(target), 1.0, 1.0, "pause", 0.0, pause=debounce)
+            pause.phase, pause.axes = "debounce", cycle
+            self._blocks.append(pause)
+        self._start_next(t)
+
+    def _homing_failed(self, why: str, t: float) -> None:
+        # ALARM:9 "could not find limit switch", ALARM:8 "pull off failed to clear"
+        code = 9 if why == "approach" else 8
+        self._homing = None
+        self._raise_alarm(code, at=t, reset_after=True)
+        self._after_alarm.append("ok")  # system.c: $H returns STATUS_OK after the alarm
+
+    def _homing_done(self, t: float) -> None:
+        """Set the machine position of the homed axes (limits.c ``limits_go_home`` end)."""
+        phys = self._physical()
+        homed = {AXES.index(a) for cycle in self.config.homing_cycles for a in cycle}
+        pull = float(self.settings[27])
+        for i in sorted(homed):
+            steps = float(self.settings[100 + i]) or 1.0
+            if self.config.force_set_origin:
+                mpos = 0.0
+            elif int(self.settings[23]) >> i & 1:
+                mpos = round((-float(self.settings[130 + i]) + pull) * steps) / steps
+            else:
+                mpos = round(-pull * steps) / steps
+            self._mpos[i] = mpos
+            self._phys_offset[i] = phys[i] - mpos
+        self._homing = None
+        self._blocks.clear()
+        self._active = None
+        self._wait = None
+        self.state = "Idle"
+        self._stops_append(t, "home")
+        self._update_world()
+        self._emit("ok")
+
+    # ------------------------------------------------------------------ limits
     def _travel_ok(self, machine_target: list[float]) -> bool:
+        """system.c ``system_check_travel_limits``: every axis in [-$13x, 0]."""
         for i, p in enumerate(machine_target):
-            travel = self.settings[130 + i]
-            negative = bool(int(self.settings[23]) >> i & 1)
-            lo, hi = (0.0, travel) if negative else (-travel, 0.0)
+            travel = float(self.settings[130 + i])
+            lo, hi = -travel, 0.0
+            if self.config.force_set_origin and int(self.settings[23]) >> i & 1:
+                lo, hi = 0.0, travel
             if not lo - 1e-6 <= p <= hi + 1e-6:
                 return False
         return True
@@ -887,6 +1258,7 @@ class GrblSim:
             return 16
         k = 25.4 if units == 20 else 1.0
         pos = self._current()[0]
+        wco = self._wco()
         for letter, value_s in words:
             if letter in AXES:
                 i = AXES.index(letter)
@@ -894,7 +1266,7 @@ class GrblSim:
                 if distance == 91:
                     target[i] = pos[i] + v
                 else:
-                    target[i] = v if machine else v + self._g92[i]
+                    target[i] = v if machine else v + wco[i]
         target = self._quantise(target)
         if self.settings[20] and not self._travel_ok(target):
             return 15
@@ -948,17 +1320,19 @@ class GrblSim:
         gs: list[float] = []
         axes: dict[int, float] = {}
         dwell = None
+        l_word = None
+        tool = None
         seen: set[str] = set()
         for letter, value_s in words:
             value = float(value_s)
+            if letter in seen and letter not in {"G", "M"}:
+                return 25
             if letter == "G":
                 gs.append(value)
             elif letter == "M":
                 if value not in (0, 1, 2, 3, 4, 5, 7, 8, 9, 30):
                     return 20
             elif letter in AXES:
-                if letter in seen:
-                    return 25
                 axes[AXES.index(letter)] = value
             elif letter == "F":
                 if value <= 0:
@@ -968,12 +1342,22 @@ class GrblSim:
                 if value < 0:
                     return 4
                 dwell = value
-            elif letter in "NST":
+            elif letter == "L":
+                l_word = value
+            elif letter == "T":
+                if value < 0:
+                    return 4
+                if value != int(value):
+                    return 23
+                if value > MAX_TOOL_NUMBER:
+                    return 38
+                tool = int(value)
+            elif letter in "NS":
                 pass
             else:
                 return 20
             seen.add(letter)
-        g92 = g921 = g4 = g53 = False
+        g92 = g921 = g4 = g53 = g10 = False
         motion_seen = False
         for g in gs:
             if g in (0, 1):
@@ -983,6 +1367,8 @@ class GrblSim:
                 modal["motion"] = int(g)
             elif g == 4:
                 g4 = True
+            elif g == 10:
+                g10 = True
             elif g in (90, 91):
                 modal["distance"] = int(g)
             elif g in (20, 21):
@@ -993,39 +1379,64 @@ class GrblSim:
                 g92 = True
             elif abs(g - 92.1) < 1e-9:
                 g921 = True
-            elif g in (17, 54, 94):
+            elif g in (54, 55, 56, 57, 58, 59):
+                modal["coord"] = f"G{int(g)}"
+            elif g in (17, 94):
                 pass
             else:
                 return 20
         if g4 and dwell is None:
             return 28
-        if g92 and not axes:
+        if (g92 or g10) and not axes:
             return 26
+        if g53 and modal["motion"] not in (0, 1):
+            return 30
         k = 25.4 if modal["units"] == 20 else 1.0
-        if modal["motion"] == 1 and axes and not g92 and modal["feed"] <= 0:
+        if modal["motion"] == 1 and axes and not (g92 or g10) and modal["feed"] <= 0:
             return 22
+        if g10:
+            if dwell is None or l_word not in (2, 20):
+                return 28 if dwell is None else 20
+            if dwell != int(dwell) or dwell > 6:
+                return 29
         self._modal = modal
+        if tool is not None:
+            self._tool = tool
         if self._check_mode:
             return 0
         pos = self._work_target_base(90)
         if g921:
             self._g92 = [0.0] * len(AXES)
+            self._wco_changed()
+        if g10:
+            assert dwell is not None
+            name = self._modal["coord"] if dwell == 0 else COORD_SYSTEMS[int(dwell) - 1]
+            coord = self._coords[name]
+            for i, v in axes.items():
+                # L2: the offset itself; L20: so that the current point reads v
+                coord[i] = v * k if l_word == 2 else pos[i] - self._g92[i] - v * k
+            self._wco_changed()
+            return 0
+        coord = self._coords[self._modal["coord"]]
         if g92:
             for i, v in axes.items():
-                self._g92[i] = pos[i] - v * k
+                self._g92[i] = pos[i] - coord[i] - v * k
+            self._wco_changed()
             return 0
         target = list(pos)
         if axes:
+            wco = self._wco()
             for i, word in axes.items():
                 v = word * k
-                if modal["distance"] == 91:
-                    target[i] = pos[i] + v
-                elif g53:
+                if g53:
                     target[i] = v
+                elif modal["distance"] == 91:
+                    target[i] = pos[i] + v
                 else:
-                    target[i] = v + self._g92[i]
+                    target[i] = v + wco[i]
             target = self._quantise(target)
             if self.settings[20] and not self._travel_ok(target):
+                # limits.c limits_soft_check: the block never runs; ALARM:2, retained position
                 self._raise_alarm(2, at=now)
                 return None
         feed = None if modal["motion"] == 0 else modal["feed"] * k
@@ -1034,7 +1445,13 @@ class GrblSim:
             # GRBL runs the dwell (non-modal group) before the block's motion; the dwell
             # first waits for the planner to empty; the ok comes after both
             self._wait = ("sync", dwell)
-            self._after_dwell = (target, feed) if axes else None
+            if axes:
+
+                def after(t: float, to: list[float] = target, feed: float | None = feed) -> None:
+                    if self._plan(to, feed, t, kind="run"):
+                        self.state = "Run"
+
+                self._after_dwell = after
             return None
         if axes:
             if len(self._blocks) >= PLANNER_BLOCKS:

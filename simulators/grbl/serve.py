@@ -3,7 +3,14 @@
 * :class:`PtyPort`: a pseudo-terminal (``os.openpty``); real pyserial opens the slave
   ``/dev/pts/N`` (or the stable symlink given as ``link_path``, like
   ``/dev/serial/by-id``). The host opening and closing the tty is detected through
-  ``POLLHUP`` on the master, which drives the reset-on-open.
+  ``POLLHUP`` on the master. It models DTR the way Linux drives it on a USB serial
+  port: opening the tty raises DTR, closing it drops DTR only while the tty's
+  ``HUPCL`` flag is set (``termios(3)``: "lower modem control lines after last process
+  closes the device"). An Arduino resets on the rising edge (its auto-reset capacitor),
+  so the first open resets the board and a later open resets it again only if the
+  last close dropped DTR; a host that clears ``HUPCL`` (``stty -hupcl``) keeps the
+  board running across opens. The slave starts with ``HUPCL`` set, as a USB serial
+  tty does (the kernel's ``tty_std_termios``); a pty would start without it.
 * :class:`SocketPort`: ``socket://HOST:PORT`` (one client at a time, like ser2net).
 * :class:`InProcessLink`: used by the ``sim://grbl`` pyserial scheme.
 
@@ -20,6 +27,7 @@ import errno
 import os
 import select
 import socket
+import termios
 import threading
 import tty
 
@@ -43,6 +51,8 @@ class PtyPort:
         self._stop = threading.Event()
         self._master = -1
         self.device = ""
+        self.dtr = False  # the host holds DTR asserted
+        self.resets = 0  # resets the DTR line caused
         self._open_pty()
         self._thread = threading.Thread(target=self._serve, name="grbl-pty", daemon=True)
         self._thread.start()
@@ -55,7 +65,11 @@ class PtyPort:
     def _open_pty(self) -> None:
         master, slave = os.openpty()
         tty.setraw(slave)
+        attrs = termios.tcgetattr(slave)
+        attrs[2] |= termios.HUPCL  # like a fresh /dev/ttyACM0 (tty_std_termios)
+        termios.tcsetattr(slave, termios.TCSANOW, attrs)
         self.device = os.ttyname(slave)
+        self.dtr = False  # a new device: nobody has raised DTR yet
         os.close(slave)  # the host's open is then visible as the end of POLLHUP
         os.set_blocking(master, False)
         self._master = master
@@ -107,12 +121,17 @@ class PtyPort:
                 # no process has the slave open: the host closed (or never opened) it
                 if attached is not None:
                     attached = None
+                    if self._hupcl(fd):
+                        self.dtr = False  # the last close lowered DTR
                     self.sim.detach()
                 self._stop.wait(0.005)
                 continue
             if attached != generation:
-                attached = generation  # the host opened the tty: DTR pulses, board resets
-                self.sim.attach(self._write)
+                attached = generation  # the host opened the tty: DTR goes up
+                edge = not self.dtr
+                self.dtr = True
+                self.resets += edge
+                self.sim.attach(self._write, reset=edge and self.sim.config.reset_on_open)
             if flags & select.POLLIN:
                 try:
                     data = os.read(fd, 4096)
@@ -120,6 +139,13 @@ class PtyPort:
                     data = b""
                 if data:
                     self.sim.receive(data)
+
+    @staticmethod
+    def _hupcl(fd: int) -> bool:
+        try:
+            return bool(termios.tcgetattr(fd)[2] & termios.HUPCL)  # the slave's flags
+        except termios.error:
+            return True
 
     def unplug(self, *, power_cycle: bool = True) -> None:
         """Pull the cable: the host's reads fail (EIO); the pts goes away."""

@@ -205,7 +205,13 @@ def test_arm_faults_fire_mid_move(host: Host) -> None:
     host.ask("G0 X0")
     out = host.until(lambda g: "[MSG:Reset to continue]" in g)
     assert "ALARM:1" in out
-    assert "Pn:X" in host.status()
+    # the critical-event loop answers nothing, not even '?' (protocol.c), until a reset
+    host.sim.receive(b"?")
+    time.sleep(0.02)
+    assert host.lines() == []
+    host.sim.receive(b"\x18")
+    host.until(lambda g: any("unlock" in x for x in g))
+    assert "Pn:X" in host.status()  # still on the switch it hit
 
 
 def test_noise_knob_changes_bytes(host: Host) -> None:
