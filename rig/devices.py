@@ -197,6 +197,20 @@ class MotionRig:
         """Where the controller says the rig is (logical units)."""
         return dict(self.motion.position())
 
+    @property
+    def position_known(self) -> bool:
+        """False after a reset the controller has not been homed or told about since."""
+        return bool(self.motion.position_known)
+
+    @property
+    def unknown_reason(self) -> str:
+        """Why the position is unknown ("" when known)."""
+        return str(self.motion.unknown_reason)
+
+    def accept_position(self) -> dict[str, float]:
+        """Trust the position the controller reports (the operator checked the rig)."""
+        return dict(self.motion.accept_position())
+
     def check(self, target: Mapping[str, float]) -> None:
         """Refuse a target outside the profile's axes or soft limits (sends nothing)."""
         self.motion.check(dict(target))
@@ -250,18 +264,8 @@ class MotionRig:
         return {a.name: st.wpos.get(a.letter, math.nan) for a in self.motion.axes.values()}
 
     def estimate_seconds(self, start: Mapping[str, float], end: Mapping[str, float]) -> float:
-        """Trapezoidal move time of the slowest axis plus the settle time."""
-        from drivers.motion.grbl import trapezoid_time
-
-        worst = 0.0
-        for name, target in end.items():
-            axis = self.profile.axes.get(name)
-            if axis is None:
-                continue
-            d = abs(float(target) - float(start.get(name, 0.0)))
-            if d > 0:
-                worst = max(worst, trapezoid_time(d, axis.max_rate / 60.0, axis.acceleration))
-        return worst + float(self.profile.settle_time)
+        """Move time with the profile's speed and acceleration, plus the settle time."""
+        return float(self.motion.estimate_seconds(start, end))
 
     def hold(self) -> None:
         """Feed hold."""

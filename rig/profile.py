@@ -1,7 +1,8 @@
 """Rig profiles: what the motion hardware is, in TOML (read with :mod:`tomllib`).
 
 A profile maps the rig's logical axes (``azimuth`` in degrees; ``x``, ``y``, ``z`` in
-millimetres) onto controller axes and states their limits, speeds and settle time::
+millimetres) onto controller axes and machine coordinates and states their limits,
+speeds and settle time::
 
     name = "turntable"
     controller = "grbl"          # the dialect (drivers.motion.controller.CONTROLLERS)
@@ -10,7 +11,8 @@ millimetres) onto controller axes and states their limits, speeds and settle tim
 
     [homing]
     enabled = false              # the rig has homing switches ($22=1)
-    required = false             # refuse moves until homed on each connection
+    required = false             # home before the first move whenever the position is unknown
+    pull_off = 1.0               # expected $27 (mm or deg; a mismatch warns)
 
     [axes.azimuth]
     controller_axis = "X"
@@ -23,6 +25,16 @@ millimetres) onto controller axes and states their limits, speeds and settle tim
     speed = 1800.0               # feed for moves (deg/min); omit for rapids (G0)
     jog_speed = 600.0
     tolerance = 0.05             # deg
+    origin = 0.0                 # machine coordinate of azimuth 0 once homed
+    home = "min"                 # the switch is at the min end ($23 bit set) or "max"
+
+Machine coordinates: a homed GRBL machine (default build) lives in ``[-$13x, 0]`` on
+every axis, whichever way it homes, and homing leaves it ``$27`` off the switch, not at
+0. ``origin`` says where logical 0 is in that frame: a gantry whose range is ``[0, 300]``
+mm with its switches at the 0 end has ``origin = -300`` and ``home = "min"`` (``$23``
+bit set, ``$130`` at least 300). A rig without switches has no machine frame to speak
+of: its origin is declared on the rig (``rig motion set-origin``) and kept on the
+controller until a reset.
 
 Every problem is a :class:`rig.errors.ConfigError` naming the file and the key.
 """
@@ -57,6 +69,8 @@ class AxisProfile:
     tolerance: float
     speed: float | None = None
     jog_speed: float = 300.0
+    origin: float = 0.0
+    home: str | None = None
 
     def spec(self) -> AxisSpec:
         """The driver-level description."""
@@ -70,6 +84,10 @@ class AxisProfile:
             steps_per_unit=self.steps_per_unit,
             speed=self.speed,
             jog_speed=self.jog_speed,
+            origin=self.origin,
+            home=self.home,
+            max_rate=self.max_rate,
+            acceleration=self.acceleration,
         )
 
 
@@ -84,6 +102,7 @@ class RigProfile:
     poll_interval: float = 0.2
     homing_enabled: bool = False
     homing_required: bool = False
+    pull_off: float | None = None
     source: str = "<memory>"
 
     def axis_specs(self) -> list[AxisSpec]:
@@ -124,7 +143,7 @@ def _bool(table: dict[str, Any], key: str, where: str, default: bool) -> bool:
 
 _AXIS_KEYS = {
     "controller_axis", "unit", "steps_per_unit", "min", "max", "max_rate", "acceleration",
-    "speed", "jog_speed", "tolerance",
+    "speed", "jog_speed", "tolerance", "origin", "home",
 }  # fmt: skip
 _TOP_KEYS = {"name", "controller", "settle_time", "poll_interval", "homing", "axes", "description"}
 
@@ -147,13 +166,16 @@ def parse_profile(data: dict[str, Any], source: str = "<memory>") -> RigProfile:
     homing = data.get("homing", {})
     if not isinstance(homing, dict):
         raise ConfigError(f"{source}.homing: expected a table")
-    bad = set(homing) - {"enabled", "required"}
+    bad = set(homing) - {"enabled", "required", "pull_off"}
     if bad:
         raise ConfigError(f"{source}.homing: unknown key(s) {sorted(bad)}")
     h_enabled = _bool(homing, "enabled", f"{source}.homing", False)
     h_required = _bool(homing, "required", f"{source}.homing", False)
     if h_required and not h_enabled:
         raise ConfigError(f"{source}.homing: required = true needs enabled = true")
+    pull_off = _number(homing, "pull_off", f"{source}.homing", default=None)
+    if pull_off is not None and pull_off < 0:
+        raise ConfigError(f"{source}.homing.pull_off: must be >= 0, got {pull_off:g}")
     axes_t = data.get("axes")
     if not isinstance(axes_t, dict) or not axes_t:
         raise ConfigError(f"{source}: needs at least one [axes.NAME] table (azimuth, x, y or z)")
@@ -195,6 +217,9 @@ def parse_profile(data: dict[str, Any], source: str = "<memory>") -> RigProfile:
             )
         speed_v = t.get("speed")
         speed = None if speed_v is None else _number(t, "speed", where, positive=True)
+        home = t.get("home")
+        if home is not None and home not in ("min", "max"):
+            raise ConfigError(f'{where}.home: expected "min" or "max", got {home!r}')
         axes[axis_name] = AxisProfile(
             name=axis_name,
             controller_axis=letter,
@@ -207,6 +232,8 @@ def parse_profile(data: dict[str, Any], source: str = "<memory>") -> RigProfile:
             tolerance=tol,
             speed=speed,
             jog_speed=_number(t, "jog_speed", where, default=300.0, positive=True),
+            origin=_number(t, "origin", where, default=0.0),
+            home=home if home is not None else ("min" if h_enabled else None),
         )
     return RigProfile(
         name=name,
@@ -216,6 +243,7 @@ def parse_profile(data: dict[str, Any], source: str = "<memory>") -> RigProfile:
         poll_interval=poll,
         homing_enabled=h_enabled,
         homing_required=h_required,
+        pull_off=pull_off,
         source=source,
     )
 

@@ -101,6 +101,15 @@ class Rig(Protocol):
         """Where the controller says the rig is (logical units)."""
         ...
 
+    @property
+    def position_known(self) -> bool:
+        """False when a reset made the position unknowable (no homing or origin since)."""
+        ...
+
+    def accept_position(self) -> dict[str, float]:
+        """Trust the reported position (the operator's decision); return it."""
+        ...
+
     def check(self, target: Mapping[str, float]) -> None:
         """Refuse (LimitError) a target the rig cannot reach; sends nothing."""
         ...

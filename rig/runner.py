@@ -18,6 +18,12 @@ What it guarantees:
   fact.
 - Device faults (a pulled cable, an alarm) and a full disk stop the run with a clear
   message and leave it resumable.
+- Every move is journaled twice: ``moving`` (fsynced before the move is sent) and
+  ``moved`` once it settled. A rig whose position is unknown when a run's first move is
+  due (a controller that reset: power loss, the reset-on-open) is never moved on from
+  its controller's fresh 0: a rig that homes is homed per its profile; one that cannot
+  makes the run ask the operator (``confirm_position``) or stop with PositionUnknown,
+  before anything moves.
 """
 
 from __future__ import annotations
@@ -48,7 +54,7 @@ class Interrupted(RigError, KeyboardInterrupt):
 
 
 class PositionUnknown(DeviceError):
-    """The rig's position contradicts the journal and the rig cannot home."""
+    """The rig's position is unknown (its controller reset) and the rig cannot home."""
 
 
 @dataclass
@@ -96,8 +102,11 @@ class Runner:
     delete_from_card : bool
         Delete each object from the card after it is saved.
     accept_position : bool
-        On resume, trust the rig's reported position even where it contradicts the
-        journal (the operator has put the rig back by hand).
+        When the rig's position is unknown, trust the position its controller reports
+        (the operator has put the rig there by hand).
+    confirm_position : callable, optional
+        ``confirm_position(question) -> bool``: asked instead of failing when the
+        position is unknown; True accepts the reported position.
     """
 
     def __init__(
@@ -110,8 +119,10 @@ class Runner:
         noise: NoiseModel | None = None,
         delete_from_card: bool = False,
         accept_position: bool = False,
+        confirm_position: Callable[[str], bool] | None = None,
     ) -> None:
         self.dir = directory
+        self.confirm_position = confirm_position
         self.camera = camera
         self.rig = rig
         self.emit = on_event or (lambda e: None)
@@ -232,37 +243,50 @@ class Runner:
             exposure.iso if exposure.iso is not None else iso,
         )
 
-    def _check_rig_position(self) -> None:
-        """Before a resumed run's first move, refuse a rig that contradicts the journal.
+    def _check_rig_position(self, move: Move) -> None:
+        """Before a run's first move: never move on from a position nobody knows.
 
-        A rig that can home is homed per its profile before its first move. One that
-        cannot (a turntable without a switch) reports wherever its controller thinks it
-        is after a reset; if that is not where the journal last left it, every later
-        view would land at the wrong place, so nothing moves until the operator says
-        where the rig is.
+        A rig that can home is homed per its profile before its first move (or refused
+        by its driver). One that cannot (a turntable without a switch) whose controller
+        reset since its position was last set would otherwise move "to 90" from its
+        fresh 0, wherever the table really is, and label every later view wrong: the
+        operator must say where it is first.
         """
-        moved = list(self.journal.of_kind("moved"))
-        if not moved or self.rig is None or self.accept_position:
+        rig = self.rig
+        if rig is None or getattr(rig, "position_known", True):
             return
-        if getattr(self.rig, "can_home", True):
+        if getattr(rig, "can_home", True):
             return
-        last = moved[-1].get("reached") or moved[-1].get("target") or {}
         try:
-            now = self.rig.position()
+            reported = rig.position()
         except RigError:
+            reported = {}
+        said = ", ".join(f"{k}={float(v):.3f}" for k, v in reported.items()) or "nothing"
+        why = getattr(rig, "unknown_reason", "") or "its controller reset"
+        last = [r for r in self.journal.records if r["kind"] in ("moving", "moved")]
+        if last:
+            rec = last[-1]
+            verb = "was moving to" if rec["kind"] == "moving" else "was at"
+            history = f"the last run {verb} {rec['position']} {rec.get('target', {})}; "
+        else:
+            history = ""
+        question = (
+            f"{rig.label}: the rig's position is unknown ({why}); {history}the controller now "
+            f"reports {said}. Is the rig there?"
+        )
+        if self.accept_position or (
+            self.confirm_position is not None and self.confirm_position(question)
+        ):
+            accepted = rig.accept_position()
+            self._log("position", source="accepted", position=accepted, before=move.position)
             return
-        off = {
-            k: (now.get(k), v)
-            for k, v in last.items()
-            if k in now and abs(float(now[k]) - float(v)) > 0.5
-        }
-        if off:
-            said = ", ".join(f"{k}={a:g} (journal: {b:g})" for k, (a, b) in off.items())
-            raise PositionUnknown(
-                f"{self.rig.label} reports {said}: the controller lost its position since the "
-                "last run and this rig cannot home. Turn the rig to what the controller "
-                "reports, then run `rig resume DIR --accept-position`"
-            )
+        root = self.dir.root
+        raise PositionUnknown(
+            f"{question} Nothing was moved. Put the rig at a known place and run `rig motion "
+            "set-origin` (at its zero, or --at AXIS=VALUE) with the same --motion and "
+            f"--profile, then `rig resume {root}`; or, if it is where the controller reports, "
+            f"`rig resume {root} --accept-position`"
+        )
 
     def _ensure_at(self, position: str) -> None:
         move = self._pending
@@ -276,13 +300,16 @@ class Runner:
         if self._stop.is_set():
             raise Interrupted("stopped by the operator")
         if not self._trust_position and self.rig is not None:
-            self._check_rig_position()  # first move of a resumed run
+            self._check_rig_position(move)  # first move of a run
         if self.rig is None:
             raise ConfigError(
                 f"the plan moves to {position} ({dict(move.target)}) but no motion controller "
                 "was given; pass --motion URL --profile FILE"
             )
         self.emit({"event": "move", "position": position, "target": dict(move.target)})
+        # the intent, fsynced before any byte goes out: a crash or power loss mid-move
+        # leaves "moving" without "moved", and the resume knows the rig may be anywhere
+        self._log("moving", position=position, target=dict(move.target))
         reached = self.rig.move_to(move.target)
         self.position = position
         self._trust_position = True

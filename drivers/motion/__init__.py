@@ -1,6 +1,12 @@
 """Motion controllers: the line-protocol seam, the GRBL dialect, axes in user units."""
 
-from drivers.motion.axes import AxisSpec, Motion, MoveReport, StepsPerUnitMismatch
+from drivers.motion.axes import (
+    AxisSpec,
+    FirmwareWarning,
+    Motion,
+    MoveReport,
+    StepsPerUnitMismatch,
+)
 from drivers.motion.controller import (
     CONTROLLERS,
     ControllerInfo,
@@ -11,6 +17,7 @@ from drivers.motion.controller import (
 )
 from drivers.motion.errors import (
     ControllerReset,
+    FirmwareMismatch,
     GrblAlarm,
     GrblError,
     HomingRequired,
@@ -19,6 +26,7 @@ from drivers.motion.errors import (
     PortNotFound,
     PositionError,
     SettleTimeout,
+    StoppedShort,
 )
 from drivers.motion.link import SerialLink, TrafficLog, WallClock
 
@@ -27,6 +35,8 @@ __all__ = [
     "AxisSpec",
     "ControllerInfo",
     "ControllerReset",
+    "FirmwareMismatch",
+    "FirmwareWarning",
     "GrblAlarm",
     "GrblError",
     "HomingRequired",
@@ -41,6 +51,7 @@ __all__ = [
     "SettleReport",
     "SettleTimeout",
     "StepsPerUnitMismatch",
+    "StoppedShort",
     "TrafficLog",
     "WallClock",
     "make_controller",

@@ -46,20 +46,37 @@ def alarm_codes() -> dict[int, Code]:
     return _load("grbl_alarm_codes_en_US.csv")
 
 
+def _say(code: Code) -> str:
+    """GRBL's message and description, said once.
+
+    The description alone when it already starts with the message: ``ALARM:8`` reads
+    "Homing fail. Pull off travel failed...", not "Homing fail: Homing fail. Pull off...".
+    """
+    if code.description.lower().startswith(code.message.lower()):
+        return code.description
+    return f"{code.message}: {code.description}"
+
+
 def error_text(number: int) -> str:
     """GRBL's text for ``error:number`` ("message: description")."""
     code = error_codes().get(number)
     if code is None:
         return f"unknown error code {number} (not in the GRBL 1.1 table)"
-    return f"{code.message}: {code.description}"
+    return _say(code)
 
 
 def alarm_text(number: int) -> str:
-    """GRBL's text for ``ALARM:number`` ("message: description")."""
+    """GRBL's text for ``ALARM:number`` ("message: description", said once)."""
     code = alarm_codes().get(number)
     if code is None:
         return f"unknown alarm code {number} (not in the GRBL 1.1 table)"
-    return f"{code.message}: {code.description}"
+    return _say(code)
+
+
+def alarm_name(number: int) -> str:
+    """GRBL's short name for ``ALARM:number`` ("Hard limit", "Homing fail")."""
+    code = alarm_codes().get(number)
+    return code.message if code is not None else f"alarm {number}"
 
 
 #: alarms after which GRBL itself says the machine position is likely lost

@@ -68,6 +68,8 @@ class MotionController(Protocol):
     port: str
     position_lost: bool
     locked_reason: str | None
+    #: axis letter -> machine coordinate of logical 0 (the work offset), once known
+    work_offset: dict[str, float]
 
     def connect(self) -> ControllerInfo:
         """Open the link, wait for/provoke the banner, read settings."""
@@ -83,6 +85,14 @@ class MotionController(Protocol):
 
     def status(self) -> Status:
         """Query one status report."""
+        ...
+
+    def set_position(self, work: Mapping[str, float]) -> dict[str, float]:
+        """Declare the current work (logical) position of the given axes.
+
+        The frame is stored on the controller, marked so that a later reset shows;
+        returns the work offset per axis.
+        """
         ...
 
     def move(
@@ -104,7 +114,7 @@ class MotionController(Protocol):
         settle_time: float,
         tolerance: Mapping[str, float],
     ) -> SettleReport:
-        """Relative jog; returns once at rest."""
+        """Relative jog; returns once at rest (positions in machine coordinates)."""
         ...
 
     def home(self) -> Status:

@@ -3,7 +3,14 @@
 from __future__ import annotations
 
 from drivers.motion.codes import POSITION_LOST_ALARMS, alarm_text, error_text
-from rig.errors import DeviceBusy, DeviceError, DeviceNotFound, ProtocolError
+from rig.errors import ConfigError, DeviceBusy, DeviceError, DeviceNotFound, ProtocolError
+
+#: what to do once the position is lost, with and without homing switches
+ADVICE_HOME = "home the rig (rig motion home) before moving"
+ADVICE_SET_ORIGIN = (
+    "put the rig at a known place and declare it (rig motion set-origin, or "
+    "--accept-position if it is where the controller says) before moving"
+)
 
 
 class GrblError(ProtocolError):
@@ -40,12 +47,15 @@ class GrblAlarm(DeviceError):
         True when GRBL says the machine position is likely lost (home before moving).
     """
 
-    def __init__(self, code: int, port: str) -> None:
+    def __init__(self, code: int, port: str, *, homing: bool = True) -> None:
         self.code = int(code)
         self.text = alarm_text(self.code)
         self.port = port
         self.position_lost = self.code in POSITION_LOST_ALARMS
-        action = "home the rig ($H)" if self.position_lost else "unlock ($X) or home ($H)"
+        if self.position_lost:
+            action = ADVICE_HOME if homing else f"unlock, then {ADVICE_SET_ORIGIN}"
+        else:
+            action = "unlock (rig motion unlock)" + (" or home (rig motion home)" if homing else "")
         super().__init__(f"GRBL on {port} raised ALARM:{self.code} ({self.text}); {action}")
 
 
@@ -64,6 +74,25 @@ class PositionError(DeviceError):
     """The controller stopped somewhere other than the target."""
 
 
+class StoppedShort(PositionError):
+    """The controller reported Idle short of the target with the rest of the move queued.
+
+    Attributes
+    ----------
+    position, target : dict
+        Axis letter -> where it stopped / where it was going (machine coordinates).
+    """
+
+    def __init__(self, message: str, *, position: dict, target: dict) -> None:
+        super().__init__(message)
+        self.position = dict(position)
+        self.target = dict(target)
+
+
+class FirmwareMismatch(ConfigError):
+    """The rig profile asks for something the controller's ``$$`` settings cannot do."""
+
+
 class SettleTimeout(DeviceBusy):
     """The axes did not come to rest at the target in time (stall or lost sync)."""
 
@@ -71,14 +100,12 @@ class SettleTimeout(DeviceBusy):
 class ControllerReset(DeviceError):
     """The controller reset by itself (welcome banner seen unexpectedly)."""
 
-    def __init__(self, port: str, *, during_motion: bool) -> None:
+    def __init__(self, port: str, *, during_motion: bool, homing: bool = True) -> None:
         self.port = port
         self.during_motion = during_motion
         where = "during a move" if during_motion else "unexpectedly"
-        super().__init__(
-            f"GRBL on {port} reset {where}; the machine position is lost: home the rig "
-            "(rig motion home) before moving"
-        )
+        advice = ADVICE_HOME if homing else ADVICE_SET_ORIGIN
+        super().__init__(f"GRBL on {port} reset {where}; the machine position is lost: {advice}")
 
 
 class NotGrbl(ProtocolError):
@@ -91,6 +118,7 @@ class PortNotFound(DeviceNotFound):
 
 __all__ = [
     "ControllerReset",
+    "FirmwareMismatch",
     "GrblAlarm",
     "GrblError",
     "HomingRequired",
@@ -99,4 +127,5 @@ __all__ = [
     "PortNotFound",
     "PositionError",
     "SettleTimeout",
+    "StoppedShort",
 ]

@@ -2,10 +2,17 @@
 
 A :class:`SerialLink` opens any pyserial URL or path through ``serial.serial_for_url``
 (a tty, ``socket://``, ``rfc2217://``, ``loop://`` or a registered scheme such as
-``sim://``); the controller dialects above it never learn which. Every byte each way
-goes through :meth:`SerialLink.write` and :meth:`SerialLink.read_line`, which log it to
-the ``drivers.motion.traffic`` logger (a hexdump at DEBUG when ``hexdump=True``, like
-pyserial's ``spy://``) and append it to an optional :class:`TrafficLog`.
+``sim://``); the controller dialects above it never learn which.
+
+On a tty it clears ``HUPCL`` right after opening (``stty -hupcl``): Linux then keeps DTR
+asserted when the port closes, so the next open raises no DTR edge and an Arduino-based
+controller (whose auto-reset fires on that edge) keeps running, and keeps its machine
+position, between ``rig`` commands. The first open after plugging in still resets it.
+
+Every byte each way goes through :meth:`SerialLink.write` and
+:meth:`SerialLink.read_line`, which log it to the ``drivers.motion.traffic`` logger (a
+hexdump at DEBUG when ``hexdump=True``, like pyserial's ``spy://``) and append it to an
+optional :class:`TrafficLog`.
 """
 
 from __future__ import annotations
@@ -149,6 +156,9 @@ class SerialLink:
     read_timeout : float
         Longest wall time one low-level read may block (shorter near a deadline); lines
         are reassembled across reads.
+    keep_dtr : bool
+        Clear ``HUPCL`` on a tty so closing it does not drop DTR (no reset on the next
+        open of a board that resets on DTR).
     """
 
     def __init__(
@@ -160,8 +170,11 @@ class SerialLink:
         traffic: TrafficLog | None = None,
         hexdump: bool = False,
         read_timeout: float = 0.05,
+        keep_dtr: bool = True,
     ) -> None:
         self.url = url
+        self.keep_dtr = keep_dtr
+        self.hupcl_cleared = False
         self.baudrate = baudrate
         self._open_port = open_port or _default_opener
         self.traffic = traffic
@@ -207,7 +220,31 @@ class SerialLink:
             raise PortNotFound(
                 f"motion port {self.url} went away while opening ({exc}); check the cable"
             ) from exc
+        self.hupcl_cleared = self._clear_hupcl() if self.keep_dtr else False
         log.debug("%s opened", self.url)
+
+    def _clear_hupcl(self) -> bool:
+        """``stty -hupcl`` on a tty: DTR stays up after close (False when not a tty)."""
+        if not _TERMIOS_ERRORS:
+            return False
+        import os
+        import termios
+
+        try:
+            fd = self._port.fileno()
+        except (AttributeError, OSError, ValueError, TypeError):
+            return False  # socket://, sim://, loop://: no modem lines
+        if not isinstance(fd, int) or not os.isatty(fd):
+            return False
+        try:
+            attrs = termios.tcgetattr(fd)
+            if attrs[2] & termios.HUPCL:
+                attrs[2] &= ~termios.HUPCL
+                termios.tcsetattr(fd, termios.TCSANOW, attrs)
+        except termios.error as exc:
+            log.info("%s: cannot clear HUPCL (%s); a board may reset on each open", self.url, exc)
+            return False
+        return True
 
     def close(self) -> None:
         """Close the port (idempotent)."""

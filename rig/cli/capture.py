@@ -109,6 +109,10 @@ class _Display:
         self.shots_hint = shots_hint
         self.saved = 0
         self.positions: set[str] = set()
+        # the download bar counts the bytes really written: files done so far plus the
+        # current one (its announced size may be unknown, None, or wrong)
+        self._bytes_done = 0
+        self._current: tuple[str, int, int] | None = None  # frame, done, announced
 
     def __enter__(self) -> _Display:
         if not self.as_json:
@@ -164,13 +168,22 @@ class _Display:
                 self.t_frames, note=f"{event['position']}/{event['index']} {event['exposure']}"
             )
         elif kind == "download":
+            frame, done = event["frame"], int(event["done"])
+            if self._current is not None and self._current[0] != frame:
+                self._bytes_done += self._current[1]  # the previous file is complete
+            announced = int(event["total"] or 0)
+            self._current = (frame, done, announced)
             p.update(
                 self.t_dl,
-                total=max(event["total"], 1),
-                completed=event["done"],
-                note=event["frame"],
+                total=max(self._bytes_done + max(announced, done), 1),
+                completed=self._bytes_done + done,
+                note=frame,
             )
         elif kind == "saved":
+            if self._current is not None:  # every file of the shot is on disk
+                self._bytes_done += self._current[1]
+                self._current = None
+                p.update(self.t_dl, total=max(self._bytes_done, 1), completed=self._bytes_done)
             self.saved += 1
             self.positions.add(event["position"])
             p.update(self.t_pos, completed=len(self.positions))
@@ -321,11 +334,24 @@ def run_session(
                             "software": _software(),
                         }
                     )
-                runner = Runner(d, camera, rig, on_event=display, accept_position=accept_position)
+                ask = _ask_position if (sys.stdin.isatty() and not as_json) else None
+                runner = Runner(
+                    d,
+                    camera,
+                    rig,
+                    on_event=display,
+                    accept_position=accept_position,
+                    confirm_position=ask,
+                )
                 runner_ref.append(runner)
                 result = runner.run(build_plan(spec), estimate_bytes=summary.disk_bytes)
         except Interrupted:
             _console.print(f"[yellow]stopped[/]; resume with: rig resume {out}")
+            return 130
+        except KeyboardInterrupt:  # the second Ctrl-C
+            _console.print(
+                f"aborted: everything journaled so far is kept; `rig resume {out}` continues"
+            )
             return 130
         except RigError as exc:
             _console.print(
@@ -340,6 +366,16 @@ def run_session(
     if as_json:
         sys.stdout.write(json.dumps({"event": "complete", "dir": str(out)}) + "\n")
     return 0
+
+
+def _ask_position(question: str) -> bool:
+    """Ask the operator (an interactive terminal only) whether the rig is where it says."""
+    _console.print(f"[yellow]{escape(question)}[/]", highlight=False, soft_wrap=True)
+    try:
+        answer = input("  the rig is there [y/N]: ")
+    except EOFError:
+        return False
+    return answer.strip().lower() in ("y", "yes")
 
 
 def _print_dry_run(summary: Any, spec: Mapping[str, Any]) -> None:
@@ -518,8 +554,8 @@ def resume_command(
     accept_position: bool = typer.Option(
         False,
         "--accept-position",
-        help="Trust the rig's reported position where it contradicts the journal (a rig "
-        "without homing that you put back by hand).",
+        help="When the rig's position is unknown (its controller reset), trust the position "
+        "it reports: a rig without homing that you put there by hand.",
     ),
 ) -> None:
     """Re-verify what a session holds and shoot only what is missing."""

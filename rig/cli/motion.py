@@ -1,4 +1,12 @@
-"""``rig motion info|home|unlock|move|jog``: drive the rig's motion controller."""
+"""``rig motion info|home|unlock|set-origin|move|jog``: drive the rig's motion controller.
+
+Each command opens the port, does its job and closes it. The controller keeps its
+position between commands (the port keeps DTR up, so an Arduino does not reset), and
+the rig's origin is kept on the controller; after a reset (power loss, the first open
+after plugging in) the position is unknown and moves are refused until the rig is homed
+(``rig motion home``), its position declared (``rig motion set-origin [--at AXIS=V]``)
+or the reported one accepted (``--accept-position``).
+"""
 
 from __future__ import annotations
 
@@ -20,6 +28,14 @@ MotionOpt = Annotated[
 ]
 ProfileOpt = Annotated[str, typer.Option("--profile", help="Rig profile (TOML).")]
 TrafficOpt = Annotated[bool, typer.Option("--traffic", help="Log every byte to stderr (hexdump).")]
+AcceptOpt = Annotated[
+    bool,
+    typer.Option(
+        "--accept-position",
+        help="Trust the position the controller reports when it is unknown (after a reset); "
+        "check the rig is really there first.",
+    ),
+]
 
 
 def parse_axes(text: str) -> dict[str, float]:
@@ -86,10 +102,17 @@ def _fmt(pos: dict[str, float], motion: Any) -> str:
     return ", ".join(f"{k}={v:.3f} {motion.axes[k].unit}" for k, v in pos.items())
 
 
+def _accept(m: Any, accept: bool) -> None:
+    if accept and not m.position_known:
+        pos = m.accept_position()
+        typer.echo(f"position accepted: {_fmt(pos, m)}", err=True)
+
+
 def register(app: typer.Typer, sim: typer.Typer) -> None:
     """Add the ``motion`` command group."""
     group = typer.Typer(
-        help="Motion controller: info, home, unlock, move, jog.", no_args_is_help=True
+        help="Motion controller: info, home, unlock, set-origin, move, jog.",
+        no_args_is_help=True,
     )
     app.add_typer(group, name="motion")
 
@@ -106,18 +129,34 @@ def register(app: typer.Typer, sim: typer.Typer) -> None:
                 f"state:     {st.state}" + (f":{st.substate}" if st.substate is not None else "")
             )
             pos = {s.name: st.wpos.get(s.letter, float("nan")) for s in m.axes.values()}
-            typer.echo(f"position:  {_fmt(pos, m)}")
-            lost = m.controller.position_lost
-            typer.echo(
-                f"position known: {'no (' + m.controller.lost_reason + ')' if lost else 'yes'}"
-            )
+            if m.position_known:
+                typer.echo(f"position:  {_fmt(pos, m)}")
+                typer.echo("position known: yes")
+            else:
+                # never a wrong known position: say what the controller reports, and why
+                # it cannot be trusted
+                typer.echo(f"position:  unknown (the controller reports {_fmt(pos, m)})")
+                typer.echo(f"position known: no ({m.unknown_reason})")
+                advice = "rig motion home" if m.homing_available else "rig motion set-origin"
+                typer.echo(f"to move:   {advice}, or --accept-position if the rig is there")
+            mpos = {s.name: st.mpos.get(s.letter, float("nan")) for s in m.axes.values()}
+            typer.echo(f"machine:   {_fmt(mpos, m)} (GRBL MPos)")
             if m.controller.locked_reason:
                 typer.echo(f"locked:    {m.controller.locked_reason}")
+            s_ = i.settings
+            typer.echo(
+                f"limits:    soft {'on' if s_.get(20) else 'off'} ($20), hard "
+                f"{'on' if s_.get(21) else 'off'} ($21), homing {'on' if s_.get(22) else 'off'}"
+                f" ($22, direction $23={int(s_.get(23, 0))}, pull-off $27={s_.get(27, 0):g})"
+            )
             for spec in m.axes.values():
                 typer.echo(
                     f"axis {spec.name}: controller {spec.letter}, limits [{spec.minimum:g}, "
-                    f"{spec.maximum:g}] {spec.unit}, tolerance {spec.tolerance:g}"
+                    f"{spec.maximum:g}] {spec.unit}, origin {m.origin[spec.name]:g}, "
+                    f"tolerance {spec.tolerance:g}"
                 )
+            for problem in m.problems:
+                typer.echo(f"problem:   {problem}")
             for msg in i.messages:
                 if msg.startswith("[MSG:"):
                     typer.echo(f"message:   {msg}")
@@ -147,6 +186,25 @@ def register(app: typer.Typer, sim: typer.Typer) -> None:
             m.unlock(accept_position=accept_position)
             typer.echo("unlocked" + (" (position accepted)" if accept_position else ""))
 
+    @group.command("set-origin")
+    def set_origin(
+        motion: MotionOpt,
+        profile: ProfileOpt,
+        at: Annotated[
+            str | None,
+            typer.Option(
+                "--at",
+                help="Where the rig is now, e.g. azimuth=90 (default: 0 on every axis).",
+            ),
+        ] = None,
+        traffic: TrafficOpt = False,
+    ) -> None:
+        """Declare where the rig is now (it is at its zero, or at --at); moves work again."""
+        values = parse_axes(at) if at else {}
+        with _session(motion, profile, traffic) as m:
+            pos = m.set_origin(values)
+            typer.echo(f"origin set: the rig is at {_fmt(pos, m)}")
+
     @group.command("move")
     def move(
         motion: MotionOpt,
@@ -157,6 +215,7 @@ def register(app: typer.Typer, sim: typer.Typer) -> None:
         ] = None,
         relative: Annotated[bool, typer.Option("--relative", help="--to is an offset.")] = False,
         home_first: Annotated[bool, typer.Option("--home", help="Home before moving.")] = False,
+        accept_position: AcceptOpt = False,
         traffic: TrafficOpt = False,
     ) -> None:
         """Move to a target and wait until the rig has truly settled."""
@@ -164,6 +223,7 @@ def register(app: typer.Typer, sim: typer.Typer) -> None:
         with _session(motion, profile, traffic, None if relative else targets) as m:
             if home_first:
                 m.home()
+            _accept(m, accept_position)
             r = m.move_by(targets, feed=feed) if relative else m.move_to(targets, feed=feed)
             s = r.settle
             typer.echo(
@@ -177,10 +237,12 @@ def register(app: typer.Typer, sim: typer.Typer) -> None:
         profile: ProfileOpt,
         by: Annotated[str, typer.Option("--by", help="Offset, e.g. azimuth=5 or x=-1.")],
         feed: Annotated[float | None, typer.Option("--feed", help="Jog feed (units/min).")] = None,
+        accept_position: AcceptOpt = False,
         traffic: TrafficOpt = False,
     ) -> None:
         """Jog ($J=) by an offset, within the profile's limits."""
         deltas = parse_axes(by)
         with _session(motion, profile, traffic) as m:
+            _accept(m, accept_position)
             r = m.jog(deltas, feed=feed)
             typer.echo(f"at {_fmt(r.position, m)}")

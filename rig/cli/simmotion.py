@@ -6,6 +6,13 @@
 The one stdout line, ``simulated GRBL on WHERE``, ends with what ``--motion`` takes (the
 pty path, or ``socket://HOST:PORT`` with the real port when port 0 asked for a free one);
 the rest goes to stderr.
+
+``--state FILE`` keeps the physical world apart from the controller: the axes' physical
+position is written there as they move, and a simulator started again with the same
+file finds the axes where the last one left them while its controller boots with a
+machine position of 0, which is what killing it models: a power loss. ``--trace FILE``
+appends one JSON line per motion start and stop (wall time, physical and logical
+position): the truth tests check frames against.
 """
 
 from __future__ import annotations
@@ -64,6 +71,20 @@ def register(app: typer.Typer, sim: typer.Typer) -> None:
         no_reset: Annotated[
             bool, typer.Option("--no-reset", help="Do not reset when the port is opened.")
         ] = False,
+        buffered: Annotated[
+            bool,
+            typer.Option(
+                "--buffered", help="Answer a line only after the next byte (grbl-sim's input)."
+            ),
+        ] = False,
+        state: Annotated[
+            str | None,
+            typer.Option("--state", help="Keep the axes' physical position in this JSON file."),
+        ] = None,
+        trace: Annotated[
+            str | None,
+            typer.Option("--trace", help="Append each motion start and stop to this JSON file."),
+        ] = None,
     ) -> None:
         """Serve a simulated GRBL 1.1 controller on a pty or a TCP socket until Ctrl-C."""
         import threading
@@ -79,14 +100,36 @@ def register(app: typer.Typer, sim: typer.Typer) -> None:
         from simulators.world import World
 
         world = World(clock=Clock(time_scale))
+        physical = _load_state(state)
         if profile:
             from rig.motion_url import make_simulator
             from rig.profile import load_profile
 
-            sim_ = make_simulator(load_profile(profile), world=world, reset_on_open=not no_reset)
+            prof = load_profile(profile)
+            start = None
+            if physical:
+                start = {
+                    a.name: physical[a.controller_axis] - a.origin
+                    for a in prof.axes.values()
+                    if a.controller_axis in physical
+                }
+            sim_ = make_simulator(
+                prof,
+                world=world,
+                reset_on_open=not no_reset,
+                buffered_input=buffered,
+                start=start,
+            )
         else:
-            config = SimConfig(axis_map={"X": "x", "Y": "y", "Z": "z"}, reset_on_open=not no_reset)
+            config = SimConfig(
+                axis_map={"X": "x", "Y": "y", "Z": "z"},
+                reset_on_open=not no_reset,
+                buffered_input=buffered,
+                start=physical or {},
+            )
             sim_ = GrblSim(config, world=world)
+        if state or trace:
+            _record(sim_, state, trace)
         try:
             if address:
                 try:
@@ -119,3 +162,60 @@ def register(app: typer.Typer, sim: typer.Typer) -> None:
         finally:
             server.close()
             sim_.close()
+
+
+def _load_state(path: str | None) -> dict[str, float]:
+    """The physical position a previous simulator left in ``path`` (empty if none)."""
+    import json
+    from pathlib import Path
+
+    if not path or not Path(path).exists():
+        return {}
+    try:
+        data = json.loads(Path(path).read_text(encoding="utf-8"))
+        return {str(k): float(v) for k, v in data["physical"].items()}
+    except (OSError, ValueError, KeyError, TypeError, AttributeError) as exc:
+        raise ConfigError(f"--state {path}: not a simulator state file ({exc})") from None
+
+
+def _record(sim: object, state: str | None, trace: str | None) -> None:
+    """Write the physical position to ``state`` as it changes; motion events to ``trace``."""
+    import json
+    import os
+    import time
+
+    axes = "XYZ"
+    zero = sim.config.world_zero  # type: ignore[attr-defined]
+    names = sim.config.axis_map  # type: ignore[attr-defined]
+    last = {"t": 0.0, "pos": None}
+
+    def logical(phys: tuple[float, ...]) -> dict[str, float]:
+        return {
+            names[a]: round(p - zero.get(a, 0.0), 6)
+            for a, p in zip(axes, phys, strict=True)
+            if a in names
+        }
+
+    def on_physical(phys: tuple[float, ...]) -> None:
+        if state is None:
+            return
+        now = time.monotonic()
+        if phys == last["pos"] or now - last["t"] < 0.002:
+            return
+        last["t"], last["pos"] = now, phys
+        tmp = f"{state}.tmp"
+        with open(tmp, "w", encoding="utf-8") as f:
+            json.dump({"physical": dict(zip(axes, phys, strict=True)), "world": logical(phys)}, f)
+        os.replace(tmp, state)
+
+    def on_motion(kind: str, phys: tuple[float, ...]) -> None:
+        on_physical(phys)
+        if trace is None:
+            return
+        line = {"t": time.time(), "event": kind, "physical": list(phys), "world": logical(phys)}
+        with open(trace, "a", encoding="utf-8") as f:
+            f.write(json.dumps(line) + "\n")
+
+    sim.on_physical = on_physical  # type: ignore[attr-defined]
+    sim.on_motion = on_motion  # type: ignore[attr-defined]
+    on_motion("boot", sim.physical_position)  # type: ignore[attr-defined]

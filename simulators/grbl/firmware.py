@@ -41,7 +41,9 @@ names the source file (and function) it follows:
   ``-$27``, or ``-($13x - $27)`` when ``$23`` inverts its direction; nothing sets it to
   0 (limits.c ``limits_go_home``);
 * states Idle, Run, Hold:0/1, Jog, Alarm, Check, Home; status reports with MPos or WPos
-  and Bf per ``$10``, FS, Pn, WCO and Ov at GRBL's refresh counts (report.c);
+  and Bf per ``$10``, FS, Pn, WCO and Ov at GRBL's refresh counts (report.c); during a
+  homing cycle ``?`` is answered once, after it (limits.c ``limits_go_home`` runs no
+  real-time commands, mc_homing_cycle reports at its end);
 * alarms: every ``ALARM:N`` is followed by a 500 ms pause in which nothing else runs
   (report.c ``report_alarm_message``: ``delay_ms(500)``); after ALARM:1 and ALARM:2 the
   firmware then prints ``[MSG:Reset to continue]``, drops any soft reset that arrived
@@ -317,7 +319,10 @@ class GrblSim:
         self.stops: list[Stop] = []
         self.homing_log: list[HomingPhase] = []
         self.lines_received: list[str] = []
+        #: hooks (called from the simulator's thread, under its lock): the physical
+        #: position whenever the world is updated; ("start"|"stop", physical) per motion
         self.on_physical: Callable[[tuple[float, ...]], None] | None = None
+        self.on_motion: Callable[[str, tuple[float, ...]], None] | None = None
         self._rng = random.Random(self.config.seed)
         self._cond = threading.Condition(threading.RLock())
         self._send: Callable[[bytes], None] | None = None
@@ -563,8 +568,10 @@ class GrblSim:
     def _status_query(self) -> None:
         if self._booting_until is not None:
             return
-        if self._in_alarm_pause():
-            self._status_deferred = True  # EXEC_STATUS_REPORT waits for protocol.c
+        if self._in_alarm_pause() or self.state == "Home":
+            # EXEC_STATUS_REPORT waits for protocol.c; limits_go_home has "no time to run
+            # protocol_execute_realtime()", so a homing cycle answers after it is done
+            self._status_deferred = True
             return
         if self._critical:
             return  # the critical-event loop reports nothing until a reset
@@ -687,10 +694,16 @@ class GrblSim:
     def _stops_append(self, t: float, kind: str) -> None:
         started, self._run_started = self._run_started, None
         self.stops.append(Stop(t, tuple(round(p, 6) for p in self._mpos), kind, started or t))
+        if self.on_motion is not None:
+            phys = tuple(p + o for p, o in zip(self._mpos, self._phys_offset, strict=True))
+            self.on_motion("stop", phys)
 
     def _start_next(self, t0: float) -> None:
         if self._run_started is None:
             self._run_started = t0
+            if self.on_motion is not None:
+                phys = tuple(p + o for p, o in zip(self._mpos, self._phys_offset, strict=True))
+                self.on_motion("start", phys)
         blk = self._blocks.popleft()
         blk.begin(self._mpos, t0)
         self._active = blk
@@ -1210,9 +1223,12 @@ class GrblSim:
         self._blocks.clear()
         self._active = None
         self._wait = None
-        self.state = "Idle"
         self._stops_append(t, "home")
         self._update_world()
+        if self._status_deferred:  # mc_homing_cycle's protocol_execute_realtime, still Home
+            self._status_deferred = False
+            self._emit(self._status_report())
+        self.state = "Idle"
         self._emit("ok")
 
     # ------------------------------------------------------------------ limits

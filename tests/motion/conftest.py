@@ -19,10 +19,15 @@ SCALE = 0.01
 
 
 def gantry_profile(*, homing: bool = True, settle: float = 0.05) -> RigProfile:
+    # GRBL's machine range is [-$13x, 0]: x in [0, 200] is machine [-200, 0] (origin -200),
+    # with the switches at the x = 0 end (home = "min", $23 bits set)
     axis = {
         "unit": "mm", "steps_per_unit": 80.0, "min": 0.0, "max": 200.0,
         "max_rate": 6000.0, "acceleration": 500.0, "tolerance": 0.02,
+        "origin": -200.0, "home": "min",
     }  # fmt: skip
+    if not homing:
+        axis.pop("home")
     return parse_profile(
         {
             "name": "test-gantry",

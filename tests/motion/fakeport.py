@@ -11,12 +11,19 @@ from collections import deque
 
 
 class ScriptedPort:
-    def __init__(self, script: list[tuple[bytes, bytes]], greeting: bytes = b"") -> None:
+    """``polls``: when given, a ``?`` the script does not expect next is answered with
+    these bytes and not checked (the driver's nudges of an overdue reply)."""
+
+    def __init__(
+        self, script: list[tuple[bytes, bytes]], greeting: bytes = b"", polls: bytes | None = None
+    ) -> None:
         self.script = deque(script)
         self.buffer = bytearray(greeting)
         self.written: list[bytes] = []
         self.timeout: float | None = 0.0
         self.closed = False
+        self.polls = polls
+        self.extra_polls = 0
 
     # pyserial surface used by drivers.motion.link.SerialLink
     @property
@@ -29,6 +36,14 @@ class ScriptedPort:
         return out
 
     def write(self, data: bytes) -> int:
+        if (
+            self.polls is not None
+            and bytes(data) == b"?"
+            and (not self.script or self.script[0][0] != b"?")
+        ):
+            self.extra_polls += 1
+            self.buffer.extend(self.polls)
+            return 1
         self.written.append(bytes(data))
         if not self.script:
             raise AssertionError(f"unexpected write {bytes(data)!r}: the script is finished")

@@ -78,27 +78,91 @@ def test_out_of_limits_never_opens_the_port(tmp_path, capsys) -> None:
         sim.close()
 
 
-def test_rig_sim_motion_serves_a_pty(tmp_path) -> None:
+def _sim_motion(*args: str) -> tuple[subprocess.Popen, str]:
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     proc = subprocess.Popen(
-        [sys.executable, "-m", "rig.cli.main", "sim", "motion", "--profile", TURNTABLE,
-         "--scale", "0.01"],
+        [sys.executable, "-m", "rig.cli.main", "sim", "motion", *args],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, cwd=ROOT,
     )  # fmt: skip
-    try:
-        line = proc.stdout.readline()
-        assert line.startswith("simulated GRBL on /dev/pts/"), line
-        path = line.split()[-1]
-        r = subprocess.run(
-            [sys.executable, "-m", "rig.cli.main", "motion", "move", "--motion", path,
-             "--profile", TURNTABLE, "--to", "azimuth=-90"],
-            capture_output=True, text=True, timeout=60, cwd=ROOT, check=False,
-        )  # fmt: skip
-        assert r.returncode == 0, r.stderr
-        assert "settled at azimuth=-90.001 deg" in r.stdout
-    finally:
+    line = proc.stdout.readline()
+    assert line.startswith("simulated GRBL on "), line + proc.stderr.read()
+    return proc, line.split()[-1]
+
+
+def _rig(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", "rig.cli.main", *args],
+        capture_output=True, text=True, timeout=60, cwd=ROOT, check=False,
+    )  # fmt: skip
+
+
+def azimuth(text: str, after: str) -> float:
+    import re
+
+    m = re.search(re.escape(after) + r"\s*azimuth=(-?[\d.]+) deg", text)
+    assert m, text
+    return float(m.group(1))
+
+
+def _stop(proc: subprocess.Popen, *, kill: bool = False) -> None:
+    if kill:
+        proc.kill()  # SIGKILL: the board loses power mid-whatever
+    else:
         proc.terminate()
-        proc.communicate(timeout=10)
+    proc.communicate(timeout=10)
+
+
+@pytest.mark.slow
+def test_rig_sim_motion_pty_position_is_true_or_unknown_across_commands(tmp_path) -> None:
+    """`rig motion move` then a second `rig motion info`, each its own process, against
+    `rig sim motion` on its pty: the position shown is the true one or "unknown", never a
+    wrong known one (the old driver said 0 and "known: yes" after every reset-on-open)."""
+    import json
+
+    link, state = str(tmp_path / "ttyGRBL"), tmp_path / "state.json"
+    sim = ("--profile", TURNTABLE, "--scale", "0.01", "--link", link, "--state", str(state))
+    m = ("--motion", link, "--profile", TURNTABLE)
+    proc, path = _sim_motion(*sim)
+    try:
+        assert path == link
+        # first open after plugging in: the Arduino resets, nobody knows where the table is
+        r = _rig("motion", "move", *m, "--to", "azimuth=90")
+        assert r.returncode == 2 and "unknown" in r.stderr and "set-origin" in r.stderr
+        r = _rig("motion", "info", *m)
+        assert r.returncode == 0, r.stderr
+        assert "position:  unknown" in r.stdout and "position known: no" in r.stdout
+        # the operator turns the table to 0 and says so; from then on each command finds it
+        r = _rig("motion", "set-origin", *m)
+        assert r.returncode == 0 and "azimuth=0.000 deg" in r.stdout, r.stderr
+        r = _rig("motion", "move", *m, "--to", "azimuth=90")
+        assert r.returncode == 0 and "settled at azimuth=90.001 deg" in r.stdout, r.stderr
+        r = _rig("motion", "info", *m)
+        assert "position:  azimuth=90.001 deg" in r.stdout and "position known: yes" in r.stdout
+        r = _rig("motion", "jog", *m, "--by", "azimuth=5")
+        assert r.returncode == 0, r.stderr
+        assert azimuth(r.stdout, "at") == pytest.approx(95, abs=0.02)  # not 4.995
+        r = _rig("motion", "info", *m)
+        assert azimuth(r.stdout, "position: ") == pytest.approx(95, abs=0.02)
+        assert "position known: yes" in r.stdout
+        truth = json.loads(state.read_text())["world"]["azimuth"]
+        assert truth == pytest.approx(95.0, abs=0.05)
+    finally:
+        _stop(proc, kill=True)  # power loss between two commands
+    proc, _ = _sim_motion(*sim, "--no-reset")  # a board that does not reset on open
+    try:
+        assert json.loads(state.read_text())["world"]["azimuth"] == pytest.approx(95, abs=0.05)
+        r = _rig("motion", "info", *m)
+        # no banner this time, but the controller's mark is gone: unknown, not "0, known"
+        assert "position:  unknown" in r.stdout and "has been reset since" in r.stdout
+        r = _rig("motion", "move", *m, "--to", "azimuth=0")
+        assert r.returncode == 2 and "nothing was sent" in r.stderr
+        r = _rig("motion", "set-origin", *m, "--at", "azimuth=95")
+        assert r.returncode == 0, r.stderr
+        r = _rig("motion", "move", *m, "--to", "azimuth=0")
+        assert r.returncode == 0, r.stderr
+        assert json.loads(state.read_text())["world"]["azimuth"] == pytest.approx(0, abs=0.05)
+    finally:
+        _stop(proc)
 
 
 def test_rig_sim_motion_socket(tmp_path) -> None:

@@ -28,48 +28,95 @@ SETTINGS = (
     b"$10=1\r\n$100=80.000\r\n$101=80.000\r\n$110=6000.000\r\n$111=6000.000\r\n"
     b"$120=500.000\r\n$121=500.000\r\n$22=0\r\nok\r\n",
 )
+GC = b"[GC:G0 G54 G17 G21 G90 G94 M5 M9 T{t} F0 S0]\r\n"
+OFFSETS = (
+    b"[G54:0.000,0.000,0.000]\r\n[G55:0.000,0.000,0.000]\r\n[G56:0.000,0.000,0.000]\r\n"
+    b"[G57:0.000,0.000,0.000]\r\n[G58:0.000,0.000,0.000]\r\n[G59:0.000,0.000,0.000]\r\n"
+    b"[G28:0.000,0.000,0.000]\r\n[G30:0.000,0.000,0.000]\r\n[G92:{g92}]\r\n[TLO:0.000]\r\n"
+    b"[PRB:0.000,0.000,0.000:0]\r\nok\r\n"
+)
+
+
+def frame(tool: int = 0, g92: bytes = b"0.000,0.000,0.000") -> list[tuple[bytes, bytes]]:
+    """What the driver reads of the controller's frame: $G (tool mark) and $# (offsets)."""
+    return [
+        (b"$G\n", GC.replace(b"{t}", str(tool).encode()) + b"ok\r\n"),
+        (b"$#\n", OFFSETS.replace(b"{g92}", g92)),
+    ]
+
+
 IDLE0 = (b"?", b"<Idle|MPos:0.000,0.000,0.000|FS:0,0|WCO:0.000,0.000,0.000>\r\n")
-CONNECT = [VERSION, SETTINGS, IDLE0]
+CONNECT = [VERSION, SETTINGS, *frame(), IDLE0]
+#: a board that did not reset since our last session: no banner, its frame still marked
+CONNECT_KNOWN = [IDLE0, VERSION, SETTINGS, *frame(tool=42), IDLE0]
 
 
 def controller(script, greeting=BANNER, **kw) -> tuple[GrblController, ScriptedPort]:
-    port = ScriptedPort(script, greeting)
+    port = ScriptedPort(script, greeting, polls=kw.pop("polls", None))
     link = SerialLink("/dev/ttyFAKE0", open_port=port.opener(), traffic=TrafficLog())
     kw.setdefault("banner_timeout", 0.05)
     kw.setdefault("response_timeout", 0.2)
     kw.setdefault("first_poll", "now")
+    kw.setdefault("nudge_interval", 10.0)  # byte-exact scripts: no nudges unless asked
     ctl = GrblController(link, clock=Clock(0), poll_interval=0.2, **kw)
     return ctl, port
 
 
 def connected(script, **kw) -> tuple[GrblController, ScriptedPort]:
-    ctl, port = controller(CONNECT + script, **kw)
+    ctl, port = controller(CONNECT_KNOWN + script, greeting=b"", **kw)
     ctl.connect()
-    ctl.accept_position()
+    assert not ctl.position_lost
     return ctl, port
 
 
-def test_connect_reads_banner_identity_and_settings() -> None:
+def test_connect_reads_banner_identity_settings_and_frame() -> None:
     ctl, port = controller(list(CONNECT))
     info = ctl.connect()
-    assert port.written == [b"$I\n", b"$$\n", b"?"]
+    assert port.written == [b"$I\n", b"$$\n", b"$G\n", b"$#\n", b"?"]
     assert info.version == "1.1h.20190830"
     assert info.options == "V,15,128"
     assert info.settings[100] == 80.0 and info.settings[10] == 1
     assert info.reset_on_open
-    # the reset on open zeroed the position counter: homing (or acceptance) required
-    assert ctl.position_lost
+    # the reset on open zeroed the position counter: homing (or a declared origin) required
+    assert ctl.position_lost and "reset when the port was opened" in ctl.lost_reason
 
 
 def test_connect_board_without_reset_answers_status_probe() -> None:
     ctl, port = controller([IDLE0, *CONNECT], greeting=b"")
     info = ctl.connect()
-    assert port.written == [b"?", b"$I\n", b"$$\n", b"?"]
+    assert port.written == [b"?", b"$I\n", b"$$\n", b"$G\n", b"$#\n", b"?"]
     assert not info.reset_on_open
-    assert (
-        not ctl.position_lost
-        or ctl.lost_reason == "the controller has not been homed since it was opened"
-    )
+    # no banner, but the tool mark reads T0: a reset happened since the frame was set
+    assert ctl.position_lost and "has been reset since" in ctl.lost_reason
+
+
+def test_connect_keeps_a_marked_frame_across_connections() -> None:
+    g92 = b"-150.000,0.000,0.000"
+    script = [IDLE0, VERSION, SETTINGS, *frame(tool=42, g92=g92), IDLE0]
+    ctl, port = controller(script, greeting=b"")
+    ctl.connect()
+    assert port.done and not ctl.position_lost
+    assert ctl.token == 42 and ctl.work_offset == {"X": -150.0, "Y": 0.0, "Z": 0.0}
+
+
+def test_set_position_sends_g92_then_a_tool_mark() -> None:
+    import random
+
+    token = random.Random(7).randint(1, 255)
+    mark = f"T{token}\n".encode()
+    after = OFFSETS.replace(b"{g92}", b"-10.000,0.000,0.000")
+    script = [
+        (b"G92 X10\n", b"ok\r\n"),
+        (mark, b"ok\r\n"),
+        (b"$G\n", GC.replace(b"{t}", str(token).encode()) + b"ok\r\n"),
+        (b"$#\n", after),
+    ]
+    ctl, port = controller(CONNECT + script, rng=random.Random(7))
+    ctl.connect()
+    assert ctl.position_lost
+    wco = ctl.set_position({"X": 10})
+    assert port.done and not ctl.position_lost
+    assert wco["X"] == -10.0 and ctl.token == token
 
 
 def test_connect_silent_board_gets_soft_reset() -> None:
@@ -78,6 +125,7 @@ def test_connect_silent_board_gets_soft_reset() -> None:
     ctl.connect()
     assert port.written[:3] == [b"?", b"?", b"\x18"]
     assert port.done
+    assert ctl.position_lost and "soft reset" in ctl.lost_reason
 
 
 def test_connect_no_answer_names_the_port() -> None:
@@ -98,7 +146,7 @@ def test_connect_garbage_is_not_grbl() -> None:
 
 def test_move_bytes_and_settle_needs_sync_and_idle() -> None:
     script = [
-        (b"G21 G90 G0 X10 Y20\n", b"ok\r\n"),
+        (b"G21 G90 G53 G0 X10 Y20\n", b"ok\r\n"),
         (b"G4 P0.01\n", b""),
         (b"?", b"<Run|MPos:5.000,10.000,0.000|FS:3000,0>\r\n"),
         # Idle at the target, but the dwell is not acknowledged yet: not settled
@@ -117,7 +165,7 @@ def test_move_bytes_and_settle_needs_sync_and_idle() -> None:
 
 def test_feed_move_bytes() -> None:
     script = [
-        (b"G21 G90 G1 X1.5 Y-2.25 F600\n", b"ok\r\n"),
+        (b"G21 G90 G53 G1 X1.5 Y-2.25 F600\n", b"ok\r\n"),
         (b"G4 P0.01\n", b""),
         (b"?", b"ok\r\n<Idle|MPos:1.500,-2.250,0.000|FS:0,0>\r\n"),
     ]
@@ -146,7 +194,7 @@ def test_jog_and_realtime_bytes() -> None:
 
 
 def test_error_reply_is_typed_with_grbl_text() -> None:
-    ctl, _ = connected([(b"G21 G90 G0 X10\n", b"error:20\r\n")])
+    ctl, _ = connected([(b"G21 G90 G53 G0 X10\n", b"error:20\r\n")])
     with pytest.raises(GrblError) as info:
         ctl.move({"X": 10})
     assert info.value.code == 20
@@ -156,7 +204,7 @@ def test_error_reply_is_typed_with_grbl_text() -> None:
 
 def test_alarm_mid_move_locks_out_motion() -> None:
     script = [
-        (b"G21 G90 G0 X10\n", b"ok\r\n"),
+        (b"G21 G90 G53 G0 X10\n", b"ok\r\n"),
         (b"G4 P0.01\n", b""),
         (b"?", b"ALARM:1\r\n[MSG:Reset to continue]\r\n"),
     ]
@@ -174,7 +222,7 @@ def test_alarm_mid_move_locks_out_motion() -> None:
 
 def test_unlock_after_critical_alarm_resets_first_then_requires_homing() -> None:
     script = [
-        (b"G21 G90 G0 X10\n", b"ok\r\n"),
+        (b"G21 G90 G53 G0 X10\n", b"ok\r\n"),
         (b"G4 P0.01\n", b""),
         (b"?", b"ALARM:1\r\n[MSG:Reset to continue]\r\n"),
         (b"\x18", BANNER + b"[MSG:'$H'|'$X' to unlock]\r\n"),
@@ -193,7 +241,7 @@ def test_unlock_after_critical_alarm_resets_first_then_requires_homing() -> None
 
 def test_lost_ok_is_recovered_with_gc_barrier() -> None:
     script = [
-        (b"G21 G90 G0 X10\n", b""),  # the ok never arrives
+        (b"G21 G90 G53 G0 X10\n", b""),  # the ok never arrives
         (b"$G\n", b"[GC:G0 G54 G17 G21 G90 G94 M5 M9 T0 F0 S0]\r\nok\r\n"),
         (b"G4 P0.01\n", b"ok\r\n"),
         (b"?", b"<Idle|MPos:10.000,0.000,0.000|FS:0,0>\r\n"),
@@ -205,7 +253,7 @@ def test_lost_ok_is_recovered_with_gc_barrier() -> None:
 
 def test_corrupt_status_lines_are_skipped() -> None:
     script = [
-        (b"G21 G90 G0 X10\n", b"ok\r\n"),
+        (b"G21 G90 G53 G0 X10\n", b"ok\r\n"),
         (b"G4 P0.01\n", b""),
         (b"?", b"<Rum|MPos:5.000,0.000,0.000>\r\nok\r\n"),
         (b"?", b"<Idle|MPos:10.0x0,0.000,0.000|FS:0,0>\r\n"),
@@ -220,7 +268,7 @@ def test_idle_elsewhere_after_sync_is_a_position_error() -> None:
     from drivers.motion import PositionError
 
     script = [
-        (b"G21 G90 G0 X10\n", b"ok\r\n"),
+        (b"G21 G90 G53 G0 X10\n", b"ok\r\n"),
         (b"G4 P0.01\n", b"ok\r\n"),
         # one report may be a corrupted line that still parses: the driver asks again
         (b"?", b"<Idle|MPos:1.000,0.000,0.000|FS:0,0>\r\n"),
@@ -237,7 +285,7 @@ def test_banner_mid_move_is_a_reset_and_loses_position() -> None:
     from drivers.motion import ControllerReset
 
     script = [
-        (b"G21 G90 G0 X10\n", b"ok\r\n"),
+        (b"G21 G90 G53 G0 X10\n", b"ok\r\n"),
         (b"G4 P0.01\n", b""),
         (b"?", BANNER),
     ]

@@ -41,7 +41,9 @@ def test_connect_on_real_pty(rig: Rig) -> None:
     assert info.settings[100] == 80.0
     # GRBL's homing-enabled start-up lock
     assert any("'$H'|'$X' to unlock" in m for m in info.messages)
-    assert rig.motion.home() == {"x": 0.0, "y": 0.0}
+    # homing leaves each axis $27 = 1 mm off its switch (limits.c), at logical 1 mm
+    assert rig.motion.home() == {"x": 1.0, "y": 1.0}
+    assert rig.sim.position[:2] == (-199.0, -199.0)  # machine coordinates: [-$13x, 0]
 
 
 def test_200_random_moves_arrive_and_never_settle_early(rig: Rig) -> None:
@@ -106,7 +108,7 @@ def test_alarm_mid_move_then_nothing_moves_until_unlock_and_home(rig: Rig) -> No
     before = len(rig.sim.stops)
     r = rig.motion.move_to({"x": 10, "y": 10})
     assert_true_settle(rig, r, before)
-    assert rig.sim.physical_position[:2] == pytest.approx((10, 10), abs=0.02)
+    assert rig.sim.world_position[:2] == pytest.approx((10, 10), abs=0.02)
 
 
 def test_spurious_reset_mid_move_requires_homing(rig: Rig) -> None:
@@ -115,7 +117,7 @@ def test_spurious_reset_mid_move_requires_homing(rig: Rig) -> None:
     with pytest.raises(ControllerReset, match="position is lost"):
         rig.motion.move_to({"x": 120, "y": 120})
     # the board rebooted where it stood; its counter restarted at 0
-    stuck = rig.sim.physical_position
+    stuck = rig.sim.world_position
     assert 0 < stuck[0] < 120
     mark = rig.traffic.mark()
     with pytest.raises((HomingRequired, MotionLocked)):
@@ -123,7 +125,7 @@ def test_spurious_reset_mid_move_requires_homing(rig: Rig) -> None:
     assert b"G0" not in rig.traffic.sent_since(mark)
     rig.motion.home()
     r = rig.motion.move_to({"x": 30, "y": 40})
-    assert rig.sim.physical_position[:2] == pytest.approx((30, 40), abs=0.02)
+    assert rig.sim.world_position[:2] == pytest.approx((30, 40), abs=0.02)
     assert r.position == pytest.approx({"x": 30, "y": 40}, abs=0.02)
 
 
@@ -139,7 +141,7 @@ def test_stall_never_idle_is_stopped_with_typed_error(make_rig) -> None:
     rig.motion.unlock()
     rig.motion.home()
     rig.motion.move_to({"x": 10})
-    assert rig.sim.physical_position[0] == pytest.approx(10, abs=0.02)
+    assert rig.sim.world_position[0] == pytest.approx(10, abs=0.02)
 
 
 @pytest.mark.parametrize("direction", ["out", "in"])
@@ -172,7 +174,7 @@ def test_noisy_link_recovers_or_fails_typed(make_rig, direction: str) -> None:
     print(f"noise {direction}: {ok} ok, {errors} typed errors, {c.lost_oks} lost oks")
     print("\n".join(kinds))
     r = rig.motion.move_to({"x": 5, "y": 5})
-    assert rig.sim.physical_position[:2] == pytest.approx((5, 5), abs=0.02)
+    assert rig.sim.world_position[:2] == pytest.approx((5, 5), abs=0.02)
     assert ok >= 10, (ok, errors)
 
 
@@ -208,11 +210,11 @@ def test_unplug_mid_move_reconnect_then_home(rig: Rig) -> None:
     rig.motion.home()
     rig.motion.move_to({"x": 20, "y": 20})
     # USB-powered: the board loses power once the axes are under way
-    t = when(lambda: rig.sim.position[0] > 30, rig.pty.unplug)
+    t = when(lambda: rig.sim.world_position[0] > 30, rig.pty.unplug)
     with pytest.raises(Disconnected, match="reconnect"):
         rig.motion.move_to({"x": 180, "y": 180}, feed=1200)  # 20 mm/s: ~11 simulated s
     t.join()
-    assert 30 < rig.sim.physical_position[0] < 180
+    assert 30 < rig.sim.world_position[0] < 180
     with pytest.raises(Disconnected):  # still unplugged: a clear error, no hang
         rig.motion.reconnect(timeout=0.3)
     rig.pty.replug()  # a new /dev/pts/N behind the same symlink
@@ -225,7 +227,7 @@ def test_unplug_mid_move_reconnect_then_home(rig: Rig) -> None:
     assert rig.traffic.sent_since(mark) == b""
     rig.motion.home()
     rig.motion.move_to({"x": 10, "y": 10})
-    assert rig.sim.physical_position[:2] == pytest.approx((10, 10), abs=0.02)
+    assert rig.sim.world_position[:2] == pytest.approx((10, 10), abs=0.02)
 
 
 def test_unplug_adapter_only_keeps_position(make_rig) -> None:
@@ -255,7 +257,7 @@ def test_feed_hold_and_resume_mid_move(rig: Rig) -> None:
         time.sleep(0.01)  # a simulated second at rest
         c.resume()
 
-    t = when(lambda: rig.sim.position[0] > 50, hold_then_resume)
+    t = when(lambda: rig.sim.world_position[0] > 50, hold_then_resume)
     r = rig.motion.move_to({"x": 190, "y": 0}, feed=1200)
     t.join()
     kinds = [s.kind for s in rig.sim.stops[before:]]
@@ -288,7 +290,12 @@ def test_homing_disabled_rig(make_rig) -> None:
     assert info.value.code == 5
     with pytest.raises(ConfigError, match="no homing switches"):
         rig.motion.home()
-    rig.motion.move_to({"x": 3})  # profile: no homing required, power-up position accepted
+    # the open reset the board: its position is unknown until the operator says where it is
+    with pytest.raises(HomingRequired, match="set-origin"):
+        rig.motion.move_to({"x": 3})
+    rig.motion.set_origin({"x": 0, "y": 0})
+    rig.motion.move_to({"x": 3})
+    assert rig.sim.world_position[0] == pytest.approx(3, abs=0.02)
 
 
 def test_steps_per_unit_mismatch_warns() -> None:
@@ -313,6 +320,8 @@ def test_socket_url(tmp_path) -> None:
     server = SocketPort(sim)
     try:
         m = open_motion(server.url, profile, clock=clock, banner_timeout=0.5)
+        assert not m.position_known  # the board reset when the bridge connected
+        m.set_origin()  # the operator: the gantry is at x=0, y=0
         before = len(sim.stops)
         r = m.move_to({"x": 50, "y": 60})
         assert r.position == pytest.approx({"x": 50, "y": 60}, abs=0.02)
@@ -361,7 +370,7 @@ def test_instant_clock_moves_never_settle_early() -> None:
         m.simulator.arm_reset_mid_move(at=0.5)
         with pytest.raises(ControllerReset):
             m.move_to({"x": 0, "y": 0})
-        assert m.simulator.physical_position[0] == pytest.approx(100, abs=0.1)
+        assert m.simulator.world_position[0] == pytest.approx(100, abs=0.1)
     finally:
         m.close()
         m.simulator.close()
@@ -426,7 +435,7 @@ def test_not_grbl_and_silent_ports_name_the_port(tmp_path) -> None:
 def test_soft_reset_mid_move_is_alarm_3_then_home(rig: Rig) -> None:
     rig.motion.home()
     c = rig.motion.controller
-    t = when(lambda: rig.sim.position[0] > 20, lambda: c.link.write(b"\x18"))
+    t = when(lambda: rig.sim.world_position[0] > 20, lambda: c.link.write(b"\x18"))
     with pytest.raises(GrblAlarm) as info:
         rig.motion.move_to({"x": 150}, feed=1200)
     t.join()
