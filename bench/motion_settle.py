@@ -65,6 +65,7 @@ def run_method(method: str, targets, scale: float) -> dict:
     m = open_motion(
         pty.path, prof, clock=clock, banner_timeout=1.0, poll_interval=poll, first_poll=first
     )
+    m.set_origin()  # the simulated gantry starts at x=0, y=0: say so (no homing switches)
     c = m.controller
     lat, polls, errs = [], [], []
     t0 = time.perf_counter()

@@ -362,3 +362,35 @@ def test_number_format_and_trapezoid() -> None:
     # 100 mm at 50 mm/s with 200 mm/s^2: 0.25 s ramps each way, 1.75 s cruise
     assert trapezoid_time(100, 50, 200) == pytest.approx(2.25)
     assert trapezoid_time(1, 50, 200) == pytest.approx(2 * (1 / 200) ** 0.5)
+
+
+def test_a_late_reply_is_never_taken_for_the_next_command() -> None:
+    """A link that holds each line until the next byte: the ``$G`` reply comes only on a
+    later byte. The old driver sent a second ``$G`` as a barrier, cleared its queue on the
+    first reply and then read the second ``[GC:]``/``ok`` as the answer to ``$$``."""
+    gc = GC.replace(b"{t}", b"0") + b"ok\r\n"
+    status = b"<Idle|MPos:0.000,0.000,0.000|FS:0,0>\r\n"
+    script = [
+        (b"$G\n", b""),  # held
+        (b"?", status),  # the nudge: still held
+        (b"?", gc + status),  # released by the next byte
+        SETTINGS,
+    ]
+    ctl, port = connected(script, nudge_interval=0.05, polls=status)
+    replies = ctl._command("$G")
+    assert [m.kind for m in replies] == ["GC"]
+    settings = [m for m in ctl._query("$$") if hasattr(m, "number")]
+    assert {s.number for s in settings} >= {100, 110, 120, 22}
+    assert port.done and port.written.count(b"$G\n") == 2  # connect's and this one
+    assert ctl.lost_oks == 0
+
+
+def test_gc_retires_lines_whose_ok_was_lost() -> None:
+    """``[GC:]`` answers the oldest ``$G`` waiting: the lines before it ran, their oks lost."""
+    script = [
+        (b"G92 X1\n", b""),  # its ok is lost on the wire
+        (b"$G\n", GC.replace(b"{t}", b"42") + b"ok\r\n"),
+    ]
+    ctl, port = connected(script, response_timeout=0.05)
+    ctl._command("G92 X1")
+    assert port.done and ctl.lost_oks == 1 and not ctl._pending

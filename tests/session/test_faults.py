@@ -166,7 +166,8 @@ def test_motion_alarm_mid_move_then_rehome_and_resume(tmp_path: Path) -> None:
         done = _assert_consistent(out)
         assert done == {("r00c00", 0), ("r00c00", 1), ("r00c01", 0), ("r00c01", 1)}
         stopped_at = grbl.position
-        assert 150.0 < stopped_at[0] < 160.0, "the alarm should stop the move half-way"
+        where = grbl.world_position  # logical x: the machine frame is [-$130, 0]
+        assert 150.0 < where[0] < 160.0, "the alarm should stop the move half-way"
 
         # the same connection: every move is refused and nothing reaches the controller
         log = TrafficLog()
