@@ -346,18 +346,21 @@ def run_session(
                 runner_ref.append(runner)
                 result = runner.run(build_plan(spec), estimate_bytes=summary.disk_bytes)
         except Interrupted:
-            _console.print(f"[yellow]stopped[/]; resume with: rig resume {out}")
+            _console.print(f"[yellow]stopped[/]; resume with: rig resume {out}", soft_wrap=True)
             return 130
         except KeyboardInterrupt:  # the second Ctrl-C
             _console.print(
-                f"aborted: everything journaled so far is kept; `rig resume {out}` continues"
+                f"aborted: everything journaled so far is kept; `rig resume {out}` continues",
+                soft_wrap=True,
             )
             return 130
         except RigError as exc:
             _console.print(
                 f"[bold red]error:[/] {escape(str(exc))}", highlight=False, soft_wrap=True
             )
-            _console.print(f"the session is consistent; after fixing it run: rig resume {out}")
+            _console.print(
+                f"the session is consistent; after fixing it run: rig resume {out}", soft_wrap=True
+            )
             return 2
     _console.print(
         f"[green]done[/]: {result.shot} shot, {result.skipped} already there, "

@@ -22,10 +22,19 @@ def test_examples_load() -> None:
     gantry = load_profile(EXAMPLES / "gantry_xy.toml")
     assert [a.controller_axis for a in gantry.axes.values()] == ["X", "Y"]
     assert gantry.homing_required
+    assert [a.origin for a in gantry.axes.values()] == [-300.0, -300.0]
+    assert [a.home for a in gantry.axes.values()] == ["min", "min"]
+    assert gantry.pull_off == 1.0
     settings, axis_map = simulator_settings(gantry)
     assert settings[100] == 80 and settings[110] == 6000 and settings[22] == 1
-    assert settings[20] == 1 and settings[130] == 300  # GRBL soft limits [0, 300]
+    # GRBL's soft limits check machine [-$130, 0] = [-300, 0]: x in [0, 300] at origin -300
+    assert settings[20] == 1 and settings[130] == 300
+    assert settings[23] == 3 and settings[27] == 1.0  # homes X and Y toward -, 1 mm pull-off
     assert axis_map == {"X": "x", "Y": "y"}
+    spec = gantry.axes["x"].spec()
+    assert (spec.origin, spec.home, spec.max_rate, spec.acceleration) == (-300, "min", 6000, 500)
+    t_settings, _ = simulator_settings(turntable)
+    assert (t_settings[22], t_settings[20], t_settings[23]) == (0, 0, 0)
 
 
 BASE = {
@@ -59,6 +68,10 @@ def with_axis(**changes):
         ({**BASE, "homing": {"required": True}}, "needs enabled"),
         ({**BASE, "settle_time": -1}, "settle_time"),
         ({**BASE, "flavour": "x"}, "unknown key"),
+        (with_axis(home="left"), 'expected "min" or "max"'),
+        (with_axis(origin="far"), "expected a number"),
+        ({**BASE, "homing": {"enabled": True, "pull_off": -1}}, "pull_off"),
+        ({**BASE, "homing": {"enabled": True, "pull_of": 1}}, "unknown key"),
         (
             {"axes": {"x": BASE["axes"]["x"], "y": {**BASE["axes"]["x"]}}},
             "already used by x",

@@ -156,6 +156,19 @@ def test_kill_the_controller_mid_move_then_resume_asks_before_it_moves(tmp_path:
     try:
         n_trace = len(_trace(tmp_path))
         n_records = len(Journal.open(out / "journal.jsonl").records)
+        # on a terminal `rig resume` asks; the operator answers no
+        master, slave = os.openpty()
+        asked = subprocess.Popen(
+            _rig("resume", str(out)), stdin=slave, stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE, text=True, env=_env(),
+        )  # fmt: skip
+        os.close(slave)
+        os.write(master, b"n\n")
+        a_out, a_err = asked.communicate(timeout=90)
+        os.close(master)
+        assert asked.returncode == 2, a_err
+        assert "Is the rig there?" in a_err and "the rig is there [y/N]" in a_out
+        # without a terminal it refuses outright, naming what to do
         r = subprocess.run(
             _rig("resume", str(out)), capture_output=True, text=True, env=_env(), timeout=90,
             check=False,
@@ -163,7 +176,7 @@ def test_kill_the_controller_mid_move_then_resume_asks_before_it_moves(tmp_path:
         assert r.returncode == 2, r.stderr
         assert "position is unknown" in r.stderr and "moving to az180" in r.stderr
         assert f"rig resume {out}" in r.stderr and "DIR" not in r.stderr
-        # it asked (here: refused, stdin is no terminal) before anything moved
+        # nothing moved before it asked, or after the answer
         assert [e["event"] for e in _trace(tmp_path)[n_trace:]] == []
         new = Journal.open(out / "journal.jsonl").records[n_records:]
         assert not [x for x in new if x["kind"] in ("moving", "moved", "saved")]
