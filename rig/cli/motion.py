@@ -150,10 +150,15 @@ def register(app: typer.Typer, sim: typer.Typer) -> None:
                 f" ($22, direction $23={int(s_.get(23, 0))}, pull-off $27={s_.get(27, 0):g})"
             )
             for spec in m.axes.values():
+                if m.position_known:
+                    origin = f"origin {m.origin[spec.name]:g} (machine coordinate of 0)"
+                elif m.homing_available:
+                    origin = f"origin {spec.origin:g} once homed"
+                else:
+                    origin = "origin not set"
                 typer.echo(
                     f"axis {spec.name}: controller {spec.letter}, limits [{spec.minimum:g}, "
-                    f"{spec.maximum:g}] {spec.unit}, origin {m.origin[spec.name]:g}, "
-                    f"tolerance {spec.tolerance:g}"
+                    f"{spec.maximum:g}] {spec.unit}, {origin}, tolerance {spec.tolerance:g}"
                 )
             for problem in m.problems:
                 typer.echo(f"problem:   {problem}")

@@ -29,6 +29,7 @@ import select
 import socket
 import termios
 import threading
+import time
 import tty
 
 from simulators.grbl.firmware import GrblSim
@@ -53,6 +54,7 @@ class PtyPort:
         self.device = ""
         self.dtr = False  # the host holds DTR asserted
         self.resets = 0  # resets the DTR line caused
+        self.host_open = False  # a process has the tty open (as this end last saw it)
         self._open_pty()
         self._thread = threading.Thread(target=self._serve, name="grbl-pty", daemon=True)
         self._thread.start()
@@ -124,10 +126,12 @@ class PtyPort:
                     if self._hupcl(fd):
                         self.dtr = False  # the last close lowered DTR
                     self.sim.detach()
+                self.host_open = False
                 self._stop.wait(0.005)
                 continue
             if attached != generation:
                 attached = generation  # the host opened the tty: DTR goes up
+                self.host_open = True
                 edge = not self.dtr
                 self.dtr = True
                 self.resets += edge
@@ -139,6 +143,17 @@ class PtyPort:
                     data = b""
                 if data:
                     self.sim.receive(data)
+
+    def wait_host(self, *, open: bool, timeout: float = 5.0) -> bool:
+        """Wait until this end has seen the host open (or close) the tty."""
+        end = time.monotonic() + timeout
+        while self.host_open != open and time.monotonic() < end:
+            time.sleep(0.002)
+        return self.host_open == open
+
+    def wait_closed(self, timeout: float = 5.0) -> bool:
+        """Wait until this end has seen the host close the tty (True if it did)."""
+        return self.wait_host(open=False, timeout=timeout)
 
     @staticmethod
     def _hupcl(fd: int) -> bool:

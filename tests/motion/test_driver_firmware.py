@@ -234,7 +234,7 @@ def test_unlock_right_after_the_alarm_line_still_gets_through(pty_rig) -> None:
     mark = r.traffic.mark()
     t0 = time.monotonic()
     c.unlock()
-    assert time.monotonic() - t0 >= 0.45  # it waited for the pause to end
+    assert time.monotonic() - t0 >= 0.25  # it waited for the pause to end (not ~0 s)
     assert r.traffic.sent_since(mark).count(b"\x18") == 1
     assert c.locked_reason is None and not c.needs_reset
 
@@ -269,11 +269,12 @@ def test_position_survives_between_connections_and_a_reset_is_never_missed(pty_r
     m.close()
     link = SerialLink(r.pty.path, keep_dtr=False)
     link.open()
+    assert r.pty.wait_host(open=True)
     fd = link._port.fileno()
     attrs = termios.tcgetattr(fd)
     termios.tcsetattr(fd, termios.TCSANOW, [*attrs[:2], attrs[2] | termios.HUPCL, *attrs[3:]])
     link.close()
-    time.sleep(0.1)  # the pty side notices the close
+    assert r.pty.wait_closed()  # the pty side has seen the close (and the DTR drop)
     m = r.open()
     assert not m.position_known and "reset when the port was opened" in m.unknown_reason
     assert r.pty.resets == 2

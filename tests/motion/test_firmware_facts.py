@@ -241,7 +241,7 @@ def test_open_resets_the_board_unless_dtr_was_kept(tmp_path) -> None:
         assert banner(p)  # the first open raises DTR: reset
         ask(p, b"G0 X7\nG4 P0\n")
         p.close()
-        time.sleep(0.05)
+        assert pty.wait_closed()
         p = open_port()
         assert banner(p) and pty.resets == 2  # HUPCL set: the close dropped DTR
         assert sim.position[0] == 0.0
@@ -250,7 +250,7 @@ def test_open_resets_the_board_unless_dtr_was_kept(tmp_path) -> None:
         attrs[2] &= ~termios.HUPCL  # stty -hupcl: keep DTR up after close
         termios.tcsetattr(p.fileno(), termios.TCSANOW, attrs)
         p.close()
-        time.sleep(0.05)
+        assert pty.wait_closed()
         p = open_port()
         assert not banner(p) and pty.resets == 2
         assert sim.position[0] == 7.0
