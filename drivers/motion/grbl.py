@@ -426,6 +426,7 @@ class GrblController:
         end = time.monotonic() + timeout
         instant = self.clock.to_wall(1.0) == 0
         nudge = time.monotonic() + self.nudge_interval
+        nudged = False
         while not entry.done:
             now = time.monotonic()
             if now >= end:
@@ -433,6 +434,7 @@ class GrblController:
             if now >= nudge:
                 # a link that holds a line until the next byte lets it go on this '?'
                 self._send_rt(STATUS_QUERY)
+                nudged = True
                 nudge = now + self.nudge_interval
             wait = max(0.0, min(end, nudge) - now)
             msg = self._read(min(wait, 0.002) if instant else wait)
@@ -443,6 +445,10 @@ class GrblController:
                 self._raise_alarm()
             if isinstance(msg, Banner):
                 raise ControllerReset(self.port, during_motion=False, homing=self.homing_enabled)
+        if nudged:
+            # GRBL answers '?' by a flag: nudges sent while it was busy (homing, an alarm
+            # pause) share one report. Owe none, so the next status() waits for its own.
+            self._replies = self._queries
         return True
 
     def _command(self, line: str, *, timeout: float | None = None) -> list[Message]:
