@@ -34,10 +34,11 @@ _SETTING_INDEX = {"X": 0, "Y": 1, "Z": 2}
 def simulator_settings(profile: RigProfile) -> tuple[dict[int, float], dict[str, str]]:
     """GRBL ``$`` settings and the axis map a simulated controller needs for ``profile``.
 
-    A rig that homes gets homing ``$22=1`` and soft limits ``$20=1`` (GRBL's machine
-    range ``[-$13x, 0]``), ``$23`` from each axis's ``home`` side, ``$13x`` covering the
-    profile's range in machine coordinates (``min + origin`` down to ``-$13x``) and
-    ``$27`` from ``pull_off``; a rig without switches has them all off.
+    A rig that homes gets homing ``$22=1``, hard limits ``$21=1`` and soft limits
+    ``$20=1`` (GRBL's machine range ``[-$13x, 0]``), ``$23`` from each axis's ``home``
+    side, ``$13x`` covering the profile's range in machine coordinates (``min + origin``
+    down to ``-$13x``) and ``$27`` from ``pull_off``; a rig without switches has them all
+    off.
     """
     settings: dict[int, float] = {22: 0, 20: 0, 23: 0}
     axis_map: dict[str, str] = {}
@@ -61,7 +62,7 @@ def simulator_settings(profile: RigProfile) -> tuple[dict[int, float], dict[str,
             settings[130 + i] = span
         axis_map[axis.controller_axis] = axis.name
     if profile.homing_enabled:
-        settings.update({22: 1, 20: 1, 23: direction})
+        settings.update({22: 1, 20: 1, 21: 1, 23: direction})
         if profile.pull_off is not None:
             settings[27] = profile.pull_off
     settings[25] = min(a.max_rate for a in profile.axes.values()) / 2  # homing seek

@@ -247,6 +247,15 @@ class Motion:
                 f"the profile says the rig homes ([homing] enabled = true) but GRBL on {port} "
                 "has homing off ($22=0); set $22=1, or enabled = false if it has no switches"
             )
+        if self.homing_available and s.get(22):
+            off = [f"${k}=0 ({what})" for k, what in ((20, "soft limits"), (21, "hard limits"))
+                   if s.get(k) == 0]  # fmt: skip
+            if off:
+                self._warn(
+                    FirmwareWarning,
+                    f"{port}: the rig has switches but GRBL runs with {' and '.join(off)}; "
+                    "only the profile's limits keep moves inside the travel",
+                )
         if not self.homing_available and s.get(22):
             self._warn(
                 FirmwareWarning,

@@ -43,7 +43,8 @@ names the source file (and function) it follows:
 * states Idle, Run, Hold:0/1, Jog, Alarm, Check, Home; status reports with MPos or WPos
   and Bf per ``$10``, FS, Pn, WCO and Ov at GRBL's refresh counts (report.c); during a
   homing cycle ``?`` is answered once, after it (limits.c ``limits_go_home`` runs no
-  real-time commands, mc_homing_cycle reports at its end);
+  real-time commands; motion_control.c ``mc_homing_cycle`` calls
+  ``protocol_execute_realtime`` once the cycles are done);
 * alarms: every ``ALARM:N`` is followed by a 500 ms pause in which nothing else runs
   (report.c ``report_alarm_message``: ``delay_ms(500)``); after ALARM:1 and ALARM:2 the
   firmware then prints ``[MSG:Reset to continue]``, drops any soft reset that arrived

@@ -172,7 +172,7 @@ def test_rates_accelerations_and_pull_off_differences_warn(pty_rig) -> None:
         "t.toml",
     )
     r = pty_rig(prof)
-    r.sim.settings.update({110: 3000.0, 120: 100.0, 27: 1.0})
+    r.sim.settings.update({110: 3000.0, 120: 100.0, 27: 1.0, 21: 0})
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         m = r.open()
@@ -181,6 +181,7 @@ def test_rates_accelerations_and_pull_off_differences_warn(pty_rig) -> None:
     assert any("speed = 9000" in t and "above $110=3000" in t for t in texts)
     assert any("$120=100" in t for t in texts)
     assert any("$27=1" in t and "pull_off = 2" in t for t in texts)
+    assert any("$21=0 (hard limits)" in t for t in texts)
     assert not m.problems  # costs time, not safety
 
 

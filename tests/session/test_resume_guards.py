@@ -52,7 +52,10 @@ def test_resume_refuses_a_rig_that_lost_its_position(tmp_path: Path) -> None:
     ) as (camera, rig):
         table = rig.motion.simulator
         _stop_after_second_view(d, camera, rig)
-        assert table.world_position[0] == pytest.approx(90, abs=0.05)
+        # the stop lands after az090's last frame; a move already under way may settle
+        where = round(table.world_position[0], 1)
+        assert where in (90.0, 180.0)
+        label = f"az{int(where):03d}"
         # `rig resume` opens the port again: the Arduino resets on DTR and its controller
         # says 0 while the table still points at 90
         rig.motion.close()
@@ -63,8 +66,8 @@ def test_resume_refuses_a_rig_that_lost_its_position(tmp_path: Path) -> None:
             Runner(d, camera, rig).run(build_plan(SPEC))
         message = str(info.value)
         assert f"rig resume {out}" in message and "DIR" not in message
-        assert "was at az090" in message and "reports azimuth=0.000" in message
-        assert table.world_position[0] == pytest.approx(90, abs=0.05)  # nothing moved
+        assert f"was at {label}" in message and "reports azimuth=0.000" in message
+        assert table.world_position[0] == pytest.approx(where, abs=0.05)  # nothing moved
         assert not [r for r in _journal_since(out, before) if r["kind"] in ("moving", "saved")]
         # asked instead: "no" changes nothing
         asked: list[str] = []
@@ -74,7 +77,7 @@ def test_resume_refuses_a_rig_that_lost_its_position(tmp_path: Path) -> None:
             )
         assert asked and "Is the rig there?" in asked[0]
         # the operator turns the table to what the controller reports (0) and says yes
-        table.push("X", -90.0)
+        table.push("X", -where)
         Runner(d, camera, rig, confirm_position=lambda q: True).run(build_plan(SPEC))
         accepted = [r for r in _journal_since(out, before) if r["kind"] == "position"]
         assert accepted and accepted[0]["source"] == "accepted"
