@@ -886,6 +886,7 @@ class GrblController:
         synced_at = sent_at if synced else math.nan
         polls = 0
         idle_unsynced = 0
+        idle_since = time.monotonic()
         elsewhere: dict[str, float] | None = None
         last_pos: dict[str, float] | None = None
         now = clk.now()
@@ -956,7 +957,14 @@ class GrblController:
                     idle_at = clk.now()
                     break
                 idle_unsynced = idle_unsynced + 1 if not moved else 1
-                if synced or idle_unsynced >= 3:
+                if idle_unsynced == 1:
+                    idle_since = time.monotonic()
+                # three Idle polls without the dwell's ok, and (a scaled clock makes polls
+                # milliseconds apart) a quarter of the response timeout in wall time
+                overdue = idle_unsynced >= 3 and (
+                    time.monotonic() - idle_since >= self.response_timeout / 4
+                )
+                if synced or overdue:
                     if not synced:
                         # Idle for three polls without the dwell's ok: lost, or stuck behind
                         # a rest of the move that never ran

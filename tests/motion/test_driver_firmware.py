@@ -256,6 +256,7 @@ def test_position_survives_between_connections_and_a_reset_is_never_missed(pty_r
     assert r.pty.resets == 1
     # the board loses power while no one has the port open: its banner goes nowhere
     m.close()
+    assert r.pty.wait_closed()
     r.sim.power_off()
     r.sim.power_on()
     m = r.open()
