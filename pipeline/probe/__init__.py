@@ -12,7 +12,7 @@ from pipeline.probe.errors import NoSphereFound, ProbeConfigError
 from pipeline.probe.fill import FillOptions, FillResult, merge_views
 from pipeline.probe.models import METHODS, BallCamera, SphereFit, choose_model
 from pipeline.probe.reflectance import Reflectance, calibrate_scale
-from pipeline.probe.sphere import find_sphere, refine_sphere
+from pipeline.probe.sphere import find_sphere, refine_outline, refine_sphere
 from pipeline.probe.unwrap import UnwrappedView, unwrap_view
 
 __all__ = [
@@ -32,6 +32,7 @@ __all__ = [
     "find_sphere",
     "focal_from_distance",
     "merge_views",
+    "refine_outline",
     "refine_sphere",
     "unwrap_probe",
     "unwrap_view",

@@ -61,6 +61,9 @@ class SphereFit:
         the same ray (a real outline: tens; texture or noise: about 2).
     source : str
         ``"auto"`` (found) or ``"manual"`` (given by the user).
+    blur_px : float
+        Gaussian blur of the outline beyond the pixel's own box, pixels, as the
+        edge-profile fit found it (0 when given or when that fit did not run).
     """
 
     cx: float
@@ -71,6 +74,7 @@ class SphereFit:
     contrast: float = 0.0
     prominence: float = 0.0
     source: str = "manual"
+    blur_px: float = 0.0
 
     def as_dict(self) -> dict[str, float | str]:
         """JSON-ready form."""
@@ -83,6 +87,7 @@ class SphereFit:
             "contrast": self.contrast,
             "prominence": self.prominence,
             "source": self.source,
+            "blur_px": self.blur_px,
         }
 
 

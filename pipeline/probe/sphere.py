@@ -16,6 +16,12 @@ Method (edge-based, robust to what the ball reflects):
    candidates of different rays picks one candidate per ray; then geometric
    Gauss-Newton on the point-to-circle distance with Tukey biweight reweighting (scale
    from the median absolute deviation); the band is narrowed and the steps repeated.
+5. Sub-pixel outline (:mod:`pipeline.probe.outline`): the best circle is refined by
+   fitting a model of the edge profile (backdrop, step, square-root cusp and ramp seen
+   through the pixel's box and a fitted lens blur) to the pixels around it. Edge points
+   of steps 3-4 sit inside a chrome ball's true outline, by 0.3-0.6 px, where its rim
+   reflects the backdrop; the model puts the outline within a few hundredths of a
+   pixel on ideal renders. When the model's sectors disagree the circle of step 4 stays.
 
 Quality: RMS of the inlier distances (pixels), inlier fraction of rays, the median
 edge strength (stops per pixel) and the outline's prominence over the texture around it.
@@ -24,12 +30,16 @@ edge strength (stops per pixel) and the outline's prominence over the texture ar
 
 from __future__ import annotations
 
+import math
+from dataclasses import replace
+
 import cv2
 import numpy as np
 
 from pipeline.panorama.resample import remap
 from pipeline.probe.errors import NoSphereFound
 from pipeline.probe.models import SphereFit
+from pipeline.probe.outline import fit_outline, robust_circle_fit
 
 #: the outer half-maximum of an edge blurred by 0.8 px lies this far outside the edge
 OUTER_OFFSET = 1.1
@@ -82,35 +92,6 @@ def _hough_candidates(logl: np.ndarray, min_r: float, max_r: float) -> list[tupl
         if len(out) >= 3:
             break
     return out
-
-
-def _robust_fit(
-    x: np.ndarray, y: np.ndarray, start: tuple[float, float, float]
-) -> tuple[float, float, float, np.ndarray, np.ndarray]:
-    """Gauss-Newton on point-to-circle distances with Tukey weights; (cx, cy, r, res, w)."""
-    cx, cy, r = start
-    wts = np.ones_like(x)
-    res = np.zeros_like(x)
-    for _ in range(20):
-        dx, dy = x - cx, y - cy
-        dist = np.hypot(dx, dy)
-        res = dist - r
-        mad = np.median(np.abs(res - np.median(res)))
-        sigma = max(1.4826 * mad, 0.15)
-        c = 4.685 * sigma
-        u = res / c
-        wts = np.where(np.abs(u) < 1.0, (1.0 - u * u) ** 2, 0.0)
-        if wts.sum() < 3:
-            break
-        safe = np.maximum(dist, 1e-9)
-        J = np.stack([-dx / safe, -dy / safe, -np.ones_like(x)], -1)
-        sw = np.sqrt(wts)
-        step, *_ = np.linalg.lstsq(J * sw[:, None], -res * sw, rcond=None)
-        cx, cy, r = cx + step[0], cy + step[1], r + step[2]
-        if np.max(np.abs(step)) < 1e-4:
-            break
-    res = np.hypot(x - cx, y - cy) - r
-    return cx, cy, r, res, wts
 
 
 def _edge_points(
@@ -255,11 +236,13 @@ def refine_sphere(
     band: float | None = None,
     logl: np.ndarray | None = None,
     smooth: np.ndarray | None = None,
+    outline: bool = True,
 ) -> SphereFit:
-    """Refine a rough circle to the ball's outline (steps 3-4 of the module docstring).
+    """Refine a rough circle to the ball's outline (steps 3-5 of the module docstring).
 
     ``logl`` (:func:`log_luminance`) and ``smooth`` (it blurred by 0.8 px) may be passed
-    in when several circles are refined on the same image.
+    in when several circles are refined on the same image; ``outline=False`` skips the
+    edge-profile fit of step 5 (:func:`refine_outline` does it alone).
     """
     if smooth is None:
         logl = log_luminance(image) if logl is None else logl
@@ -298,7 +281,7 @@ def refine_sphere(
                 f"the circle at ({fit[0]:.0f}, {fit[1]:.0f}) r={fit[2]:.0f} px leaves the "
                 "image on most rays; frame the whole ball"
             )
-        cx2, cy2, r2, res, wts = _robust_fit(px[valid], py[valid], start)
+        cx2, cy2, r2, res, wts = robust_circle_fit(px[valid], py[valid], start)
         if not (np.isfinite(r2) and r2 > 0):
             break
         fit = (cx2, cy2, r2)
@@ -309,7 +292,7 @@ def refine_sphere(
     inl = np.abs(res) < max(1.0, 3.0 * 1.4826 * np.median(np.abs(res)))
     rms = float(np.sqrt(np.mean(res[inl] ** 2))) if inl.any() else float("inf")
     contrast = float(np.median(g[valid][inl])) if inl.any() else 0.0
-    return SphereFit(
+    found = SphereFit(
         cx=float(fit[0]),
         cy=float(fit[1]),
         radius=float(fit[2]),
@@ -319,6 +302,50 @@ def refine_sphere(
         prominence=edge_prominence(smooth, fit),
         source="auto",
     )
+    return refine_outline(image, found) if outline else found
+
+
+def refine_outline(image: np.ndarray, fit: SphereFit) -> SphereFit:
+    """Step 5 of the module docstring: the outline by the edge-profile model.
+
+    Returns ``fit`` with the model's centre, radius and lens blur, or ``fit`` unchanged
+    when the model's sectors disagree (see :func:`pipeline.probe.outline.fit_outline`).
+    The quality figures of the edge fit (RMS, inliers, contrast, prominence) are kept:
+    they are what :func:`fit_is_good` judges.
+    """
+    better = fit_outline(image, (fit.cx, fit.cy, fit.radius))
+    if better is None:
+        return fit
+    return replace(fit, cx=better.cx, cy=better.cy, radius=better.radius, blur_px=better.blur_px)
+
+
+def _concentric_radii(
+    smooth: np.ndarray, fit: SphereFit, max_r: float, n_rays: int = 180
+) -> list[float]:
+    """Radii beyond ``fit`` where a circle about the same centre stands out.
+
+    The median over rays of the radial log-luminance gradient, from ``fit.radius + 3``
+    to ``max_r``: its local maxima of at least a quarter of its largest, outermost
+    first. A ring reflected inside the ball (a floor edge, a window frame) can outshine
+    a faint rim in the Hough search; the rim is then the outermost such circle.
+    """
+    h, w = smooth.shape
+    radii = np.arange(fit.radius + 3.0, max_r, 0.5)
+    if radii.size < 3:
+        return []
+    ang = np.linspace(0.0, 2 * np.pi, n_rays, endpoint=False)
+    xs = fit.cx + radii[None, :] * np.cos(ang)[:, None]
+    ys = fit.cy + radii[None, :] * np.sin(ang)[:, None]
+    inside = (xs >= 1) & (xs <= w - 1) & (ys >= 1) & (ys <= h - 1)
+    g = np.abs(np.gradient(remap(smooth, xs - 0.5, ys - 0.5), 0.5, axis=1))
+    g = np.where(inside, g, np.nan)
+    enough = inside.sum(axis=0) >= n_rays // 2
+    if enough.sum() < 3:
+        return []
+    med = np.where(enough, np.nanmedian(np.where(enough[None], g, 0.0), axis=0), 0.0)
+    peak = np.zeros_like(med, bool)
+    peak[1:-1] = (med[1:-1] >= med[:-2]) & (med[1:-1] > med[2:]) & (med[1:-1] >= 0.25 * med.max())
+    return [float(r) for r in radii[peak][::-1]]
 
 
 def _score(fit: SphereFit) -> float:
@@ -376,13 +403,29 @@ def find_sphere(
         logl, min_radius_fraction * side, max_radius_fraction * side
     )  # fmt: skip
     best: SphereFit | None = None
-    for cx, cy, r in cands[:4]:
-        try:
-            fit = refine_sphere(img, cx, cy, r, smooth=smooth)
-        except NoSphereFound:
-            continue
-        if best is None or _score(fit) > _score(best):
-            best = fit
+    for cx, cy, r in cands[:8]:
+        # the wide band finds the outline when the candidate is a few pixels off; a
+        # narrow one keeps a candidate that is close from sliding onto a reflection
+        # inside the ball when the rim is faint (a blurred cusp in noise)
+        for band in (None, max(3.0, 0.03 * r)):
+            try:
+                fit = refine_sphere(img, cx, cy, r, band=band, smooth=smooth, outline=False)
+            except NoSphereFound:
+                continue
+            if best is None or _score(fit) > _score(best):
+                best = fit
+    if best is not None and fit_is_good(best) and not hint:
+        # a larger good circle about the same centre is the outline, not a reflection
+        for r in _concentric_radii(smooth, best, max_radius_fraction * side * 1.1)[:2]:
+            try:
+                fit = refine_sphere(img, best.cx, best.cy, r, band=max(3.0, 0.03 * r),
+                                    smooth=smooth, outline=False)  # fmt: skip
+            except NoSphereFound:
+                continue
+            near = math.hypot(fit.cx - best.cx, fit.cy - best.cy) < max(2.0, 0.03 * fit.radius)
+            if fit_is_good(fit) and near and fit.radius > best.radius + 2.0:
+                best = fit
+                break
     if best is None or not fit_is_good(best):
         detail = (
             "no circular outline at all"
@@ -394,7 +437,7 @@ def find_sphere(
         raise NoSphereFound(
             f"no mirror ball found: {detail}; give the ball by hand (--center X,Y --radius R)"
         )
-    return best
+    return refine_outline(img, best)
 
 
 __all__ = [
@@ -406,5 +449,6 @@ __all__ = [
     "find_sphere",
     "fit_is_good",
     "log_luminance",
+    "refine_outline",
     "refine_sphere",
 ]
