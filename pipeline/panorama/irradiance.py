@@ -9,17 +9,24 @@ Methods (``METHODS``, dispatched by ``method=``):
     Ramamoorthi & Hanrahan 2001 (:mod:`pipeline.panorama.ramamoorthi2001`): nine
     coefficients, exact for a constant map, about 1% mean error on typical skies.
 ``"sh9-lights"``
-    SH9 of the map with its bright sources (sun, lamps, windows: pixels above
-    ``LIGHT_THRESHOLD`` times the solid-angle-weighted median luminance) clipped at that
-    level, plus the exact clamped-cosine irradiance of what was clipped, summed pixel by
-    pixel on the map reduced to 256 rows.
+    Three parts that sum to the map (:func:`split_lights`): its bright sources (sun,
+    lamps, windows: pixels of the map reduced to 256 rows above ``LIGHT_THRESHOLD``
+    times the solid-angle-weighted median luminance, at most ``MAX_LIGHTS`` of them,
+    brightest first), summed exactly pixel by pixel; the rest clipped at their level
+    (the ambient), whose SH9 irradiance is exact for its bands ``l <= 2``; and the
+    ambient's remainder above band 2 (the map minus its SH9 reconstruction), convolved
+    directly on the ambient reduced to ``AMBIENT_ROWS`` rows.
     Nine coefficients cannot hold a sun: its truncated cosine lobe rings by about 6% of
     the sun's irradiance onto the normals that face away from it (Ramamoorthi & Hanrahan
     2001, sec. 3: the clamped cosine's l > 2 terms are not zero), which on a clear sky
     is several times the sky's own irradiance there. Splitting the ambient part from
     dominant lights is the usual cure (Sloan 2008, "Stupid spherical harmonics (SH)
     tricks", GDC, on extracting directional lights); here the lights are the map's own
-    pixels, so their part is exact.
+    pixels, so their part is exact. What nine coefficients miss of the ambient (a sky
+    clipped at the light level over a dark ground is a step at the horizon, several
+    percent of the irradiance of the normals facing down) is the remainder, smooth
+    enough after the lights are out to be summed on a coarse grid. Cost: one product of
+    the output normals with ``2 AMBIENT_ROWS^2 + MAX_LIGHTS`` directions.
 ``"brute-force"``
     The reference: a direct sum over every source pixel with its exact solid angle,
     ``E(n_j) = sum_i L_i max(0, n_j . omega_i) Omega_i``. Cost ``O(N_out N_in)``: the
@@ -64,7 +71,7 @@ def sh9_coefficients(
 
 
 def brute_force_irradiance(
-    image: np.ndarray, normals: np.ndarray, *, max_source: int = 128, chunk: int = 2048
+    image: np.ndarray, normals: np.ndarray, *, max_source: int = 128, chunk: int = 512
 ) -> np.ndarray:
     """Reference irradiance at ``normals (..., 3)`` by direct cosine convolution of a lat-long.
 
@@ -93,26 +100,41 @@ def brute_force_irradiance(
 #: pixels brighter than this many times the map's solid-angle-weighted median luminance
 #: count as lights for ``sh9-lights``
 LIGHT_THRESHOLD = 5.0
+#: ... but no more than this many (the brightest): a bright sky over a dark ground has
+#: tens of thousands of pixels above the threshold, and the ambient holds them well
+MAX_LIGHTS = 1024
+#: rows of the grid the ambient's remainder above SH band 2 is summed on (5.6 degrees)
+AMBIENT_ROWS = 32
+
+
+def _area_reduce(img: np.ndarray, rows: int) -> np.ndarray:
+    if img.shape[0] <= rows:
+        return img
+    out = cv2.resize(img, (2 * rows, rows), interpolation=cv2.INTER_AREA)
+    return out.reshape(rows, 2 * rows, -1)
 
 
 def split_lights(
-    image: np.ndarray, *, threshold: float = LIGHT_THRESHOLD, max_rows: int = 256
+    image: np.ndarray,
+    *,
+    threshold: float = LIGHT_THRESHOLD,
+    max_rows: int = 256,
+    max_lights: int | None = MAX_LIGHTS,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Split a lat-long into an ambient map and light pixels ``(ambient, dirs, flux)``.
 
-    ``ambient`` is the map with every pixel's luminance clipped at ``threshold`` times the
-    weighted median (colour kept); ``flux (N, C)`` is what was clipped times each pixel's
-    solid angle, at directions ``dirs (N, 3)``, on the map area-reduced to ``max_rows``.
-    Energy is conserved: ``ambient + lights`` integrate to the input.
+    ``ambient`` is the map with every pixel's luminance clipped at the light level (colour
+    kept): ``threshold`` times the weighted median, raised if need be so that at most
+    ``max_lights`` pixels of the map area-reduced to ``max_rows`` lie above it; ``flux
+    (N, C)`` is what was clipped times each pixel's solid angle, at directions ``dirs (N,
+    3)`` of that reduced map. Energy is conserved: ``ambient + lights`` integrate to the
+    input.
     """
     img = np.asarray(image, np.float32)
     if img.ndim == 2:
         img = img[..., None]
     h, w = img.shape[:2]
-    small = img
-    if h > max_rows:
-        small = cv2.resize(img, (2 * max_rows, max_rows), interpolation=cv2.INTER_AREA)
-        small = small.reshape(max_rows, 2 * max_rows, -1)
+    small = _area_reduce(img, max_rows)
     sh, sw = small.shape[:2]
     om = np.broadcast_to(cv.latlong_solid_angles(sw, sh)[:, None], (sh, sw))
     lum = small.mean(-1)
@@ -120,6 +142,8 @@ def split_lights(
     cum = np.cumsum(om.reshape(-1)[order])
     median = float(lum.reshape(-1)[order][np.searchsorted(cum, cum[-1] / 2)])
     cap = threshold * max(median, 1e-30)
+    if max_lights is not None and lum.size > max_lights:
+        cap = max(cap, float(lum.reshape(-1)[order[-max_lights - 1]]))
     scale = np.minimum(1.0, cap / np.maximum(lum, 1e-30))
     excess = small * (1.0 - scale)[..., None]
     hot = (scale < 1.0) & (lum > 0)
@@ -141,13 +165,23 @@ def _sh9_lights_map(
     image: np.ndarray, kind: str, normals: np.ndarray, layout: str | None
 ) -> np.ndarray:
     ambient, dirs, flux = split_lights(_to_latlong(image, kind, layout))
-    out = rh.irradiance(rh.project_latlong(ambient), normals).astype(np.float64)
-    if len(dirs):
-        n = np.asarray(normals, np.float64).reshape(-1, 3)
-        flat = out.reshape(-1, out.shape[-1])
-        for i in range(0, n.shape[0], 4096):
-            flat[i : i + 4096] += np.maximum(n[i : i + 4096] @ dirs.T, 0.0) @ flux
-    return out.astype(np.float32)
+    coeffs = rh.project_latlong(ambient)
+    n = np.asarray(normals, np.float64).reshape(-1, 3)
+    out = rh.irradiance(coeffs, n).astype(np.float64)
+    # the ambient above band 2, on a coarse grid, summed with the lights in one product
+    coarse = _area_reduce(ambient, AMBIENT_ROWS)
+    ch, cw = coarse.shape[:2]
+    cdirs = cv.latlong_directions(cw, ch, dtype=np.float64).reshape(-1, 3)
+    com = np.broadcast_to(cv.latlong_solid_angles(cw, ch)[:, None], (ch, cw)).reshape(-1)
+    rest = coarse.reshape(-1, coarse.shape[2]).astype(np.float64) - rh.sh9_basis(cdirs) @ coeffs
+    # float32 products: each term is a few ulps, the sums stay within 1e-6 of float64
+    src = np.concatenate([cdirs, dirs]).T.astype(np.float32)
+    weights = np.concatenate([rest * com[:, None], flux]).astype(np.float32)
+    n32 = n.astype(np.float32)
+    for i in range(0, n.shape[0], 1024):
+        cosines = np.maximum(n32[i : i + 1024] @ src, 0.0)
+        out[i : i + 1024] += cosines @ weights
+    return out.reshape(*np.shape(normals)[:-1], -1).astype(np.float32)
 
 
 def _sh9_map(image: np.ndarray, kind: str, normals: np.ndarray, layout: str | None) -> np.ndarray:
@@ -189,9 +223,10 @@ def irradiance_map(
     size : int or (width, height)
         Result size (irradiance is smooth: small maps lose nothing).
     method : {"sh9-lights", "sh9", "brute-force"}
-        See ``METHODS``. The default, ``"sh9-lights"``, meets 1 % mean / 5 % max
-        against brute force on skies with a sun and rooms with lamps, where the nine
-        coefficients alone ring (6 to 8 % mean, 35 to 91 % max, bench/probe.py).
+        See ``METHODS``. The default, ``"sh9-lights"``, stays within 1 % mean / 5 % max
+        of brute force on skies with a sun over bright or dark ground and rooms with
+        lamps (0.2 % / 1 % typical), where the nine coefficients alone ring (6 to 28 %
+        mean, 35 to 300 % max, bench/probe.py), at a few times the cost of SH9.
     layout, out_layout : str
         Cube layouts of input and output.
     """
@@ -208,7 +243,9 @@ def irradiance_map(
 
 
 __all__ = [
+    "AMBIENT_ROWS",
     "LIGHT_THRESHOLD",
+    "MAX_LIGHTS",
     "METHODS",
     "brute_force_irradiance",
     "irradiance_map",

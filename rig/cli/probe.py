@@ -422,8 +422,9 @@ def irradiance_cmd(
         str,
         typer.Option(
             "--method",
-            help="sh9-lights (SH9 of the map with its bright lights summed exactly), "
-            "sh9 (nine coefficients only: rings around a sun) or brute-force.",
+            help="sh9-lights (SH9 of the ambient plus its remainder and the bright lights "
+            "summed directly), sh9 (nine coefficients only: rings around a sun) or "
+            "brute-force.",
         ),
     ] = "sh9-lights",
 ) -> None:

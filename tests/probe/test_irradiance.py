@@ -9,6 +9,7 @@ from pipeline.panorama import brute_force_irradiance, irradiance_map, sh9_coeffi
 from pipeline.panorama import conventions as cv
 from pipeline.panorama import ramamoorthi2001 as rh
 from pipeline.panorama.irradiance import split_lights
+from tests.probe.outdoor_sky import OutdoorSky
 from tests.probe.simprobe import room_latlong, sky
 
 
@@ -99,6 +100,32 @@ def test_sh9_against_brute_force_on_measured_looking_room():
     assert mean9 > 0.02
 
 
+@pytest.mark.parametrize(
+    ("sun_elevation", "turbidity", "albedo"),
+    [
+        (40.0, 2.5, (0.05, 0.3)),  # grass and paths in the afternoon
+        (15.0, 3.0, (0.03, 0.1)),  # low sun over dark ground: the sky is all "lights"
+        (60.0, 2.0, (0.02, 0.08)),  # high sun over asphalt
+        (25.0, 6.0, (0.05, 0.15)),  # hazy
+    ],
+)
+def test_sh9_lights_on_an_analytic_outdoor_panorama(sun_elevation, turbidity, albedo):
+    """Perez/Preetham sky, a real-size sun, a skyline and textured ground (no simulator)."""
+    env = OutdoorSky(sun_elevation, 130.0, turbidity=turbidity, ground_albedo=albedo)
+    env = env.latlong(512, 256)
+    n = cv.latlong_directions(64, 32, dtype=np.float64)
+    ref = brute_force_irradiance(env, n, max_source=256)
+    rel = np.abs(irradiance_map(env, size=(64, 32)) - ref) / ref
+    assert rel.mean() <= 0.01
+    assert rel.max() <= 0.05
+    # nine coefficients alone are far off on every one of them
+    rel9 = np.abs(irradiance_map(env, size=(64, 32), method="sh9") - ref) / ref
+    assert rel9.mean() > 0.05
+    # the lights are few whatever the sky: the brightest MAX_LIGHTS pixels at most
+    _, dirs, _ = split_lights(env)
+    assert 0 < len(dirs) <= 1024
+
+
 def test_split_lights_conserves_energy(sky_map):
     ambient, dirs, flux = split_lights(sky_map)
     om = cv.latlong_solid_angles(512, 256)[:, None, None]
@@ -108,6 +135,11 @@ def test_split_lights_conserves_energy(sky_map):
     sun = np.asarray(sky().sun_direction)
     assert len(dirs) > 0
     assert np.degrees(np.arccos(np.clip(dirs @ sun, -1, 1))).min() < 1.0
+    # with a cap on their number the lights are the brightest pixels, energy still kept
+    few_amb, few_dirs, few_flux = split_lights(sky_map, threshold=0.5, max_lights=100)
+    assert len(few_dirs) <= 100
+    parts = (few_amb.astype(np.float64) * om).sum(axis=(0, 1)) + few_flux.sum(axis=0)
+    np.testing.assert_allclose(parts, total, rtol=1e-5)
 
 
 def test_irradiance_outputs_cube_and_bad_method():
