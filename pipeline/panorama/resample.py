@@ -19,7 +19,10 @@ filter for halving), and each target pixel reads the two levels around
 footprint is a pixel's largest angular extent at that place on the sphere. The bias of
 one half level keeps plain bilinear reads (whose tent already spans two texels) until a
 target pixel covers more than sqrt(2) source pixels, so same-size conversions stay sharp.
-Levels are only built when a plan reads them.
+Levels are only built when a plan reads them. When most target pixels read one level
+alone (a mild shrink, such as a cube's face corners seen at the lat-long's resolution),
+the plan reads every pixel at that level in one remap and patches the few that blend
+with the next level, instead of scattering every pixel.
 
 The read plans (remap maps and fix-ups) of the last :data:`PLAN_CACHE_SIZE` conversions,
 at most :data:`PLAN_CACHE_BYTES` of them, are kept, keyed by source kind and level
@@ -32,6 +35,7 @@ from __future__ import annotations
 
 from collections import OrderedDict
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import cv2
 import numpy as np
@@ -42,6 +46,9 @@ from pipeline.panorama.conventions import ConventionError
 
 #: lod bias (levels): bilinear reads are used until a target pixel spans sqrt(2) texels
 LOD_BIAS = 0.5
+#: a plan reads every direction at one level first, then patches the rest, when more
+#: than this share of the directions read that level alone
+BASE_LEVEL_SHARE = 0.5
 #: ball footprints near the rim are clamped at this cos(theta / 2)
 _BALL_RIM_COS = 0.02
 
@@ -224,8 +231,12 @@ class SourceMap:
             w, h = lv.size
             if self.kind == "cube":
                 pn = self.levels[level - 1].size[0]
-                faces = self._faces(prev, pn)
-                lv.base = self._layout_faces(np.stack([_halve(f, (w, w)) for f in faces]))
+                if pn == 2 * w and _face_grid(pn) == 6:
+                    # stacked faces halve as one image: no 2 x 2 box crosses a face edge
+                    lv.base = _halve(prev, (w, 6 * w))
+                else:
+                    faces = self._faces(prev, pn)
+                    lv.base = self._layout_faces(np.stack([_halve(f, (w, w)) for f in faces]))
             else:
                 lv.base = _halve(prev, (w, h))
         return lv.base
@@ -432,6 +443,14 @@ class SourceMap:
         the pixel each direction stands for; without it every read is bilinear at level 0.
         A plan depends only on :attr:`key` and the directions, so it can be reused for
         every map of the same kind and size.
+
+        Each step (:class:`_Step`) reads one level at ``index``: ``"set"`` (every
+        direction, index None) writes the output, ``"add"`` adds the values times the
+        weight, ``"mix"`` blends them in with the weight, ``"clear"`` zeroes. When most
+        directions read one level alone (a mild shrink: only some target pixels reach
+        past level 0), the plan reads *every* direction at that level first and patches
+        the others: one full remap and a small scatter cost far less than scattering
+        every pixel.
         """
         comps = dirs if isinstance(dirs, tuple) else tuple(
             np.asarray(dirs, np.float32)[..., i] for i in range(3)
@@ -447,17 +466,44 @@ class SourceMap:
             if not np.any(lod > 0):
                 lod = None
         if lod is None:
-            return [(0, None, self._read_plan(0, coords), None)]
+            return [_Step(0, None, self._read_plan(0, coords), None, "set")]
         l0 = np.minimum(np.floor(lod).astype(np.int32), nlev - 1)
         frac = (lod - l0).astype(np.float32)
         out = []
+        # the level most directions read alone, if that is most of them
+        pure = frac == 0
+        counts = np.bincount(l0[pure], minlength=nlev)
+        base = int(np.argmax(counts))
+        if counts[base] <= BASE_LEVEL_SHARE * lod.size:
+            for level in range(nlev):
+                for sel, wgt in ((l0 == level, 1.0 - frac), ((l0 + 1 == level) & (frac > 0), frac)):
+                    idx = np.flatnonzero(sel)
+                    if idx.size:
+                        read = self._read_plan(level, tuple(c[idx] for c in coords))
+                        out.append(_Step(level, idx, read, wgt[idx], "add"))
+            return out
+        out.append(_Step(base, None, self._read_plan(base, coords), None, "set"))
+        # blends of the base level with the next: mixed into what the base read gave
+        blend = np.flatnonzero((l0 == base) & ~pure)
+        if blend.size:
+            read = self._read_plan(base + 1, tuple(c[blend] for c in coords))
+            out.append(_Step(base + 1, blend, read, frac[blend], "mix"))
+        # the others read other levels only: cleared, then summed
+        other = np.flatnonzero(l0 != base)
+        if other.size:
+            out.append(_Step(-1, other, None, None, "clear"))
         for level in range(nlev):
-            for sel, wgt in ((l0 == level, 1.0 - frac), ((l0 + 1 == level) & (frac > 0), frac)):
+            for sel, wgt in (
+                ((l0 == level) & (l0 != base), 1.0 - frac),
+                (
+                    (l0 + 1 == level) & (l0 != base) & ~pure,
+                    frac,
+                ),
+            ):
                 idx = np.flatnonzero(sel)
-                if idx.size == 0:
-                    continue
-                read = self._read_plan(level, tuple(c[idx] for c in coords))
-                out.append((level, idx, read, wgt[idx]))
+                if idx.size:
+                    read = self._read_plan(level, tuple(c[idx] for c in coords))
+                    out.append(_Step(level, idx, read, wgt[idx], "add"))
         return out
 
     def _flat_coords(self, comps: tuple[np.ndarray, ...]) -> tuple[np.ndarray, ...]:
@@ -475,11 +521,26 @@ class SourceMap:
 
     def apply(self, plan: list[tuple], shape: tuple[int, ...]) -> np.ndarray:
         """Execute a :meth:`plan` for directions of ``shape``."""
-        if len(plan) == 1 and plan[0][1] is None:
-            return self._execute(0, plan[0][2]).reshape(*shape, self.channels)
-        out = np.zeros((int(np.prod(shape)), self.channels), np.float32)
-        for level, idx, read, wgt in plan:
-            out[idx] += self._execute(level, read) * wgt[:, None]
+        first = plan[0]
+        if first.mode == "set":
+            out = self._execute(first.level, first.read)
+            rest = plan[1:]
+        else:
+            out = np.zeros((int(np.prod(shape)), self.channels), np.float32)
+            rest = plan
+        rows = _rows_view(out)
+        for step in rest:
+            if step.mode == "clear":
+                rows[step.index] = np.zeros(1, rows.dtype)
+                continue
+            vals = self._execute(step.level, step.read)
+            w = step.weight[:, None]
+            cur = np.take(out, step.index, axis=0)
+            if step.mode == "mix":
+                cur += (vals - cur) * w
+            else:
+                cur += vals * w
+            rows[step.index] = _rows_view(cur)
         return out.reshape(*shape, self.channels)
 
     def _execute(self, level: int, read: _Read) -> np.ndarray:
@@ -508,6 +569,26 @@ def _face_grid(n: int) -> int:
             return per_col
     most = (_SHRT - 1) // 2
     raise ConventionError(f"cube faces of {n} texels exceed the {most} OpenCV can read")
+
+
+class _Step(NamedTuple):
+    """One read of a plan (see :meth:`SourceMap.plan`)."""
+
+    level: int
+    index: np.ndarray | None
+    read: _Read | None
+    weight: np.ndarray | None
+    mode: str  # "set", "add", "mix" or "clear"
+
+
+def _rows_view(a: np.ndarray) -> np.ndarray:
+    """A contiguous ``(n, C)`` float32 array as ``n`` opaque rows: one-step row scatters.
+
+    numpy scatters whole rows of a 1-D void array about three times faster than rows of
+    a 2-D array.
+    """
+    a = np.ascontiguousarray(a)
+    return a.view(np.dtype((np.void, a.shape[1] * a.itemsize))).reshape(-1)
 
 
 @dataclass(frozen=True)
@@ -716,8 +797,10 @@ PLAN_CACHE_BYTES = 512 * 2**20
 
 def _plan_nbytes(plan: list[tuple]) -> int:
     total = 0
-    for _, idx, read, wgt in plan:
-        total += read.nbytes + (0 if idx is None else idx.nbytes + wgt.nbytes)
+    for _, idx, read, wgt, _mode in plan:
+        total += 0 if read is None else read.nbytes
+        total += 0 if idx is None else idx.nbytes
+        total += 0 if wgt is None else wgt.nbytes
     return total
 
 
@@ -759,7 +842,8 @@ def _plan_for(
     else:
         shape = _target_shape(kind, size)
         count = int(np.prod(shape))
-        plan = [(0, None, source._read_plan_blocks(_target_blocks(kind, size), count), None)]
+        read = source._read_plan_blocks(_target_blocks(kind, size), count)
+        plan = [_Step(0, None, read, None, "set")]
         # validity as disc_ab_to_dir decides it
         disc = kind in _DISCS
         valid = np.hypot(*cv.disc_grid(shape[0])) <= 1.0 if disc else np.ones(shape, bool)
@@ -872,6 +956,7 @@ def map_solid_angles(kind: str, size: int | tuple[int, int]) -> np.ndarray:
 
 
 __all__ = [
+    "BASE_LEVEL_SHARE",
     "LOD_BIAS",
     "PLAN_CACHE_BYTES",
     "PLAN_CACHE_SIZE",

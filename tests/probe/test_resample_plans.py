@@ -176,3 +176,43 @@ def test_planar_cube_directions_match():
         d = cv.cube_directions(n)
         for i, c in enumerate(cv.cube_directions_planar(n)):
             np.testing.assert_array_equal(c, d[..., i])
+
+
+@pytest.mark.parametrize(
+    ("src", "dst", "size"),
+    [
+        ("cube", "latlong", (128, 64)),  # a mild shrink at the face corners: base + patch
+        ("latlong", "cube", 4),  # an 8x shrink everywhere: no base level
+        ("latlong", "ball", 48),
+        ("angular", "latlong", (96, 48)),
+    ],
+)
+def test_base_level_plan_equals_the_summed_plan(monkeypatch, src, dst, size):
+    """Reading every pixel at one level and patching the rest changes no value."""
+    rng = np.random.default_rng(5)
+    image = _source(src) * rng.uniform(0.5, 2.0, (*np.shape(_source(src))[:-1], 1))
+    image = image.astype(np.float32)
+    fast = convert(image, src, dst, size)
+    rs.clear_plan_cache()
+    monkeypatch.setattr(rs, "BASE_LEVEL_SHARE", 2.0)  # never: every pixel scattered
+    summed = convert(image, src, dst, size)
+    np.testing.assert_allclose(fast, summed, rtol=2e-6, atol=1e-6)
+    if (src, dst) == ("cube", "latlong"):
+        monkeypatch.setattr(rs, "BASE_LEVEL_SHARE", 0.5)
+        rs.clear_plan_cache()
+        plan, _ = rs._plan_for(SourceMap(image, "cube"), dst, size, "area")
+        assert plan[0].mode == "set" and plan[0].index is None
+        assert {s.mode for s in plan[1:]} == {"mix"}  # only the corners blend a level up
+        assert 0 < sum(s.index.size for s in plan[1:]) < 0.2 * 128 * 64
+
+
+def test_stacked_cube_halving_equals_per_face_halving():
+    rng = np.random.default_rng(6)
+    faces = rng.random((6, 16, 16, 3)).astype(np.float32)
+    source = SourceMap(faces, "cube")
+    level1 = source.base(1).reshape(6, 8, 8, 3)
+    for k in range(6):
+        np.testing.assert_allclose(level1[k], rs._halve(faces[k], (8, 8)), rtol=1e-6)
+    # an odd face size halves face by face (no 2 x 2 box may straddle two faces)
+    odd = SourceMap(rng.random((6, 15, 15, 3)).astype(np.float32), "cube")
+    assert odd.base(1).shape == (6 * 7, 7, 3)
