@@ -298,6 +298,8 @@ def stage_lightfield(
     info = {
         "grid": list(lf.views.shape[:2]),
         "method": stack.method,
+        "method_reason": stack.method_reason,
+        "predicted_seconds": stack.predicted_seconds,
         "alphas": [float(a) for a in stack.alphas],
         "depth_units": "mm" if dff.depth_mm is not None else "alpha (px per mm)",
     }
@@ -306,7 +308,7 @@ def stage_lightfield(
         "lightfield",
         time.monotonic() - t0,
         outputs,
-        note=f"{stack.method}, {len(stack.alphas)} depths",
+        note=f"{stack.method}, {len(stack.alphas)} depths ({stack.method_reason})",
         info=info,
     )
 

@@ -4,7 +4,7 @@
 
     from pipeline.lightfield import open_lightfield, refocus, focal_stack, depth_from_focus
     lf = open_lightfield("stanford/lego")             # or from_array(views, positions)
-    img = refocus(lf, alpha=0.5, aperture=3.0)        # img.method says which ran
+    img = refocus(lf, alpha=0.5, aperture=3.0)        # img.method, img.method_reason
     stack = focal_stack(lf, n=32)
     dff = depth_from_focus(stack)                     # all-in-focus, depth, confidence
 
@@ -22,9 +22,10 @@ from pipeline.lightfield.errors import LightFieldError, LightFieldOptionError, S
 from pipeline.lightfield.fourier_slice import fourier_slice_stack
 from pipeline.lightfield.linearize import RESPONSES, linearize, srgb_to_linear
 from pipeline.lightfield.refocus import (
-    FOURIER_MIN_DEPTHS,
     METHODS,
+    SMALL_JOB,
     FocalStack,
+    MethodChoice,
     Refocused,
     choose_method,
     estimate_alpha_range,
@@ -49,9 +50,9 @@ from pipeline.lightfield.stanford import (
 
 __all__ = [
     "FOCUS_MEASURES",
-    "FOURIER_MIN_DEPTHS",
     "METHODS",
     "RESPONSES",
+    "SMALL_JOB",
     "SOURCES",
     "STANFORD_NAME",
     "UNITS",
@@ -62,6 +63,7 @@ __all__ = [
     "LightFieldError",
     "LightFieldOptionError",
     "LightFieldSource",
+    "MethodChoice",
     "Refocused",
     "StanfordName",
     "StanfordNameError",

@@ -12,8 +12,11 @@
     FFT per view then every depth from one matrix product per frequency block; exact
     band-limited interpolation.
 
-``method="auto"`` takes shift-add for fewer than :data:`FOURIER_MIN_DEPTHS` depths and
-Fourier slices otherwise; the result records which ran (``result.method``).
+``method="auto"`` runs the one a cost model predicts faster for the job (grid, image
+size, shift range, depths), with unit costs timed on this machine on first use
+(:mod:`pipeline.lightfield.cost`); jobs too small for the choice to matter take
+shift-add without timing anything. The result records which ran and why
+(``result.method``, ``result.method_reason``, ``result.predicted_seconds``).
 """
 
 from __future__ import annotations
@@ -23,7 +26,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pipeline.lightfield._geometry import coverage, plan_views
+from pipeline.lightfield import cost
+from pipeline.lightfield._geometry import ViewPlan, coverage, plan_views
 from pipeline.lightfield.container import LightField
 from pipeline.lightfield.errors import LightFieldOptionError
 from pipeline.lightfield.fourier_slice import fourier_slice_stack
@@ -35,12 +39,28 @@ METHODS: dict[str, Callable[..., np.ndarray]] = {
     "fourier-slice": fourier_slice_stack,
 }
 
-#: ``method="auto"`` uses Fourier slices from this many depths up. Fourier slices pay
-#: one FFT per view and channel up front, then little per depth; shift-add pays a
-#: prefilter per view, then views x taps image passes per depth. On 17 x 17 views
-#: (bench/lightfield.py, a loaded 2-core machine) shift-add won at 1-4 depths and Fourier
-#: slices at 32; the crossover lies between.
-FOURIER_MIN_DEPTHS = 8
+#: ``method="auto"`` takes shift-add without timing anything below this much
+#: shift-and-add work (:func:`pipeline.lightfield.cost.work`; about 0.05 s)
+SMALL_JOB = 6e7
+
+
+@dataclass(frozen=True)
+class MethodChoice:
+    """Which refocus method runs, and why.
+
+    Attributes
+    ----------
+    method : str
+        The method that runs.
+    reason : str
+        One line for people: asked for, or the predicted times that decided.
+    predicted_seconds : dict or None
+        Predicted seconds per method (None when nothing was predicted).
+    """
+
+    method: str
+    reason: str
+    predicted_seconds: dict[str, float] | None = None
 
 
 @dataclass
@@ -63,6 +83,10 @@ class FocalStack:
         The method that ran.
     weights : ndarray, shape (rows, cols)
         The synthetic-aperture weights used.
+    method_reason : str
+        Why that method ran (see :class:`MethodChoice`).
+    predicted_seconds : dict or None
+        The cost model's seconds per method, when ``method="auto"`` consulted it.
     """
 
     images: np.ndarray
@@ -71,6 +95,8 @@ class FocalStack:
     confidence: np.ndarray
     method: str
     weights: np.ndarray
+    method_reason: str = ""
+    predicted_seconds: dict[str, float] | None = None
 
     def __len__(self) -> int:
         return int(self.images.shape[0])
@@ -86,17 +112,51 @@ class Refocused:
     confidence: np.ndarray
     method: str
     weights: np.ndarray
+    method_reason: str = ""
+    predicted_seconds: dict[str, float] | None = None
 
 
-def choose_method(n_depths: int, method: str = "auto") -> str:
-    """The method that runs for ``n_depths`` depths under ``method``."""
-    if method == "auto":
-        return "fourier-slice" if n_depths >= FOURIER_MIN_DEPTHS else "shift-add"
-    if method not in METHODS:
-        raise LightFieldOptionError(
-            f"unknown refocus method {method!r}; use 'auto' or one of {list(METHODS)}"
-        )
-    return method
+def choose_method(
+    plan: ViewPlan,
+    image_shape: tuple[int, int, int],
+    method: str = "auto",
+    *,
+    order: int = 3,
+    costs: cost.Costs | None = None,
+) -> MethodChoice:
+    """The method that runs for the job ``plan`` describes, and why.
+
+    Parameters
+    ----------
+    plan : ViewPlan
+        Views, row groups and shifts (:func:`pipeline.lightfield._geometry.plan_views`).
+    image_shape : (height, width, channels)
+        View size.
+    method : {"auto", "shift-add", "fourier-slice"}
+        ``"auto"``: the method the cost model predicts faster.
+    order : int
+        B-spline order of shift-and-add.
+    costs : Costs, optional
+        Unit costs; default :func:`pipeline.lightfield.cost.measured_costs`.
+    """
+    if method != "auto":
+        if method not in METHODS:
+            raise LightFieldOptionError(
+                f"unknown refocus method {method!r}; use 'auto' or one of {list(METHODS)}"
+            )
+        return MethodChoice(method, f"{method} as asked")
+    h, w, c = image_shape
+    xs, ys = cost.work(plan, h, w, c, order=order)["shift-add"]
+    if xs + ys < SMALL_JOB and costs is None:
+        return MethodChoice("shift-add", "auto: shift-add (a small job, no timing needed)")
+    predicted = cost.predict(plan, h, w, c, order=order, costs=costs)
+    name = min(predicted, key=predicted.__getitem__)
+    other = "fourier-slice" if name == "shift-add" else "shift-add"
+    reason = (
+        f"auto: {name}, predicted {predicted[name]:.2g} s against {predicted[other]:.2g} s "
+        f"for {other} (costs timed on this machine)"
+    )
+    return MethodChoice(name, reason, predicted)
 
 
 def _alphas(
@@ -170,14 +230,16 @@ def focal_stack(
     else:
         a = _alphas(lf, alphas, depths_mm)
     weights = lf.aperture_weights(aperture)
-    name = choose_method(a.size, method)
     offsets = lf.offsets
+    plan = plan_views(offsets, weights, a)
+    choice = choose_method(plan, lf.image_shape, method, order=order)
+    name = choice.method
     if name == "shift-add":
         images = shift_add_stack(lf.views, offsets, weights, a, order=order)
     else:
         images = METHODS[name](lf.views, offsets, weights, a)
     h, w, _ = lf.image_shape
-    conf = coverage(plan_views(offsets, weights, a), h, w)
+    conf = coverage(plan, h, w)
     return FocalStack(
         images=images,
         alphas=a,
@@ -185,6 +247,8 @@ def focal_stack(
         confidence=conf,
         method=name,
         weights=weights,
+        method_reason=choice.reason,
+        predicted_seconds=choice.predicted_seconds,
     )
 
 
@@ -210,6 +274,8 @@ def refocus(
         confidence=stack.confidence[0],
         method=stack.method,
         weights=stack.weights,
+        method_reason=stack.method_reason,
+        predicted_seconds=stack.predicted_seconds,
     )
 
 
@@ -278,9 +344,10 @@ def estimate_alpha_range(
 
 
 __all__ = [
-    "FOURIER_MIN_DEPTHS",
     "METHODS",
+    "SMALL_JOB",
     "FocalStack",
+    "MethodChoice",
     "Refocused",
     "choose_method",
     "estimate_alpha_range",

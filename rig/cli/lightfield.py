@@ -53,7 +53,14 @@ Aperture = Annotated[
     float | None,
     typer.Option("--aperture", help="Synthetic aperture radius in position units (default all)."),
 ]
-Method = Annotated[str, typer.Option("--method", help="auto, shift-add or fourier-slice.")]
+Method = Annotated[
+    str,
+    typer.Option(
+        "--method",
+        help="auto (the one a cost model timed on this machine predicts faster; the output "
+        "says why), shift-add or fourier-slice.",
+    ),
+]
 
 
 def _response(text: str) -> Any:
@@ -138,6 +145,8 @@ def refocus_command(
         written,
         {
             "method": result.method,
+            "method_reason": result.method_reason,
+            "predicted_seconds": result.predicted_seconds,
             "alpha": result.alpha,
             "depth_mm": result.depth_mm,
             "views": views,
@@ -148,6 +157,7 @@ def refocus_command(
         f" ({result.depth_mm:.6g} mm)" if result.depth_mm is not None else ""
     )
     Console().print(f"wrote {written} ({result.method}, {where}, {views} views)", highlight=False)
+    Console().print(result.method_reason, highlight=False)
 
 
 def _stack(
@@ -227,6 +237,8 @@ def stack_command(
     depths_mm = None if stack.depths_mm is None else [float(d) for d in stack.depths_mm]
     info = {
         "method": stack.method,
+        "method_reason": stack.method_reason,
+        "predicted_seconds": stack.predicted_seconds,
         "alphas": [float(a) for a in stack.alphas],
         "depths_mm": [d if d != float("inf") else None for d in depths_mm] if depths_mm else None,
         "files": files,
@@ -238,6 +250,7 @@ def stack_command(
         f"{stack.alphas[0]:.4g}..{stack.alphas[-1]:.4g})",
         highlight=False,
     )
+    Console().print(stack.method_reason, highlight=False)
 
 
 @lightfield_app.command("depth")
@@ -289,6 +302,8 @@ def depth_command(
         {
             "quantity": quantity,
             "method": stack.method,
+            "method_reason": stack.method_reason,
+            "predicted_seconds": stack.predicted_seconds,
             "alphas": [float(a) for a in stack.alphas],
             "focus_measure": "sml",
             "radius": radius,
@@ -298,6 +313,7 @@ def depth_command(
     Console().print(
         f"wrote {written} ({quantity}, {stack.method} stack of {len(stack)})", highlight=False
     )
+    Console().print(stack.method_reason, highlight=False)
 
 
 def register(app: typer.Typer, sim: typer.Typer) -> None:

@@ -99,7 +99,8 @@ def test_stack_and_depth(folder, tmp_path):
     )
     assert rc == 0
     info = json.loads((out / "stack.json").read_text())
-    assert info["method"] == "fourier-slice" and len(info["files"]) == 8
+    assert info["method"] == "shift-add" and len(info["files"]) == 8
+    assert info["method_reason"] == "auto: shift-add (a small job, no timing needed)"
     np.testing.assert_allclose(info["alphas"], np.linspace(0, 1.6, 8))
     assert all((out / f).exists() for f in info["files"])
     depth = tmp_path / "depth.exr"

@@ -2,7 +2,6 @@ import numpy as np
 import pytest
 
 from pipeline.lightfield import (
-    FOURIER_MIN_DEPTHS,
     CameraGeometry,
     LightField,
     LightFieldError,
@@ -15,6 +14,8 @@ from pipeline.lightfield import (
     refocus,
     shift_add_stack,
 )
+from pipeline.lightfield._geometry import plan_views
+from pipeline.lightfield.cost import Costs, measured_costs, predict, work
 from tests.lightfield.synthetic import (
     grid_offsets,
     plane_lightfield,
@@ -89,20 +90,55 @@ def test_half_pixel_shift_does_not_blur_unevenly(method, order, floor):
     np.testing.assert_allclose(out, truth * gain, atol=2e-3)
 
 
-def test_choose_method():
-    assert choose_method(1) == "shift-add"
-    assert choose_method(FOURIER_MIN_DEPTHS) == "fourier-slice"
-    assert choose_method(100, "shift-add") == "shift-add"
+def _grid_plan(n, depths, shift=1.0):
+    off = np.stack(np.meshgrid(np.arange(n) - (n - 1) / 2, np.arange(n) - (n - 1) / 2), -1)
+    return plan_views(off, np.full((n, n), 1.0 / n**2), np.linspace(-shift, shift, depths))
+
+
+def test_choose_method_by_the_cost_model():
+    big = _grid_plan(9, 32)
+    shape = (256, 256, 3)
+    # asked for: runs as asked, says so
+    asked = choose_method(big, shape, "shift-add")
+    assert asked.method == "shift-add" and "as asked" in asked.reason
+    assert asked.predicted_seconds is None
     with pytest.raises(LightFieldOptionError, match="unknown refocus method"):
-        choose_method(3, "bilinear")
+        choose_method(big, shape, "bilinear")
+    # auto follows the unit costs: whichever predicts less runs, and the reason says why
+    cheap_fft = Costs(1e-8, 1e-9, 1e-12, 1e-12)
+    cheap_taps = Costs(1e-12, 1e-12, 1e-8, 1e-8)
+    for costs, expect in ((cheap_fft, "fourier-slice"), (cheap_taps, "shift-add")):
+        choice = choose_method(big, shape, costs=costs)
+        assert choice.method == expect
+        p = choice.predicted_seconds
+        assert p[expect] == min(p.values())
+        assert choice.reason.startswith(f"auto: {expect}, predicted")
+    # the work grows with depths, views and pixels
+    w_small = work(_grid_plan(5, 8), 64, 64, 3)
+    w_big = work(big, 256, 256, 3)
+    for name in ("shift-add", "fourier-slice"):
+        assert all(b > s for b, s in zip(w_big[name], w_small[name], strict=True))
+    # a tiny job takes shift-add without timing anything
+    tiny = choose_method(_grid_plan(3, 2), (32, 32, 3))
+    assert tiny.method == "shift-add" and "small job" in tiny.reason
+
+
+def test_measured_costs_are_positive_and_predict_both_methods():
+    costs = measured_costs()
+    assert all(v >= 0 for v in costs.as_dict().values())
+    assert costs.shift_add_per_depth > 0 and costs.fourier_per_depth > 0
+    few, many = (predict(_grid_plan(9, d), 128, 128, 3) for d in (4, 64))
+    for name in ("shift-add", "fourier-slice"):
+        assert many[name] > few[name] > 0
 
 
 def test_focal_stack_reports_method_and_alphas(plane):
     lf, _ = plane
     few = focal_stack(lf, alphas=[0.1, 0.5])
     assert few.method == "shift-add" and len(few) == 2
-    many = focal_stack(lf, n=8, alpha_range=(1.0, -0.5))
-    assert many.method == "fourier-slice"
+    assert few.method_reason
+    many = focal_stack(lf, n=8, alpha_range=(1.0, -0.5), method="fourier-slice")
+    assert many.method == "fourier-slice" and many.method_reason == "fourier-slice as asked"
     np.testing.assert_allclose(many.alphas, np.linspace(-0.5, 1.0, 8))
     assert many.images.shape == (8, 40, 48, 3)
     assert many.confidence.shape == (8, 40, 48)

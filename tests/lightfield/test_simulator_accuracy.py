@@ -124,7 +124,7 @@ def test_refocus_at_plane_depth_matches_in_focus_truth(world, method, plane):
 def test_depth_map_against_true_depths(world):
     lf, centre, erode = world
     stack = focal_stack(lf, n=24, depth_range_mm=(2500.0, 500.0))
-    assert stack.method == "fourier-slice"
+    assert stack.method in ("shift-add", "fourier-slice") and stack.method_reason
     result = depth_from_focus(stack, radius=4)
     assert result.depth_mm is not None
     assert np.isfinite(result.depth_mm).all() and np.isfinite(result.confidence).all()
