@@ -28,6 +28,7 @@ from typing import Any
 
 import numpy as np
 
+from rig import jsondata
 from rig.errors import DataError
 from rig.session import Frame, Session
 
@@ -195,7 +196,7 @@ def stage_probe(
             f"median |log2| {err['median_stops']:.3f} stops, p95 {err['p95_stops']:.2f} "
             f"(after one gain)"
         )
-    (out / "probe.json").write_text(json.dumps(report, indent=2, default=_json_default) + "\n")
+    (out / "probe.json").write_text(jsondata.dumps(report, indent=2) + "\n")
     return StageResult(
         "probe",
         time.monotonic() - t0,
@@ -303,7 +304,7 @@ def stage_lightfield(
         "alphas": [float(a) for a in stack.alphas],
         "depth_units": "mm" if dff.depth_mm is not None else "alpha (px per mm)",
     }
-    (out / "lightfield.json").write_text(json.dumps(info, indent=2) + "\n")
+    (out / "lightfield.json").write_text(jsondata.dumps(info, indent=2) + "\n")
     return StageResult(
         "lightfield",
         time.monotonic() - t0,

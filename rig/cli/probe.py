@@ -22,6 +22,7 @@ from typing import Annotated, Any
 
 import typer
 
+from rig import jsondata
 from rig.errors import ConfigError
 
 probe_app = typer.Typer(help="Light probes from mirror-ball views.", no_args_is_help=True)
@@ -346,7 +347,7 @@ def unwrap_cmd(
         written.append(str(irradiance))
     report["inputs"] = [str(p) for p in inputs]
     report["outputs"] = written
-    output.with_suffix(".json").write_text(json.dumps(report, indent=2, default=float))
+    output.with_suffix(".json").write_text(jsondata.dumps(report, indent=2))
     for k, v in enumerate(result.report["views"]):  # type: ignore[union-attr]
         s = v["sphere"]
         typer.echo(
