@@ -3,6 +3,12 @@
     python bench/probe.py            # two 24 MP views -> 4096x2048 lat-long + 6x1024^2 cube + SH9
     python bench/probe.py --quick    # small sizes (CI smoke)
 
+Outline rows: ball centre and radius on chrome balls of 200-1000 px ray traced by an
+independent numpy renderer (tests/probe/chrome_ball.py), the edge fit alone against the
+default (edge-profile model); then the simulator's 2-view probe at 256x128 with true,
+default and edge-fit circles. SH9 rows include analytic outdoor panoramas
+(tests/probe/outdoor_sky.py: Perez/Preetham sky, real-size sun, skyline, ground).
+
 Probe rows: ray-traced ProbeStudio views (perspective 200 mm lens at 1 m, Fresnel chrome
 ball, visible camera and tripod) of the simulator's sky, unwrapped and filled; error in
 log2 stops of luminance against the sky's own radiance (mean over the whole sphere;
@@ -285,6 +291,102 @@ def probe_rows(args, rows):
         )
 
 
+# ----------------------------------------------------------------------------- outline
+def outline_rows(args, rows):
+    """Ball centre and radius on chrome balls ray traced by an independent renderer.
+
+    ``tests.probe.chrome_ball`` (numpy, no simulator or pipeline code): Fresnel chrome
+    (its rim reflects the backdrop) or a constant 0.6, box-filtered pixels, optionally a
+    lens blur before the pixels integrate and pixel noise. "edge fit" is steps 1-4 of
+    :mod:`pipeline.probe.sphere` alone (the outline before the edge-profile model).
+    """
+    import math
+
+    from pipeline.probe import SphereFit, find_sphere
+    from pipeline.probe.sphere import refine_sphere
+    from tests.probe.chrome_ball import (
+        ChromeBall,
+        outdoor_environment,
+        studio_environment,
+        textured_backdrop,
+    )
+
+    cases = [
+        (200, 8.0, studio_environment, {}, {}),
+        (400, None, outdoor_environment, {}, {}),
+        (1000, 8.0, outdoor_environment, {}, {}),
+        (1000, None, studio_environment, {}, {}),
+        (300, 12.0, studio_environment, {"eta": None}, {}),
+        (200, 8.0, studio_environment, {}, {"blur_px": 0.5, "noise": 0.003, "rim_ss": 6}),
+        (200, 8.0, studio_environment, {}, {"blur_px": 0.5, "noise": 0.01, "rim_ss": 6}),
+        (400, 20.0, outdoor_environment, {"backdrop": textured_backdrop}, {}),
+    ]
+    if args.quick:
+        cases = cases[:1] + cases[4:6]
+    for diam, dist, env, ball_kw, render_kw in cases:
+        r = diam / 2
+        w, h = int(diam * 1.25) + 11, int(diam * 1.15) + 7
+        c = (w / 2 + 0.37, h / 2 - 0.21) if dist else (w * 0.47 + 0.13, h * 0.52 + 0.41)
+        ball = ChromeBall(w, h, r, c, distance=dist, environment=env, **ball_kw)
+        kw = {"ss": 1, "rim_ss": 8, "rim_px": 5.0, **render_kw}
+        img = ball.render(**kw)
+        fit, t_new, _ = measure(lambda i=img: find_sphere(i), 1)
+        edge = refine_sphere(img, fit.cx, fit.cy, fit.radius, outline=False)
+        what = [
+            "pinhole" if dist else "orthographic",
+            env.__name__.split("_")[0],
+            "textured backdrop" if "backdrop" in ball_kw else "",
+            "constant 0.6" if "eta" in ball_kw else "Fresnel chrome",
+            f"blur {render_kw['blur_px']} px, noise {render_kw['noise']:.1%}" if render_kw else "",
+        ]
+        label = ", ".join(x for x in what if x)
+        for name, f in (("edge fit (steps 1-4)", edge), ("find_sphere (default)", fit)):
+            dc = math.hypot(f.cx - c[0], f.cy - c[1])
+            dr = f.radius - r
+            ok = "met" if dc <= 0.1 and abs(dr) <= 0.1 else "missed"
+            rows.append(
+                (
+                    f"  {name}: {label}",
+                    f"{diam} px ball",
+                    t_new if f is fit else float("nan"),
+                    float("nan"),
+                    f"centre {dc:.3f} px, radius {dr:+.3f} px",
+                    f"0.1 px goal {ok}" + (f", blur {f.blur_px:.2f} px found" if f is fit else ""),
+                )
+            )
+    # the simulator's probe views (textured ground at the lower rim), 256x128 probe error
+    from tests.probe.simprobe import render_view, stops_error, truth_latlong
+
+    size = (256, 128)
+    truth = truth_latlong(size)
+    views = [render_view(0.0), render_view(90.0)]
+    fits = {
+        "true circles": [SphereFit(*v.truth["sphere_centre_px"], v.truth["sphere_radius_px"])
+                         for v in views],
+        "find_sphere (default)": [None, None],
+        "edge fit (steps 1-4)": [],
+    }  # fmt: skip
+    for v in views:
+        f = find_sphere(v.image)
+        fits["edge fit (steps 1-4)"].append(
+            refine_sphere(v.image, f.cx, f.cy, f.radius, outline=False)
+        )
+    for name, fs in fits.items():
+        pv = [ProbeView(v.image, v.azimuth_deg, fit=f, focal_px=v.focal_px)
+              for v, f in zip(views, fs, strict=True)]  # fmt: skip
+        e = stops_error(unwrap_probe(pv, size=size).radiance, truth)
+        rows.append(
+            (
+                f"  sim probe 2 views, {name}",
+                "320x240 x2 -> 256x128",
+                float("nan"),
+                float("nan"),
+                f"mean {e.mean():.4f} p95 {np.percentile(e, 95):.4f}",
+                "stops vs the sky",
+            )
+        )
+
+
 # ----------------------------------------------------------------------------- maps
 # py360convert's faces (list order F R B L U D, seen from inside): centre, right, down
 _PY_FACES = (
@@ -346,7 +448,7 @@ def map_rows(args, rows):
     truth_py_ll = env.radiance(py360_latlong_dirs(2 * H, H))
 
     def pair(label, size, ours_fn, peer_fn, e_ours, e_peer, peer_label, peer_note=None,
-             floor=None):  # fmt: skip
+             floor=None, goal=5.0):  # fmt: skip
         """Ours and the peer on the same input, alternating so load drifts hit both.
 
         ``floor`` (from :func:`remap_floor`) joins the alternation; its rows show what
@@ -355,7 +457,7 @@ def map_rows(args, rows):
         timed = measure_pair(ours_fn, peer_fn, repeat, *(floor or ()))
         (o, p), (to, tp), (fo, fp), (mo, mp) = timed[:4]
         eo, ep = e_ours(o), e_peer(p)
-        verdict = "met" if tp / to >= 5.0 and eo <= ep else "missed"
+        verdict = "met" if tp / to >= goal and eo <= ep else "missed"
         rows.append(
             (
                 label,
@@ -365,7 +467,7 @@ def map_rows(args, rows):
                 mo,
                 f"{eo:.5f}",
                 f"repeat {tp / to:.1f}x, first {fp / fo:.1f}x, "
-                f"error {'<=' if eo <= ep else '>'} peer: 5x goal {verdict}",
+                f"error {'<=' if eo <= ep else '>'} peer: {goal:g}x goal {verdict}",
             )
         )
         note = peer_note or "peer (its map cache warm)"
@@ -400,6 +502,28 @@ def map_rows(args, rows):
         lambda out: stops(out, truth_py_ll).mean(),
         "py360convert c2e",
         floor=remap_floor(src_cube, "cube", "latlong", (2 * H, H)),
+    )
+    # the defaults a user gets (area filter: mip levels where a target pixel spans more
+    # than sqrt(2) source texels) against the same peer calls
+    pair(
+        "hdrig cube->latlong, default (area)",
+        f"6x{n}^2 -> {2 * H}x{H}",
+        lambda: convert(src_cube, "cube", "latlong", (2 * H, H)),
+        lambda: py360convert.c2e(py_in, H, 2 * H, mode="bilinear", cube_format="list"),
+        lambda out: stops(out, truth_ll).mean(),
+        lambda out: stops(out, truth_py_ll).mean(),
+        "py360convert c2e",
+        goal=2.0,
+    )
+    pair(
+        "hdrig latlong->cube, default (area)",
+        f"{2 * H}x{H} -> 6x{n}^2",
+        lambda: convert(src_ll, "latlong", "cube", n),
+        lambda: py360convert.e2c(src_ll, face_w=n, mode="bilinear", cube_format="list"),
+        lambda out: stops(out, truth_cube).mean(),
+        lambda out: np.mean([stops(p, t).mean() for p, t in zip(out, truth_py_faces, strict=True)]),
+        "py360convert e2c",
+        goal=2.0,
     )
     for dst in ("angular", "ball"):
         d, valid = cv.map_directions(dst, disc)
@@ -475,6 +599,38 @@ def map_rows(args, rows):
                 "vs brute force",
             )
         )
+    # analytic outdoor panoramas (Perez/Preetham sky, real-size sun, skyline, ground; no
+    # simulator code), 128x64 irradiance as the issue measured it
+    from tests.probe.outdoor_sky import OutdoorSky
+
+    n128 = cv.latlong_directions(128, 64, dtype=np.float64)
+    sky_w = 1024 if not args.quick else 512
+    for label, kw in (
+        ("sun 40 deg over grass", {"sun_elevation_deg": 40.0}),
+        ("sun 15 deg over dark ground",
+         {"sun_elevation_deg": 15.0, "turbidity": 3.0, "ground_albedo": (0.03, 0.1)}),
+        ("sun 60 deg over asphalt",
+         {"sun_elevation_deg": 60.0, "turbidity": 2.0, "ground_albedo": (0.02, 0.08)}),
+    ):  # fmt: skip
+        outdoor = OutdoorSky(sun_azimuth_deg=130.0, **kw).latlong(sky_w, sky_w // 2)
+        ref_o, t_ref, _ = measure(
+            lambda o=outdoor: brute_force_irradiance(o, n128, max_source=256), 1
+        )
+        for method in ("sh9", "sh9-lights"):
+            est, t_o, m_o = measure(
+                lambda m=method, o=outdoor: irradiance_map(o, size=(128, 64), method=m), 3
+            )
+            rel = np.abs(est - ref_o) / ref_o
+            rows.append(
+                (
+                    f"  {method}, outdoor: {label}",
+                    f"{sky_w}x{sky_w // 2} -> 128x64",
+                    t_o,
+                    m_o,
+                    f"mean {rel.mean():.4f} max {rel.max():.4f}",
+                    f"vs brute force ({t_ref:.2f} s, 256 rows)",
+                )
+            )
     ones = np.ones((H, 2 * H, 3), np.float32)
     furnace = irradiance_map(ones, size=(64, 32))
     rows.append(
@@ -499,10 +655,12 @@ def _room(width):
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="small sizes (CI smoke test)")
-    ap.add_argument("--only", choices=("probe", "maps"), help="run one part")
+    ap.add_argument("--only", choices=("probe", "maps", "outline"), help="run one part")
     ap.add_argument("--cache", help="directory to keep the rendered views in (reruns skip them)")
     args = ap.parse_args(argv)
     rows = []
+    if args.only in (None, "outline"):
+        outline_rows(args, rows)
     if args.only in (None, "maps"):
         map_rows(args, rows)
     if args.only in (None, "probe"):
