@@ -2,6 +2,12 @@
 
     python bench/lightfield.py            # 512 and 1024 px views (needs ~9 GB, minutes)
     python bench/lightfield.py --quick    # small, for CI
+    python bench/lightfield.py --auto-only   # only the method="auto" table
+
+First table: for several jobs (grid, view size, depths) both methods' times (fastest
+of 3) beside the cost model's predictions (:mod:`pipeline.lightfield.cost`, unit costs
+timed on this machine at the start) and what ``method="auto"`` picks: right when it
+picks the faster one.
 
 Data: a band-limited light field with an exact answer. Two additive textured layers
 with random 1/f spectra (|f| <= 0.4 cycles/px) at disparities ALPHA_LAYERS, each view
@@ -38,6 +44,9 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from pipeline.lightfield import fourier_slice_stack, shift_add_stack
+from pipeline.lightfield._geometry import plan_views
+from pipeline.lightfield.cost import measured_costs, predict
+from pipeline.lightfield.refocus import choose_method
 
 ALPHA_LAYERS = (0.37, -0.61)  # disparity of the two texture layers, px per view step
 ALPHA_RANGE = (-1.0, 1.5)  # focal-stack range, px per view step
@@ -224,6 +233,48 @@ def bench_size(size, n_views, n_depths, naive_depths, repeats, methods=None, nai
         del out
 
 
+def auto_rows(cases, repeats: int):
+    """What ``method="auto"`` picks against what runs faster, per job (grid, size, depths).
+
+    Both methods run on the same band-limited light field (fastest of ``repeats``); the
+    cost model's predictions and its choice are printed beside the measured times.
+    """
+    t0 = time.perf_counter()
+    costs = measured_costs()
+    print(f"cost model timed in {time.perf_counter() - t0:.2f} s: {costs.as_dict()}")
+    head = (
+        f"{'job':<24} {'shift-add s':>12} {'pred':>7} {'fourier s':>10} {'pred':>7} "
+        f"{'faster':>14} {'auto':>14}  verdict"
+    )
+    print(head)
+    print("-" * len(head), flush=True)
+    for n_views, size, n_depths in cases:
+        views, offsets, _, _ = make_lightfield(n_views, size, size, seed=size)
+        weights = np.full((n_views, n_views), 1.0 / n_views**2)
+        alphas = np.linspace(*ALPHA_RANGE, n_depths)
+        plan = plan_views(offsets, weights, alphas)
+        pred = predict(plan, size, size, 3, costs=costs)
+        choice = choose_method(plan, (size, size, 3))
+        took = {}
+        for name, fn in (("shift-add", shift_add_stack), ("fourier-slice", fourier_slice_stack)):
+            best = math.inf
+            for _ in range(repeats):
+                t1 = time.perf_counter()
+                fn(views, offsets, weights, alphas)
+                best = min(best, time.perf_counter() - t1)
+            took[name] = best
+        faster = min(took, key=took.__getitem__)
+        lost = took[choice.method] / took[faster]
+        verdict = "right" if choice.method == faster else f"wrong: {lost:.2f}x the faster"
+        print(
+            f"{f'{n_views}x{n_views}x{size}^2, {n_depths} depths':<24} "
+            f"{took['shift-add']:12.3f} {pred['shift-add']:7.3f} {took['fourier-slice']:10.3f} "
+            f"{pred['fourier-slice']:7.3f} {faster:>14} {choice.method:>14}  {verdict}",
+            flush=True,
+        )
+    print("auto: the method the cost model picks (times: fastest of repeats, wall seconds)")
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--quick", action="store_true", help="small sizes (CI smoke run)")
@@ -237,7 +288,19 @@ def main(argv=None) -> int:
     parser.add_argument(
         "--methods", nargs="*", help="subset of: " + ", ".join(m[0] for m in METHODS)
     )
+    parser.add_argument(
+        "--auto-only", action="store_true", help="only the method=auto table (cost model)"
+    )
     args = parser.parse_args(argv)
+    auto_cases = (
+        [(5, 64, 8), (9, 64, 32)]
+        if args.quick
+        else [(9, 128, 8), (9, 128, 32), (9, 256, 32), (17, 128, 32), (5, 256, 32),
+              (17, 256, 8), (9, 512, 32)]
+    )  # fmt: skip
+    auto_rows(auto_cases, 1 if args.quick else 3)
+    if args.auto_only:
+        return 0
     if args.quick:
         sizes, n_views, n_depths, naive, repeats = [64], 5, 8, 8, 3
     else:

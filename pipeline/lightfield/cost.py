@@ -16,9 +16,12 @@ costs scale differently with the grid, the image, the shift range and the depths
 
 :func:`measured_costs` finds ``a`` and ``b`` of each method by timing the methods
 themselves on two small synthetic jobs that differ in their number of depths (once per
-process, about 0.2 s on an idle 2-core machine: the fastest of three runs each, so a
-busy moment does not skew them). Timing the real code, not primitives, keeps what the
-counts leave out: BLAS threading on small products, strided copies, Python overhead.
+process, about 0.3 s on an idle 2-core machine; the median of three runs each, so the
+costs are those of the machine as it is, busy or not). Timing the real code, not
+primitives, keeps what the counts leave out: BLAS threading on small products, strided
+copies, Python overhead. On a 2-core machine under heavy load the Fourier method's
+small BLAS products slow down by 3-10x from one run to the next (OpenBLAS threads
+competing for the cores), and no model predicts that well.
 :func:`predict` then gives each method's seconds for a job, and ``method="auto"`` runs
 the cheaper one.
 """
@@ -77,13 +80,14 @@ def work(
     return {"shift-add": sa, "fourier-slice": fs}
 
 
-def _fastest(fn: Callable[[], object], repeat: int = 3) -> float:
-    best = math.inf
+def _typical(fn: Callable[[], object], repeat: int = 3) -> float:
+    """Median seconds of ``repeat`` runs: on a busy machine, what a run meets there."""
+    times = []
     for _ in range(repeat):
         t0 = time.perf_counter()
         fn()
-        best = min(best, time.perf_counter() - t0)
-    return best
+        times.append(time.perf_counter() - t0)
+    return float(np.median(times))
 
 
 def _solve(
@@ -112,7 +116,7 @@ def measured_costs() -> Costs:
     for name, fn in (("shift-add", shift_add_stack), ("fourier-slice", fourier_slice_stack)):
         times, counts = [], []
         for alphas in jobs:
-            times.append(_fastest(lambda a=alphas, f=fn: f(views, offsets, weights, a)))
+            times.append(_typical(lambda a=alphas, f=fn: f(views, offsets, weights, a)))
             counts.append(work(plan_views(offsets, weights, alphas), size, size, 3)[name])
         out[name] = _solve(times[0], times[1], counts[0], counts[1])
     return Costs(*out["shift-add"], *out["fourier-slice"])
