@@ -30,6 +30,7 @@ edge strength (stops per pixel) and the outline's prominence over the texture ar
 
 from __future__ import annotations
 
+import contextlib
 import math
 from dataclasses import replace
 
@@ -404,14 +405,17 @@ def find_sphere(
     )  # fmt: skip
     best: SphereFit | None = None
     for cx, cy, r in cands[:8]:
-        # the wide band finds the outline when the candidate is a few pixels off; a
-        # narrow one keeps a candidate that is close from sliding onto a reflection
-        # inside the ball when the rim is faint (a blurred cusp in noise)
-        for band in (None, max(3.0, 0.03 * r)):
-            try:
-                fit = refine_sphere(img, cx, cy, r, band=band, smooth=smooth, outline=False)
-            except NoSphereFound:
-                continue
+        # the wide band finds the outline when the candidate is a few pixels off; when
+        # that slid far from the candidate, a narrow band keeps it from landing on a
+        # reflection inside the ball while the rim is faint (a blurred cusp in noise)
+        fits = []
+        with contextlib.suppress(NoSphereFound):
+            fits.append(refine_sphere(img, cx, cy, r, smooth=smooth, outline=False))
+        if not fits or abs(fits[0].radius - r) > max(3.0, 0.03 * r):
+            with contextlib.suppress(NoSphereFound):
+                fits.append(refine_sphere(img, cx, cy, r, band=max(3.0, 0.03 * r),
+                                          smooth=smooth, outline=False))  # fmt: skip
+        for fit in fits:
             if best is None or _score(fit) > _score(best):
                 best = fit
     if best is not None and fit_is_good(best) and not hint:
