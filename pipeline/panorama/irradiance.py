@@ -164,7 +164,9 @@ def split_lights(
 def _sh9_lights_map(
     image: np.ndarray, kind: str, normals: np.ndarray, layout: str | None
 ) -> np.ndarray:
-    ambient, dirs, flux = split_lights(_to_latlong(image, kind, layout))
+    # irradiance is smooth: the map reduced to 256 rows (area, integrals kept) holds all
+    # of it that matters, the lights' directions to a third of a degree
+    ambient, dirs, flux = split_lights(_area_reduce(_to_latlong(image, kind, layout), 256))
     coeffs = rh.project_latlong(ambient)
     n = np.asarray(normals, np.float64).reshape(-1, 3)
     out = rh.irradiance(coeffs, n).astype(np.float64)
