@@ -18,7 +18,7 @@ from fractions import Fraction
 from pathlib import Path
 from typing import Any
 
-from rig.errors import ConfigError, RigError
+from rig.errors import ConfigError, LimitError, RigError
 from rig.plans import Exposure
 from rig.protocols import CapturedObject, Progress, SavedFile
 
@@ -32,6 +32,25 @@ SIM_SCENES = {"probe": "probe", "lightfield": "lightfield", "bracket": "sky"}
 SIM_FORMATS = {"jpeg": 2, "raw": 4, "raw+jpeg": 7}
 #: image format names the vendor modules take for the simulated vendor bodies
 SIM_FORMAT_NAMES = {"jpeg": "jpeg", "raw": "raw", "raw+jpeg": "raw+jpeg"}
+#: what ``rig capture --format`` takes; ``auto`` is raw+jpeg where the body offers RAW
+IMAGE_FORMATS = ("auto", "raw+jpeg", "raw", "jpeg")
+#: file extensions of camera RAW files (Canon, Nikon, Sony, Fujifilm, Olympus, Panasonic)
+RAW_EXTENSIONS = (".dng", ".cr2", ".cr3", ".nef", ".nrw", ".arw", ".raf", ".orf", ".rw2")
+#: ObjectFormat codes of JPEG files (EXIF/JPEG 0x3801, JFIF 0x3808)
+JPEG_OBJECT_FORMATS = (0x3801, 0x3808)
+#: the longest exposure hdrig times in bulb on a body whose driver can (30 minutes;
+#: a longer request is far more likely a typo than a plan)
+BULB_MAX_S = Fraction(1800)
+
+
+def file_kind(obj: CapturedObject) -> str:
+    """``raw``, ``jpeg`` or ``other`` for a file a shot wrote (by name, then by format)."""
+    ext = Path(obj.filename).suffix.lower()
+    if ext in RAW_EXTENSIONS:
+        return "raw"
+    if ext in (".jpg", ".jpeg") or obj.object_format in JPEG_OBJECT_FORMATS:
+        return "jpeg"
+    return "other"
 
 
 class PtpCamera:
@@ -62,6 +81,13 @@ class PtpCamera:
         self.link_bytes_per_s = float(link_bytes_per_s)
         self.simulator = simulator
         self.lens: dict[str, float] | None = None  # known for simulated cameras
+        #: wall seconds per device second (the simulated clock's scale; 1 for hardware)
+        self.clock_scale = 1.0
+        #: the image format the session shoots (``raw+jpeg``, ``raw``, ``jpeg``), or
+        #: None: whatever the body is set to
+        self.image_format: str | None = None
+        #: ObjectFormat asked of InitiateCapture (0: the body's own setting)
+        self._object_format = 0
         self.label = f"camera {camera.name}"
         # ObjectInfo read when the shot was taken, reused by its download (one
         # GetObjectInfo transaction per file instead of two)
@@ -82,6 +108,68 @@ class PtpCamera:
     def current_exposure_time(self) -> Fraction:
         """The exposure time set now."""
         return Fraction(self.camera.exposure_time)
+
+    @property
+    def bulb_max(self) -> Fraction | None:
+        """The longest time made in bulb (timed by the host), or None without bulb."""
+        with contextlib.suppress(RigError):
+            if self.camera.capabilities().get("bulb"):
+                return BULB_MAX_S
+        return None
+
+    def offers_raw(self) -> bool:
+        """Whether the body can write RAW files (its format table, or its capture formats)."""
+        if "image_format" in self.camera.vendor.properties:
+            with contextlib.suppress(RigError):
+                names = [str(v).lower() for v in self.camera.allowed("image_format")]
+                return any("raw" in n or "nef" in n for n in names)
+            return False
+        try:
+            self.camera.raw_format()
+        except RigError:
+            return False
+        return True
+
+    def set_image_format(self, fmt: str) -> str:
+        """Make every shot write ``fmt`` (``auto``, ``raw+jpeg``, ``raw``, ``jpeg``).
+
+        A body whose driver module names its image formats (Canon EOS ImageFormat,
+        Nikon and Sony CompressionSetting) is set through that table; the simulated
+        standard body takes CompressionSetting codes; any other standard body is asked
+        for the format by InitiateCapture's ObjectFormat parameter (ISO 15740 10.4.14:
+        the RAW format of its capture formats, or EXIF/JPEG), and for RAW+JPEG keeps its
+        own setting (standard PTP cannot ask for two files), checked on every shot.
+        ``auto`` is RAW+JPEG where the body offers RAW, else JPEG. Returns the format.
+
+        Raises
+        ------
+        LimitError
+            The body does not offer the format (the message says what it offers).
+        """
+        if fmt not in IMAGE_FORMATS:
+            raise ConfigError(f"--format {fmt!r}: choose one of {', '.join(IMAGE_FORMATS)}")
+        if fmt == "auto":
+            fmt = "raw+jpeg" if self.offers_raw() else "jpeg"
+        elif "raw" in fmt and not self.offers_raw():
+            raise LimitError(
+                f"{self.label} offers no RAW format over PTP; use --format jpeg (merges then "
+                "recover the camera's response from the bracket)"
+            )
+        cam = self.camera
+        if "image_format" in cam.vendor.properties:
+            cam.set("image_format", SIM_FORMAT_NAMES[fmt])
+            self._object_format = 0
+        elif self.simulator is not None:
+            cam.set_raw_property(0x5004, SIM_FORMATS[fmt])
+            self._object_format = 0
+        elif fmt == "raw":
+            self._object_format = cam.raw_format()
+        elif fmt == "jpeg":
+            self._object_format = JPEG_OBJECT_FORMATS[0]
+        else:
+            self._object_format = 0
+        self.image_format = fmt
+        return fmt
 
     def apply(self, exposure: Exposure) -> Exposure:
         """Set time, f-number and ISO; return what the camera took."""
@@ -109,8 +197,12 @@ class PtpCamera:
         )
 
     def trigger(self) -> list[CapturedObject]:
-        """Fire; return every file the shot added (folders left out)."""
-        fmt = self.camera.raw_format() if self.raw else 0
+        """Fire; return every file the shot added (folders left out).
+
+        Raises LimitError when the shot lacks a file its image format promises (a body
+        left on JPEG when the session shoots RAW+JPEG): the files stay on the card.
+        """
+        fmt = self.camera.raw_format() if self.raw else self._object_format
         out = []
         for handle in self.camera.trigger(object_format=fmt):
             info = self.camera.object_info(handle)
@@ -122,7 +214,22 @@ class PtpCamera:
                     handle, info.filename, info.object_compressed_size, int(info.object_format)
                 )
             )
+        self._check_kinds(out)
         return out
+
+    def _check_kinds(self, objects: list[CapturedObject]) -> None:
+        if self.image_format is None or not objects:
+            return
+        kinds = {file_kind(o) for o in objects}
+        wanted = {"raw+jpeg": {"raw", "jpeg"}, "raw": {"raw"}, "jpeg": {"jpeg"}}[self.image_format]
+        missing = wanted - kinds
+        if missing:
+            names = ", ".join(o.filename for o in objects)
+            raise LimitError(
+                f"{self.label} wrote {names} for a {self.image_format.upper()} session (no "
+                f"{' or '.join(sorted(k.upper() for k in missing))} file); set the body's "
+                "image quality to match, or choose another --format"
+            )
 
     def download(self, obj: CapturedObject, dest: Path, progress: Progress | None) -> SavedFile:
         """Stream to ``dest`` (temporary name, fsync, rename; hashed while streaming)."""
@@ -348,12 +455,17 @@ def connect(
     sim_size: tuple[int, int] = (480, 320),
     sim_format: str = "raw+jpeg",
     raw: bool = False,
+    image_format: str | None = None,
 ) -> Iterator[tuple[PtpCamera, MotionRig | None]]:
     """Open the camera (and the rig) for a session; close both afterwards.
 
     Simulated devices (``sim:`` camera, ``sim://grbl`` rig) share one world whose
     scene follows ``scene_hint`` (probe, lightfield, sky) and whose clock runs at
     ``time_scale`` (1 = real device timings).
+
+    ``image_format`` (``auto``, ``raw+jpeg``, ``raw``, ``jpeg``) is set on the camera
+    and checked on every shot (:meth:`PtpCamera.set_image_format`); None leaves a real
+    body as it is and gives a simulated one ``sim_format``.
     """
     camera: PtpCamera | None = None
     rig: MotionRig | None = None
@@ -380,14 +492,6 @@ def connect(
             lens = sim_lens(frames, width, height)
             shot = width * height * 2 + width * height // 2
             ptp = _open("sim:", simulator=sim)
-            if "image_format" in ptp.vendor.properties:
-                # a vendor body: its module names the formats (EOS ImageFormat, Nikon
-                # and Sony CompressionSetting tables)
-                ptp.set("image_format", SIM_FORMAT_NAMES[sim_format])
-            else:
-                # the standard body takes Nikon's CompressionSetting codes, as
-                # libgphoto2 labels them
-                ptp.set_raw_property(0x5004, SIM_FORMATS[sim_format])
             camera = PtpCamera(
                 ptp,
                 raw=raw,
@@ -396,8 +500,17 @@ def connect(
                 simulator=sim,
             )
             camera.lens = lens
+            camera.clock_scale = scale
+            # a vendor body's module names the formats (EOS ImageFormat, Nikon and Sony
+            # CompressionSetting tables); the standard body takes Nikon's
+            # CompressionSetting codes, as libgphoto2 labels them
+            camera.set_image_format(image_format or sim_format)
+            if image_format is None:
+                camera.image_format = None  # as before: not checked shot by shot
         else:
             camera = open_camera(camera_url, raw=raw)
+            if image_format is not None:
+                camera.set_image_format(image_format)
         if motion_url:
             if profile is None:
                 raise ConfigError("a motion controller needs a rig profile: pass --profile FILE")

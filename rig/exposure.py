@@ -34,7 +34,7 @@ from rig.errors import ConfigError, LimitError
 
 
 def parse_time(text: str | float | Fraction) -> Fraction:
-    """Parse an exposure time: ``1/250``, ``0.5``, ``2``, ``30s`` -> exact seconds.
+    """Parse an exposure time: ``1/250``, ``0.5``, ``2``, ``30s``, ``2"`` -> exact seconds.
 
     The camera driver's parser does the work (one grammar for the whole CLI); a
     bracket cannot hold ``bulb``.
@@ -47,49 +47,288 @@ def parse_time(text: str | float | Fraction) -> Fraction:
     return value
 
 
-def parse_times(text: str | Sequence[str]) -> list[Fraction]:
-    """Parse a comma-separated list of exposure times."""
-    items = text.split(",") if isinstance(text, str) else list(text)
-    times = [parse_time(t) for t in items if str(t).strip()]
-    if not times:
-        raise ConfigError("an empty list of exposure times")
+def parse_times(text: str | Sequence[str], *, option: str = "--times") -> list[Fraction]:
+    """Parse a comma-separated list of exposure times; a time given twice is refused."""
+    items = text.split(",") if isinstance(text, str) else [str(t) for t in text]
+    items = [t.strip() for t in items]
+    if not items or not all(items):
+        raise ConfigError(
+            f"{option} {text!r}: an empty entry; give times like 1/1000,1/60,1/4"
+            if any(items)
+            else f"{option}: an empty list of exposure times; give times like 1/1000,1/60,1/4"
+        )
+    times = [parse_time(t) for t in items]
+    seen: dict[Fraction, str] = {}
+    for item, t in zip(items, times, strict=True):
+        if t in seen:
+            same = f"{item!r} is {seen[t]!r}" if item != seen[t] else f"{item!r}"
+            raise ConfigError(
+                f"{option} {text!r}: {same} given twice; every time of a bracket must differ"
+            )
+        seen[t] = item
     return times
 
 
-def parse_evs(text: str) -> list[float]:
-    """Parse EV offsets like ``-4,-2,0,2,4``."""
+#: EV steps farther than this from 0 are refused when parsed (2**1000 still fits a float)
+MAX_EV_STEP = 1000.0
+
+
+def parse_ev(text: str, *, option: str = "--bracket") -> Fraction:
+    """One EV step: ``-2``, ``+1``, ``0.5``, ``-1/3`` -> exact stops."""
+    item = text.strip().lower().removesuffix("ev").strip()
     try:
-        evs = [float(x) for x in text.split(",") if x.strip()]
-    except ValueError:
-        raise ConfigError(f"{text!r} is not a list of EV steps like -4,-2,0,2,4") from None
-    if not evs or any(not math.isfinite(e) for e in evs):
-        raise ConfigError(f"{text!r} is not a list of finite EV steps")
+        ev = Fraction(item.lstrip("+")) if item.lstrip("+") else None
+    except (ValueError, ZeroDivisionError):
+        ev = None
+    if ev is None:
+        raise ConfigError(
+            f"{option}: {text.strip()!r} is not an EV step; write steps like -4,-2,0,2,4 or "
+            "-2/3,0,2/3"
+        )
+    if abs(ev) > MAX_EV_STEP:
+        raise ConfigError(f"{option}: an EV step of {text.strip()} is beyond any camera")
+    return ev
+
+
+def parse_evs(text: str, *, option: str = "--bracket") -> list[Fraction]:
+    """Parse EV offsets like ``-4,-2,0,2,4`` (exact); a step given twice is refused."""
+    items = [x for x in text.split(",")]
+    if not text.strip() or not all(x.strip() for x in items):
+        raise ConfigError(
+            f"{option} {text!r}: write auto, or EV steps like -4,-2,0,2,4 (no empty entries)"
+        )
+    evs = [parse_ev(x, option=option) for x in items]
+    for k, ev in enumerate(evs):
+        if ev in evs[:k]:
+            raise ConfigError(
+                f"{option} {text!r}: EV {format_ev(ev)} is given twice; every step must differ"
+            )
     return evs
 
 
+def format_ev(ev: Fraction | float) -> str:
+    """``+2``, ``-1/3``, ``0``, ``+0.5`` (EV steps as written)."""
+    ev = Fraction(ev).limit_denominator(1000) if isinstance(ev, float) else Fraction(ev)
+    if ev == 0:
+        return "0"
+    size = abs(ev)
+    body = str(size) if size.denominator in (1, 3, 6) else f"{float(size):g}"
+    return ("+" if ev > 0 else "-") + body
+
+
+def ev_time(base: Fraction, ev: Fraction | float) -> Fraction:
+    """``base * 2**ev``, exact for whole stops."""
+    ev = Fraction(ev)
+    if ev.denominator == 1:
+        return Fraction(base) * Fraction(2) ** int(ev)
+    return Fraction(base) * Fraction(2.0 ** float(ev))
+
+
+# ---------------------------------------------------------------------------- display
+
+
 def format_time(t: Fraction | float) -> str:
-    """Photographer's notation: ``1/250``, ``0.6``, ``2``, ``30``."""
+    """An exposure time as photographers write it: ``1/160``, ``1/4``, ``0.8"``, ``2"``.
+
+    The camera driver's notation (one for the whole CLI,
+    :func:`drivers.ptp.vendors.generic.format_exposure_time`): a time within 0.07
+    stop of a marked shutter speed is shown as that mark, others as ``1/N`` or in
+    seconds. The exact value always stays in the journal.
+    """
+    from drivers.ptp.vendors.generic import format_exposure_time
+
+    return format_exposure_time(Fraction(t))
+
+
+def format_times(times: Iterable[Fraction]) -> str:
+    """``1/1000, 1/60, 0.8"``."""
+    return ", ".join(format_time(t) for t in times)
+
+
+# ---------------------------------------------------------------------------- validation
+
+#: a requested time this close (in stops) to one the camera offers is snapped to it with
+#: a note; farther off it is refused
+SNAP_TOLERANCE_STOPS = 1 / 3
+
+
+def _stops(a: Fraction, b: Fraction) -> float:
+    """``log2(a / b)`` without overflow for huge or tiny exact values."""
+    return (
+        math.log2(a.numerator)
+        - math.log2(a.denominator)
+        - math.log2(b.numerator)
+        + math.log2(b.denominator)
+    )
+
+
+@dataclass(frozen=True)
+class ExposureRange:
+    """The exposure times a camera can make.
+
+    Attributes
+    ----------
+    allowed : tuple of Fraction
+        The timed settings the camera offers, exact seconds, shortest first.
+    bulb_max : Fraction, optional
+        Longer times are made in bulb (the host opens and closes the shutter) up to
+        this many seconds; None when the body or its driver cannot.
+    """
+
+    allowed: tuple[Fraction, ...]
+    bulb_max: Fraction | None = None
+
+    def __post_init__(self) -> None:
+        times = tuple(sorted({Fraction(t) for t in self.allowed if Fraction(t) > 0}))
+        if not times:
+            raise LimitError("the camera reported no allowed exposure times")
+        object.__setattr__(self, "allowed", times)
+
+    @property
+    def shortest(self) -> Fraction:
+        """The shortest time."""
+        return self.allowed[0]
+
+    @property
+    def longest(self) -> Fraction:
+        """The longest time (in bulb when the camera times bulb exposures)."""
+        return self.bulb_max if self.bulb_max is not None else self.allowed[-1]
+
+    def describe(self) -> str:
+        """``1/8000 to 30"`` (``, longer in bulb up to 1800"``)."""
+        text = f"{format_time(self.shortest)} to {format_time(self.allowed[-1])}"
+        if self.bulb_max is not None:
+            text += f", longer in bulb up to {format_time(self.bulb_max)}"
+        return text
+
+
+@dataclass(frozen=True)
+class Snapped:
+    """A requested exposure time and the camera time that will be shot for it."""
+
+    requested: Fraction
+    time: Fraction
+    label: str = ""
+
+    @property
+    def stops(self) -> float:
+        """Signed distance, stops (positive: the camera time is longer)."""
+        return _stops(self.time, self.requested)
+
+    @property
+    def exact(self) -> bool:
+        """Whether the camera makes exactly the requested time (or shows it the same)."""
+        return self.time == self.requested or format_time(self.time) == format_time(self.requested)
+
+    def note(self) -> str:
+        """``1/8000 is not a setting of the camera: 1/10000 is used (-0.32 stop)``."""
+        what = self.label or format_time(self.requested)
+        return (
+            f"{what} is not a setting of the camera: {format_time(self.time)} is used "
+            f"({self.stops:+.2f} stop)"
+        )
+
+
+def snap_time(t: Fraction, rng: ExposureRange, *, label: str = "") -> Snapped:
+    """The camera time shot for ``t``: itself, its nearest setting within 1/3 stop, or refused.
+
+    Raises
+    ------
+    LimitError
+        When ``t`` lies farther than :data:`SNAP_TOLERANCE_STOPS` from every time the
+        camera can make; the message gives the camera's range.
+    """
     t = Fraction(t)
-    if t >= Fraction(1, 2):
-        return str(t.numerator) if t.denominator == 1 else f"{float(t):.3g}"
-    inverse = 1 / float(t)
-    if abs(inverse - round(inverse)) < 0.05 * inverse:
-        return f"1/{round(inverse)}"
-    return f"{float(t):.4g}"
+    what = label or format_time(t)
+    if t <= 0:
+        raise LimitError(f"exposure {what} must be longer than 0 s")
+    if rng.bulb_max is not None and rng.allowed[-1] < t <= rng.bulb_max:
+        return Snapped(t, t, label)  # timed by the host in bulb: exact
+    best = min(rng.allowed, key=lambda a: abs(_stops(a, t)))
+    if abs(_stops(best, t)) <= SNAP_TOLERANCE_STOPS + 1e-9:
+        return Snapped(t, best, label)
+    if t < rng.shortest or t > rng.longest:
+        where = "shorter" if t < rng.shortest else "longer"
+        raise LimitError(
+            f"exposure {what} is {where} than the camera can make (its range is {rng.describe()})"
+        )
+    raise LimitError(
+        f"exposure {what} is {abs(_stops(best, t)):.2f} stop from the camera's nearest "
+        f"setting ({format_time(best)}); give a time within 1/3 stop of one it offers "
+        f"(range {rng.describe()})"
+    )
+
+
+def snap_bracket(
+    times: Sequence[Fraction], rng: ExposureRange, *, labels: Sequence[str] | None = None
+) -> list[Snapped]:
+    """Snap every time of a bracket (shortest first); refuse ranges and duplicates.
+
+    Raises
+    ------
+    LimitError
+        A time outside the camera's range, or two requested times that end up as the
+        same camera time (the bracket would silently lose a frame).
+    """
+    if not times:
+        raise ConfigError("an empty bracket")
+    names = list(labels) if labels is not None else [""] * len(times)
+    snapped = [snap_time(t, rng, label=n) for t, n in zip(times, names, strict=True)]
+    by_time: dict[Fraction, Snapped] = {}
+    for s in snapped:
+        other = by_time.get(s.time)
+        if other is not None:
+            a = other.label or format_time(other.requested)
+            b = s.label or format_time(s.requested)
+            if other.requested == s.requested:
+                what = f"exposure {b} is given twice"
+            else:
+                what = f"exposures {a} and {b} are both shot as {format_time(s.time)}"
+            raise LimitError(f"{what}; every frame of a bracket needs its own time")
+        by_time[s.time] = s
+    return sorted(snapped, key=lambda s: s.time)
+
+
+def check_ev_span(evs: Sequence[Fraction | float], rng: ExposureRange) -> None:
+    """Refuse EV steps that span more stops than the camera's whole range, whatever base.
+
+    Raises
+    ------
+    LimitError
+        With the span and the camera's range.
+    """
+    steps = [Fraction(e) for e in evs]
+    if not steps:
+        return
+    span = float(max(steps) - min(steps))
+    width = _stops(rng.longest, rng.shortest)
+    if span > width + 2 * SNAP_TOLERANCE_STOPS:
+        shown = ",".join(format_ev(e) for e in sorted(steps))
+        raise LimitError(
+            f"EV steps {shown} span {span:g} stops, more than the camera's whole range "
+            f"({rng.describe()}, {width:.1f} stops)"
+        )
+
+
+def ev_bracket(
+    base: Fraction, evs: Iterable[Fraction | float], rng: ExposureRange | Sequence[Fraction]
+) -> list[Snapped]:
+    """Times ``base * 2**ev`` snapped to the camera's settings (refused, never dropped)."""
+    if not isinstance(rng, ExposureRange):
+        rng = ExposureRange(tuple(rng))
+    evs = list(evs)
+    times = [ev_time(base, ev) for ev in evs]
+    labels = [f"EV {format_ev(ev)} from {format_time(base)} ({format_time(t)})"
+              for ev, t in zip(evs, times, strict=True)]  # fmt: skip
+    return snap_bracket(times, rng, labels=labels)
 
 
 def nearest(value: Fraction | float, allowed: Sequence[Fraction]) -> Fraction:
     """The allowed time nearest to ``value`` in stops (log2)."""
     if not allowed:
         raise LimitError("the camera reported no allowed exposure times")
-    v = math.log2(float(value))
-    return min(allowed, key=lambda a: abs(math.log2(float(a)) - v))
-
-
-def ev_bracket(base: Fraction, evs: Iterable[float], allowed: Sequence[Fraction]) -> list[Fraction]:
-    """Times ``base * 2**ev`` snapped to the camera's values, duplicates dropped, sorted."""
-    out = sorted({nearest(Fraction(base) * Fraction(2.0**ev), allowed) for ev in evs})
-    return out
+    v = Fraction(value)
+    return min(allowed, key=lambda a: abs(_stops(Fraction(a), v)))
 
 
 @dataclass(frozen=True)
@@ -133,11 +372,27 @@ class Metering:
     highlight: float
     shadow: float
     clipped_highlights: bool = False
+    #: log-average scene radiance (full-scale units per second), None when not metered
+    average: float | None = None
 
     @property
     def stops(self) -> float:
         """Scene dynamic range in stops."""
         return math.log2(self.highlight / self.shadow)
+
+    def metered_time(self) -> float:
+        """The time that puts the log-average radiance at middle grey (seconds).
+
+        Average metering as a reflected-light meter does it: the log-mean scene
+        luminance lands at :data:`MIDDLE_GREY` of full scale (the 0.18 "key" of
+        Reinhard, Stark, Shirley & Ferwerda 2002). EV brackets are centred on it.
+        """
+        level = self.average if self.average else math.sqrt(self.highlight * self.shadow)
+        return MIDDLE_GREY / level
+
+
+#: fraction of full scale (linear) where metering puts the scene's log-average
+MIDDLE_GREY = 0.18
 
 
 @dataclass(frozen=True)

@@ -16,14 +16,19 @@ where the camera writes them: a thumbnail averages a small sun away.
 
 from __future__ import annotations
 
+import contextlib
+import dataclasses
 import math
+import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from fractions import Fraction
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 
-from rig.errors import DataError
+from rig.errors import DataError, RigError
 from rig.exposure import Metering, nearest
 
 #: 8-bit code treated as clipped in a test shot
@@ -46,6 +51,94 @@ def decode_jpeg_luma(data: bytes) -> np.ndarray:
     if img is None:
         raise DataError("the camera's test-shot JPEG could not be decoded")
     return img.max(axis=2)
+
+
+@dataclass
+class ShotTiming:
+    """Wall seconds one test shot took, step by step, and what the camera wrote.
+
+    What a dry run learns about the camera from its test shots: ``files`` are the
+    sizes the camera reports for each file (ObjectInfo), ``download_s`` the time the
+    files took to reach the disk (only when they were downloaded, else None).
+    """
+
+    exposure_time: Fraction
+    apply_s: float = 0.0
+    trigger_s: float = 0.0
+    read_s: float = 0.0
+    files: list[tuple[str, int]] = dataclasses.field(default_factory=list)
+    download_s: float | None = None
+    total_s: float = 0.0
+
+    @property
+    def bytes(self) -> int:
+        """Bytes of every file of the shot."""
+        return sum(size for _, size in self.files)
+
+
+def metering_shot(
+    camera: Any,
+    exposure: Any,
+    *,
+    download_to: Path | None = None,
+    timings: list[ShotTiming] | None = None,
+) -> np.ndarray:
+    """Take one metering shot and return its 8-bit luma; nothing stays on the card.
+
+    The luma comes from the shot's full-size JPEG where the camera writes one (a
+    thumbnail averages a small sun away), else from its thumbnail. With
+    ``download_to`` every file of the shot is downloaded there first, as a session
+    would (the dry run's measurement of the link); ``timings`` receives how long each
+    step took.
+    """
+    t0 = time.monotonic()
+    camera.apply(exposure)
+    t1 = time.monotonic()
+    objects = camera.trigger()
+    t2 = time.monotonic()
+    record = ShotTiming(
+        exposure.exposure_time,
+        apply_s=t1 - t0,
+        trigger_s=t2 - t1,
+        files=[(obj.filename, int(obj.size or 0)) for obj in objects],
+    )
+    try:
+        jpeg = None
+        if download_to is not None:
+            saved = []
+            for k, obj in enumerate(objects):
+                ext = Path(obj.filename).suffix.lower() or ".bin"
+                saved.append(camera.download(obj, download_to / f"test{k}{ext}", None))
+            record.download_s = time.monotonic() - t2
+            record.files = [
+                (obj.filename, int(f.size)) for obj, f in zip(objects, saved, strict=True)
+            ]
+            for f in saved:
+                if f.path.suffix.lower() in (".jpg", ".jpeg") and jpeg is None:
+                    jpeg = f.path.read_bytes()
+        t3 = time.monotonic()
+        for obj in objects if not jpeg else ():  # a full-size JPEG first
+            jpeg = camera.preview(obj)
+            if jpeg:
+                break
+        for obj in objects if not jpeg else ():
+            jpeg = camera.thumbnail(obj)
+            if jpeg:
+                break
+        record.read_s = time.monotonic() - t3
+        if not jpeg:
+            raise DataError(
+                f"{camera.label} gives no thumbnail or JPEG to meter from; use "
+                "--bracket EVS --base TIME or --times instead of --bracket auto"
+            )
+        return decode_jpeg_luma(jpeg)
+    finally:
+        for obj in objects:
+            with contextlib.suppress(RigError):
+                camera.delete(obj)
+        record.total_s = time.monotonic() - t0
+        if timings is not None:
+            timings.append(record)
 
 
 @dataclass(frozen=True)
@@ -117,6 +210,7 @@ def meter_scene(
     ):
         long = take(nearest(long.exposure_time * 32, times))
 
+    average = _log_average(shots)
     hi_code = brightest(short.luma)
     clipped = hi_code >= CLIP_CODE
     hi = max(float(srgb_to_linear(hi_code / 255.0)), FLOOR) / float(short.exposure_time)
@@ -127,4 +221,27 @@ def meter_scene(
     lo = max(lo_level, FLOOR / 4) / float(long.exposure_time)
     if not (math.isfinite(hi) and math.isfinite(lo)) or lo <= 0:
         raise DataError("metering produced no usable levels (is the lens cap on?)")
-    return Metering(highlight=hi, shadow=min(lo, hi), clipped_highlights=clipped), shots
+    metering = Metering(
+        highlight=hi, shadow=min(lo, hi), clipped_highlights=clipped, average=average
+    )
+    return metering, shots
+
+
+def _log_average(shots: Sequence[TestShot]) -> float | None:
+    """Log-average radiance (full-scale/s) from the best-exposed test shot.
+
+    The shot with the most pixels between the JPEG floor and the clip code is used;
+    its linear levels, clamped to ``[FLOOR, 1]``, are averaged in log2 and divided by
+    its time (the average a reflected-light meter takes, in full-scale units).
+    """
+
+    def usable(shot: TestShot) -> int:
+        lin = srgb_to_linear(shot.luma / 255.0)
+        return int(((lin >= FLOOR) & (shot.luma < CLIP_CODE)).sum())
+
+    best = max(shots, key=usable, default=None)
+    if best is None or best.luma.size == 0:
+        return None
+    lin = np.clip(srgb_to_linear(best.luma / 255.0), FLOOR, 1.0)
+    value = float(2.0 ** np.mean(np.log2(lin))) / float(best.exposure_time)
+    return value if math.isfinite(value) and value > 0 else None

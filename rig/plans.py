@@ -27,13 +27,20 @@ from __future__ import annotations
 
 import math
 import re
-from collections.abc import Generator, Mapping, Sequence
+from collections.abc import Callable, Generator, Mapping, Sequence
 from dataclasses import dataclass, field
 from fractions import Fraction
 from typing import Any
 
 from rig.errors import ConfigError
-from rig.exposure import format_time
+from rig.exposure import (
+    ExposureRange,
+    ev_time,
+    format_ev,
+    format_time,
+    snap_bracket,
+    snap_time,
+)
 
 _POSITION = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
 
@@ -47,8 +54,8 @@ class Exposure:
     iso: int | None = None
 
     def describe(self) -> str:
-        """``1/250 s f/8 ISO 100``."""
-        parts = [f"{format_time(self.exposure_time)} s"]
+        """``1/250 f/8 ISO 100``, ``2" f/8`` (the time as photographers write it)."""
+        parts = [format_time(self.exposure_time)]
         if self.f_number:
             parts.append(f"f/{self.f_number:g}")
         if self.iso:
@@ -105,9 +112,14 @@ class Auto:
 
 @dataclass(frozen=True)
 class EVs:
-    """EV offsets around a base time (the camera's current time when ``base`` is None)."""
+    """EV offsets around a base time: ``base`` or, when it is None, the metered exposure.
 
-    steps: tuple[float, ...]
+    The metered exposure puts the scene's log-average at middle grey
+    (:meth:`rig.exposure.Metering.metered_time`), measured by test shots at the
+    position; never the time the camera happens to be set to.
+    """
+
+    steps: tuple[Fraction | float, ...]
     base: Fraction | None = None
 
 
@@ -218,9 +230,70 @@ def lightfield(
         yield from bracket_at(pos, policy, f_number=f_number, iso=iso)
 
 
+@dataclass(frozen=True)
+class ShotCost:
+    """What shots and moves cost in wall seconds, measured by test shots or assumed.
+
+    Attributes
+    ----------
+    bytes_per_shot : int
+        Bytes of every file one shot writes (the camera's reported sizes).
+    link_bytes_per_s : float
+        Download bandwidth, used when ``download_s`` is not measured.
+    overhead_s : float
+        Wall seconds per shot besides its exposure and download: setting the
+        exposure, the camera's processing and card write, bookkeeping.
+    download_s : float, optional
+        Measured wall seconds to download ``bytes_per_shot`` (to disk, hashed).
+    test_shot_s : float
+        Wall seconds per metering test shot besides its exposure.
+    clock_scale : float
+        Wall seconds per device second: 1 for real devices, the ``--time-scale`` of
+        simulated ones.
+    move_overhead_s : float
+        Wall seconds per move beyond the profile's motion and settle time.
+    first_shot_extra_s : float
+        What the first shot of a run takes beyond the others (a camera waking up, a
+        simulated one building its scene), counted once.
+    source : str
+        Where the figures come from (``"a test shot"``, ``"defaults"``).
+    """
+
+    bytes_per_shot: int = 30_000_000
+    link_bytes_per_s: float = 35e6
+    overhead_s: float = 0.0
+    download_s: float | None = None
+    test_shot_s: float = 0.0
+    clock_scale: float = 1.0
+    move_overhead_s: float = 0.0
+    first_shot_extra_s: float = 0.0
+    source: str = "defaults"
+
+    def shot_download_s(self, n_bytes: int | None = None) -> float:
+        """Wall seconds to download ``n_bytes`` (default: one shot)."""
+        n = self.bytes_per_shot if n_bytes is None else n_bytes
+        if self.download_s is not None and self.bytes_per_shot > 0:
+            return self.download_s * n / self.bytes_per_shot
+        return n / self.link_bytes_per_s if self.link_bytes_per_s > 0 else 0.0
+
+
+@dataclass(frozen=True)
+class Metered:
+    """What metering a position gave: the bracket, its test shots, notes."""
+
+    exposures: list[Exposure]
+    test_times: list[Fraction] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)
+    reason: str = ""
+
+
 @dataclass
 class PlanSummary:
-    """What a dry run found: shots, positions, estimated time and disk use."""
+    """What a dry run found: shots, positions, estimated time and disk use.
+
+    Times are wall seconds (device seconds times the cost's clock scale, plus the
+    measured overheads).
+    """
 
     positions: list[str] = field(default_factory=list)
     shots: list[Expose] = field(default_factory=list)
@@ -228,23 +301,76 @@ class PlanSummary:
     exposure_s: float = 0.0
     motion_s: float = 0.0
     transfer_s: float = 0.0
+    overhead_s: float = 0.0
+    metering_s: float = 0.0
+    homing_s: float = 0.0
+    hidden_s: float = 0.0
+    test_shots: int = 0
     disk_bytes: int = 0
     metered: bool = False
+    notes: list[str] = field(default_factory=list)
+    cost: ShotCost = field(default_factory=ShotCost)
 
     @property
     def total_s(self) -> float:
-        """Estimated wall time without overlap (an upper bound)."""
-        return self.exposure_s + self.motion_s + self.transfer_s
+        """Estimated wall time of the run (downloads overlapping moves taken off)."""
+        return max(
+            0.0,
+            self.exposure_s * self.cost.clock_scale
+            + self.overhead_s
+            + self.transfer_s
+            + self.motion_s
+            + self.metering_s
+            + self.homing_s
+            + (self.cost.first_shot_extra_s if self.shots or self.test_shots else 0.0)
+            - self.hidden_s,
+        )
+
+    def as_json(self) -> dict[str, Any]:
+        """The dry run as one JSON document (times as exact fractions and as shown)."""
+        return {
+            "positions": list(self.positions),
+            "shots": [
+                {
+                    "position": s.position,
+                    "index": s.index,
+                    "exposure_time": str(Fraction(s.exposure.exposure_time)),
+                    "shown": format_time(s.exposure.exposure_time),
+                }
+                for s in self.shots
+            ],
+            "moves": [{"position": m.position, "target": dict(m.target)} for m in self.moves],
+            "metered": self.metered,
+            "notes": list(self.notes),
+            "estimate": {
+                "total_s": self.total_s,
+                "exposure_s": self.exposure_s * self.cost.clock_scale,
+                "overhead_s": self.overhead_s,
+                "transfer_s": self.transfer_s,
+                "motion_s": self.motion_s,
+                "metering_s": self.metering_s,
+                "homing_s": self.homing_s,
+                "first_shot_s": self.cost.first_shot_extra_s,
+                "overlap_s": self.hidden_s,
+                "test_shots": self.test_shots,
+                "disk_bytes": self.disk_bytes,
+                "source": self.cost.source,
+            },
+        }
 
 
 def summarize(
     plan: Plan,
     *,
-    assume_bracket: Sequence[Exposure],
-    move_seconds=None,
-    bytes_per_frame: int = 30_000_000,
-    link_bytes_per_s: float = 35e6,
-    current_time: Fraction | None = None,
+    assume_bracket: Sequence[Exposure] = (),
+    meter: Callable[[Meter], Metered] | None = None,
+    move_seconds: Callable[[Mapping[str, float], Mapping[str, float]], float] | None = None,
+    bytes_per_frame: int | None = None,
+    link_bytes_per_s: float | None = None,
+    exposure_range: ExposureRange | None = None,
+    cost: ShotCost | None = None,
+    start: Mapping[str, float] | None = None,
+    homing_s: float = 0.0,
 ) -> PlanSummary:
     """Dry-run a plan without touching a device.
 
@@ -253,19 +379,44 @@ def summarize(
     plan : generator
         The plan.
     assume_bracket : sequence of Exposure
-        What a :class:`Meter` step is assumed to return for ``Auto`` (the worst case).
+        What a :class:`Meter` step that needs metering is assumed to return, when no
+        ``meter`` is given.
+    meter : callable, optional
+        ``meter(step) -> Metered`` for steps that need metering (the dry run meters
+        where the rig is and assumes the result at every such position).
     move_seconds : callable, optional
-        ``move_seconds(from_target, to_target) -> seconds`` from the rig profile.
-    bytes_per_frame : int
-        Expected size of one shot's files.
-    link_bytes_per_s : float
-        Camera link bandwidth.
-    current_time : Fraction, optional
-        The camera's exposure time now: the base of EV brackets without one.
+        ``move_seconds(from_target, to_target) -> seconds`` from the rig profile
+        (device seconds, settle included).
+    bytes_per_frame, link_bytes_per_s : optional
+        Shot size and link bandwidth when no ``cost`` is given.
+    exposure_range : ExposureRange, optional
+        The camera's times: brackets are snapped (and refused) exactly as the run
+        will, and the notes say what was snapped.
+    cost : ShotCost, optional
+        Measured per-shot costs.
+    start : mapping, optional
+        Where the rig is now (the first move is timed from there).
+    homing_s : float
+        Wall seconds of a homing cycle the run will make first.
     """
-    s = PlanSummary()
-    here: Mapping[str, float] = {}
+    if cost is None:
+        cost = ShotCost(
+            bytes_per_shot=30_000_000 if bytes_per_frame is None else int(bytes_per_frame),
+            link_bytes_per_s=35e6 if link_bytes_per_s is None else float(link_bytes_per_s),
+        )
+    s = PlanSummary(cost=cost, homing_s=float(homing_s))
+    here: dict[str, float] = dict(start or {})
     reply: Any = None
+    metered_cache: dict[Any, Metered] = {}
+    noted: set[str] = set()
+    last_shot_of: dict[str, float] = {}  # position -> download seconds of its last shot
+    previous_position: str | None = None
+
+    def note(text: str) -> None:
+        if text not in noted:
+            noted.add(text)
+            s.notes.append(text)
+
     while True:
         try:
             step = plan.send(reply)
@@ -276,33 +427,95 @@ def summarize(
             s.moves.append(step)
             if step.position not in s.positions:
                 s.positions.append(step.position)
+            move_wall = 0.0
             if move_seconds is not None:
-                s.motion_s += move_seconds(here, step.target)
+                device_s = float(move_seconds(here, step.target))
+                if device_s > 0:
+                    move_wall = device_s * cost.clock_scale + cost.move_overhead_s
+            s.motion_s += move_wall
+            if previous_position is not None and previous_position in last_shot_of:
+                # the last download of a position overlaps the move to the next one
+                s.hidden_s += min(last_shot_of.pop(previous_position), move_wall)
             here = {**here, **step.target}
         elif isinstance(step, Meter):
             if step.position not in s.positions:
                 s.positions.append(step.position)
-            reply = resolve_static(step, current_time) or list(assume_bracket)
-            s.metered = s.metered or isinstance(step.policy, Auto)
+            static = resolve_static(step, exposure_range)
+            if static is not None:
+                reply, notes = static
+            else:
+                s.metered = True
+                key = (step.policy, step.f_number, step.iso)
+                found = metered_cache.get(key)
+                if found is None and meter is not None:
+                    found = meter(step)
+                    metered_cache[key] = found
+                if found is not None:
+                    reply, notes = list(found.exposures), list(found.notes)
+                    s.test_shots += len(found.test_times)
+                    s.metering_s += sum(
+                        float(t) * cost.clock_scale + cost.test_shot_s for t in found.test_times
+                    )
+                else:
+                    reply, notes = list(assume_bracket), []
+            for n in notes:
+                note(n)
         elif isinstance(step, Expose):
+            exposure = step.exposure
+            if exposure_range is not None:
+                snapped = snap_time(exposure.exposure_time, exposure_range)
+                if not snapped.exact:
+                    note(snapped.note())
+                exposure = Exposure(snapped.time, exposure.f_number, exposure.iso)
+                step = Expose(step.position, step.index, exposure)
             s.shots.append(step)
-            s.exposure_s += float(step.exposure.exposure_time)
-            s.transfer_s += bytes_per_frame / link_bytes_per_s
-            s.disk_bytes += bytes_per_frame
+            s.exposure_s += float(exposure.exposure_time)
+            s.overhead_s += cost.overhead_s
+            download = cost.shot_download_s()
+            s.transfer_s += download
+            s.disk_bytes += cost.bytes_per_shot
+            last_shot_of[step.position] = download
+            previous_position = step.position
     return s
 
 
-def resolve_static(step: Meter, current_time: Fraction | None = None) -> list[Exposure] | None:
-    """The exposures of a Meter step that needs no metering (Times, or EVs with a base)."""
+def requested_times(step: Meter, base: Fraction | None = None) -> list[tuple[Fraction, str]] | None:
+    """The times a Meter step asks for, with labels, when no metering is needed.
+
+    Times come as given; EV steps are ``base * 2**ev`` around the policy's base (or
+    ``base``, the metered exposure). None for ``Auto``, or ``EVs`` without any base.
+    """
     policy = step.policy
     if isinstance(policy, Times):
-        return [Exposure(Fraction(t), step.f_number, step.iso) for t in policy.times]
+        return [(Fraction(t), "") for t in policy.times]
     if isinstance(policy, EVs):
-        base = policy.base if policy.base is not None else current_time
-        if base is None:
+        b = policy.base if policy.base is not None else base
+        if b is None:
             return None
-        return [
-            Exposure(Fraction(base) * Fraction(2.0**ev), step.f_number, step.iso)
-            for ev in sorted(policy.steps)
-        ]
+        b = Fraction(b)
+        out = []
+        for ev in sorted(Fraction(e) for e in policy.steps):
+            t = ev_time(b, ev)
+            out.append((t, f"EV {format_ev(ev)} from {format_time(b)} ({format_time(t)})"))
+        return out
     return None
+
+
+def resolve_static(
+    step: Meter, exposure_range: ExposureRange | None = None, *, base: Fraction | None = None
+) -> tuple[list[Exposure], list[str]] | None:
+    """The exposures of a Meter step that needs no metering, and notes on snapping.
+
+    With ``exposure_range`` the times are snapped to the camera's settings (within
+    1/3 stop, noted) or refused (:class:`~rig.errors.LimitError`): the same rule the
+    run applies. None when the step must meter first.
+    """
+    wanted = requested_times(step, base)
+    if wanted is None:
+        return None
+    if exposure_range is None:
+        exposures = [Exposure(t, step.f_number, step.iso) for t, _ in wanted]
+        return sorted(exposures, key=lambda e: e.exposure_time), []
+    snapped = snap_bracket([t for t, _ in wanted], exposure_range, labels=[n for _, n in wanted])
+    exposures = [Exposure(x.time, step.f_number, step.iso) for x in snapped]
+    return exposures, [x.note() for x in snapped if not x.exact]

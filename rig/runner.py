@@ -29,6 +29,7 @@ What it guarantees:
 from __future__ import annotations
 
 import contextlib
+import math
 import queue
 import threading
 import time
@@ -38,11 +39,20 @@ from fractions import Fraction
 from pathlib import Path
 from typing import Any
 
-from rig.errors import ConfigError, DataError, DeviceError, RigError, StorageError
-from rig.exposure import NoiseModel, format_time, nearest, plan_bracket
+from rig.errors import ConfigError, DeviceError, RigError, StorageError
+from rig.exposure import (
+    ExposureRange,
+    Metering,
+    NoiseModel,
+    check_ev_span,
+    format_time,
+    nearest,
+    plan_bracket,
+    snap_time,
+)
 from rig.journal import CaptureDir, Journal, free_bytes, sha256_file
-from rig.metering import decode_jpeg_luma, meter_scene
-from rig.plans import Auto, Expose, Exposure, Meter, Move, Plan, Settle, resolve_static
+from rig.metering import meter_scene, metering_shot
+from rig.plans import Auto, EVs, Expose, Exposure, Meter, Move, Plan, Settle, resolve_static
 from rig.protocols import Camera, CapturedObject, Rig, SavedFile
 
 Event = dict[str, Any]
@@ -140,7 +150,8 @@ class Runner:
         self._transfers = 0
         self._transfers_cv = threading.Condition()
         self._worker: threading.Thread | None = None
-        self._allowed: list[Fraction] | None = None
+        self._range: ExposureRange | None = None
+        self._noted: set[Fraction] = set()
         self.position: str | None = None
         self._pending: Move | None = None
         self._done: dict[tuple[str, int], _Done] = {}
@@ -222,10 +233,10 @@ class Runner:
 
     # ------------------------------------------------------------------ devices
 
-    def _allowed_times(self) -> list[Fraction]:
-        if self._allowed is None:
-            self._allowed = sorted(self.camera.allowed_exposure_times())
-        return self._allowed
+    def _exposure_range(self) -> ExposureRange:
+        if self._range is None:
+            self._range = camera_exposure_range(self.camera)
+        return self._range
 
     def _session_settings(self, exposure: Exposure) -> Exposure:
         """The plan's exposure with the session's aperture and ISO where it leaves them.
@@ -428,85 +439,92 @@ class Runner:
     # ------------------------------------------------------------------ metering
 
     def _meter(self, step: Meter) -> list[Exposure]:
+        """The bracket of a position: given, around a base, or metered; journaled.
+
+        Given times and EV brackets are snapped to the camera's settings within 1/3
+        stop (with a note) or refused with the camera's range, never clamped; two
+        times that would be shot alike are refused. An EV bracket without a base is
+        centred on the metered exposure of this position.
+        """
         if step.position in self._metered:
             return self._metered[step.position]
-        allowed = self._allowed_times()
-        static = resolve_static(step, self.camera.current_exposure_time())
+        rng = self._exposure_range()
+        static = resolve_static(step, rng)
         reason = "given by the plan"
         found: dict[str, Any] = {}
         if static is None:
-            if not isinstance(step.policy, Auto):
+            if not isinstance(step.policy, Auto | EVs):
                 raise ConfigError(f"cannot resolve the bracket policy {step.policy!r}")
+            if isinstance(step.policy, EVs):
+                check_ev_span(step.policy.steps, rng)  # before anything moves or meters
             self._ensure_at(step.position)
-            metering, shots = meter_scene(self._test_shot(step), allowed)
-            choice = plan_bracket(
-                metering,
-                allowed,
-                noise=self.noise,
-                target_snr=step.policy.target_snr,
-                max_shots=step.policy.max_shots,
-            )
-            static = [Exposure(t, step.f_number, step.iso) for t in choice.times]
-            reason = f"{choice.reason}; metered with {len(shots)} test shot(s)"
+            metering, shots = meter_scene(self._test_shot(step), list(rng.allowed))
             found = {
                 "metering": {
                     "highlight": metering.highlight,
                     "shadow": metering.shadow,
                     "stops": metering.stops,
+                    "average": metering.average,
                     "clipped_highlights": metering.clipped_highlights,
-                    "covered_shadow": choice.covered_shadow,
-                    "fixed_2ev_count": choice.fixed_2ev_count,
                     "test_shots": [str(s.exposure_time) for s in shots],
                 }
             }
-        snapped: list[Exposure] = []
-        for e in static:
-            t = nearest(e.exposure_time, allowed)
-            if all(s.exposure_time != t for s in snapped):
-                snapped.append(Exposure(t, e.f_number, e.iso))
-        snapped.sort(key=lambda e: e.exposure_time)
+            if isinstance(step.policy, Auto):
+                choice = plan_bracket(
+                    metering,
+                    rng.allowed,
+                    noise=self.noise,
+                    target_snr=step.policy.target_snr,
+                    max_shots=step.policy.max_shots,
+                )
+                static = ([Exposure(t, step.f_number, step.iso) for t in choice.times], [])
+                reason = f"{choice.reason}; metered with {len(shots)} test shot(s)"
+                found["metering"]["covered_shadow"] = choice.covered_shadow
+                found["metering"]["fixed_2ev_count"] = choice.fixed_2ev_count
+            else:
+                base, base_notes = metered_base(metering, rng)
+                static = resolve_static(step, rng, base=base)
+                assert static is not None
+                static = (static[0], [*base_notes, *static[1]])
+                reason = (
+                    f"EV steps around the metered exposure {format_time(base)} (scene "
+                    f"average at middle grey); metered with {len(shots)} test shot(s)"
+                )
+                found["base"] = str(base)
+        exposures, notes = static
         self._log_behind_downloads(
             "metered",
             position=step.position,
-            exposures=[e.as_json() for e in snapped],
+            exposures=[e.as_json() for e in exposures],
             reason=reason,
+            notes=notes,
             **found,
         )
         self.emit(
             {
                 "event": "metered",
                 "position": step.position,
-                "times": [format_time(e.exposure_time) for e in snapped],
+                "times": [format_time(e.exposure_time) for e in exposures],
                 "reason": reason,
+                "notes": notes,
             }
         )
-        self._metered[step.position] = snapped
-        return snapped
+        self._metered[step.position] = exposures
+        return exposures
+
+    def _snap_exposure(self, exposure: Exposure) -> Exposure:
+        """A plan's exposure on a time the camera makes (1/3 stop at most, noted)."""
+        snapped = snap_time(exposure.exposure_time, self._exposure_range())
+        if not snapped.exact and snapped.requested not in self._noted:
+            self._noted.add(snapped.requested)
+            self.emit({"event": "note", "text": snapped.note()})
+        if snapped.time == exposure.exposure_time:
+            return exposure
+        return Exposure(snapped.time, exposure.f_number, exposure.iso)
 
     def _test_shot(self, step: Meter) -> Callable[[Fraction], Any]:
         def shoot(t: Fraction):
-            self.camera.apply(Exposure(t, step.f_number, step.iso))
-            objects = self.camera.trigger()
-            try:
-                jpeg = None
-                for obj in objects:  # a full-size JPEG first: thumbnails lose a small sun
-                    jpeg = self.camera.preview(obj)
-                    if jpeg:
-                        break
-                for obj in objects if not jpeg else ():
-                    jpeg = self.camera.thumbnail(obj)
-                    if jpeg:
-                        break
-                if not jpeg:
-                    raise DataError(
-                        f"{self.camera.label} gives no thumbnail or JPEG to meter from; use "
-                        "--bracket EVS or --times instead of --bracket auto"
-                    )
-                return decode_jpeg_luma(jpeg)
-            finally:
-                for obj in objects:
-                    with contextlib.suppress(RigError):
-                        self.camera.delete(obj)
+            return metering_shot(self.camera, Exposure(t, step.f_number, step.iso))
 
         return shoot
 
@@ -560,7 +578,8 @@ class Runner:
                         raise Interrupted("stopped by the operator")
                     self._ensure_at(step.position)
                     self._wait_transfers()
-                    applied = self.camera.apply(self._session_settings(step.exposure))
+                    wanted = self._snap_exposure(self._session_settings(step.exposure))
+                    applied = self.camera.apply(wanted)
                     if self._locked is None:
                         self._locked = (applied.f_number, applied.iso)
                     self.emit(
@@ -609,6 +628,29 @@ class Runner:
     def _drain_quietly(self) -> None:
         with contextlib.suppress(Exception):
             self._wait_downloads()
+
+
+def camera_exposure_range(camera: Camera) -> ExposureRange:
+    """The camera's exposure times, with its bulb range where its driver times bulb."""
+    bulb = getattr(camera, "bulb_max", None)
+    return ExposureRange(
+        tuple(camera.allowed_exposure_times()),
+        bulb_max=Fraction(bulb) if bulb is not None else None,
+    )
+
+
+def metered_base(metering: Metering, rng: ExposureRange) -> tuple[Fraction, list[str]]:
+    """The camera time nearest the metered exposure, with a note when it is far off."""
+    wanted = metering.metered_time()
+    base = nearest(Fraction(wanted), rng.allowed)
+    notes = []
+    if abs(math.log2(float(base) / wanted)) > 1 / 3:
+        where = "shorter" if wanted < float(base) else "longer"
+        notes.append(
+            f"the metered exposure ({format_time(Fraction(wanted))}) is {where} than the "
+            f"camera can make; the bracket is centred on {format_time(base)}"
+        )
+    return base, notes
 
 
 def frames_of(directory: CaptureDir) -> dict[tuple[str, int], dict[str, Any]]:

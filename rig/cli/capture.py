@@ -45,17 +45,30 @@ def register(app: typer.Typer, sim: typer.Typer) -> None:
 # ---------------------------------------------------------------------------- options
 
 
-def policy_spec(bracket: str | None, times: str | None) -> dict[str, Any]:
-    """Bracket policy JSON from ``--bracket auto|EVS`` or ``--times``."""
-    from rig.exposure import parse_evs, parse_times
+def policy_spec(bracket: str | None, times: str | None, base: str | None = None) -> dict[str, Any]:
+    """Bracket policy JSON from ``--bracket auto|EVS [--base TIME]`` or ``--times``.
 
-    if times and bracket and bracket != "auto":
+    Only the text is checked here (``abc``, ``1/0``, a time or step given twice); the
+    camera's range is checked once the camera is connected, before anything moves.
+    """
+    from rig.exposure import parse_evs, parse_time, parse_times
+
+    if times is not None and bracket and bracket != "auto":
         raise ConfigError("give either --bracket or --times, not both")
-    if times:
+    if times is not None:
+        if base is not None:
+            raise ConfigError("--base centres EV steps (--bracket -2,0,2); --times are absolute")
         return {"times": [str(t) for t in parse_times(times)]}
-    if bracket is None or bracket == "auto":
+    if bracket is None or bracket.strip().lower() == "auto":
+        if base is not None:
+            raise ConfigError(
+                "--base centres EV steps: give them with --bracket, e.g. --bracket -2,0,2 "
+                f"--base {base}"
+            )
         return {"auto": {"target_snr": 10.0, "max_shots": 9}}
-    return {"evs": parse_evs(bracket), "base": None}
+    evs = parse_evs(bracket)
+    centre = str(parse_time(base)) if base is not None else None
+    return {"evs": [str(e) for e in evs], "base": centre}
 
 
 def parse_size(text: str) -> tuple[int, int]:
@@ -158,6 +171,10 @@ class _Display:
                 f"[cyan]{event['position']}[/]: {', '.join(event['times'])}  ({event['reason']})",
                 highlight=False,
             )
+            for note in event.get("notes") or ():
+                p.console.print(f"[yellow]note[/]: {escape(note)}", highlight=False)
+        elif kind == "note":
+            p.console.print(f"[yellow]note[/]: {escape(event['text'])}", highlight=False)
         elif kind == "move":
             p.update(self.t_pos, note=f"-> {event['position']} {event['target']}")
         elif kind == "settled":
@@ -230,11 +247,12 @@ def run_session(
     sim_size: str | None = None,
     accept_position: bool = False,
     check_frame: bool = False,
+    image_format: str | None = None,
 ) -> int:
     """Start (``spec`` given) or resume (``spec`` None) a session; print the summary."""
     from rig import devices
+    from rig.estimate import estimate
     from rig.journal import CaptureDir
-    from rig.plans import Exposure, summarize
     from rig.runner import Interrupted, Runner
     from rig.session import build_plan
 
@@ -262,6 +280,7 @@ def run_session(
         profile = profile or (Path(recorded["profile"]) if recorded.get("profile") else None)
         profile_data = recorded.get("profile_data")
         sim_size = sim_size or recorded.get("sim_size")
+        image_format = image_format or recorded.get("format")
         if time_scale is None:
             time_scale = recorded.get("time_scale")
     if not camera_url:
@@ -271,11 +290,16 @@ def run_session(
         from rig.profile import parse_profile
 
         rig_profile = parse_profile(profile_data, "session.json profile")
-    needs_motion = spec["name"] in ("probe", "lightfield")
+    name = spec["name"]
+    scene_hint = name
+    if name == "python":  # what the plan moves tells which rig (and simulated scene) it needs
+        scene_hint = _plan_scene(spec, root=out if resuming else None)
+    needs_motion = scene_hint in ("probe", "lightfield")
+    what = f"a {name}" if name != "python" else f"the plan {spec['ref']} (it moves the rig)"
     if needs_motion and not motion_url:
-        raise ConfigError(f"a {spec['name']} needs --motion URL (and --profile FILE)")
+        raise ConfigError(f"{what} needs --motion URL (and --profile FILE)")
     if needs_motion and rig_profile is None:
-        raise ConfigError(f"a {spec['name']} needs --profile FILE for {motion_url}")
+        raise ConfigError(f"{what} needs --profile FILE for {motion_url}")
 
     size = parse_size(sim_size) if sim_size else (480, 320)
     with devices.connect(
@@ -283,22 +307,18 @@ def run_session(
         motion_url,
         rig_profile,
         time_scale=time_scale,
-        scene_hint=spec["name"],
+        scene_hint=scene_hint,
         sim_size=size,
+        image_format=image_format or "auto",
     ) as (camera, rig):
         if spec["name"] == "lightfield" and not spec.get("centre") and rig is not None:
             c = rig.centre()
             spec = {**spec, "centre": [c.get("x", 0.0), c.get("y", 0.0)]}
-        allowed = sorted(camera.allowed_exposure_times())
-        worst = [Exposure(t) for t in allowed[:: max(1, len(allowed) // 7)]][:7]
-        summary = summarize(
-            build_plan(spec),
-            assume_bracket=worst,
-            move_seconds=(rig.estimate_seconds if rig is not None else None),
-            bytes_per_frame=devices.bytes_per_shot(camera),
-            link_bytes_per_s=devices.link_bytes_per_s(camera),
-            current_time=camera.current_exposure_time(),
-        )
+        plan_spec = spec
+        root = out if resuming else None  # a resumed Python plan runs the session's copy
+        # exposures are snapped or refused here, exactly as the run will, before anything
+        # moves; the dry run then measures the camera with test shots
+        summary = estimate(lambda: build_plan(plan_spec, root=root), camera, rig, test_shot=False)
         if rig is not None:
             for move in summary.moves:  # an impossible plan fails before anything moves
                 rig.check(move.target)
@@ -311,7 +331,10 @@ def run_session(
             if not report.go:
                 return 1
         if dry_run:
-            _print_dry_run(summary, spec)
+            summary = estimate(
+                lambda: build_plan(plan_spec, root=root), camera, rig, test_shot=True
+            )
+            _print_dry_run(summary, spec, image_format=camera.image_format)
             return 0
         runner_ref: list[Any] = []
         display = _Display(
@@ -326,11 +349,12 @@ def run_session(
             "sim_size": sim_size,
             "time_scale": time_scale,
             "lens": getattr(camera, "lens", None),
+            "format": camera.image_format,
         }
         try:
             with display, _ctrl_c(runner_ref):
                 if not resuming:
-                    from rig.session import _software
+                    from rig.session import _software, keep_plan_copy
 
                     d.create(
                         {
@@ -343,6 +367,7 @@ def run_session(
                             "software": _software(),
                         }
                     )
+                    keep_plan_copy(out, spec)  # a Python plan: resume runs this copy
                 ask = _ask_position if (sys.stdin.isatty() and not as_json) else None
                 runner = Runner(
                     d,
@@ -353,7 +378,7 @@ def run_session(
                     confirm_position=ask,
                 )
                 runner_ref.append(runner)
-                result = runner.run(build_plan(spec), estimate_bytes=summary.disk_bytes)
+                result = runner.run(build_plan(spec, root=out), estimate_bytes=summary.disk_bytes)
         except Interrupted:
             _console.print(f"[yellow]stopped[/]; resume with: rig resume {out}", soft_wrap=True)
             return 130
@@ -390,26 +415,83 @@ def _ask_position(question: str) -> bool:
     return answer.strip().lower() in ("y", "yes")
 
 
-def _print_dry_run(summary: Any, spec: Mapping[str, Any]) -> None:
+def _plan_scene(spec: Mapping[str, Any], *, root: Path | None = None) -> str:
+    """``probe``, ``lightfield`` or ``bracket``: what a Python plan's moves say it shoots."""
+    from fractions import Fraction
+
+    from rig.plans import Exposure, summarize
+    from rig.session import build_plan
+
+    axes: set[str] = set()
+    plan = build_plan(spec, root=root)
+    for move in summarize(plan, assume_bracket=[Exposure(Fraction(1, 60))]).moves:
+        axes.update(move.target)
+    if "azimuth" in axes:
+        return "probe"
+    return "lightfield" if axes else "bracket"
+
+
+def _print_dry_run(summary: Any, spec: Mapping[str, Any], *, image_format: str | None) -> None:
     from rig.exposure import format_time
 
     c = Console()
-    c.print(f"[bold]plan[/]: {spec['name']}  positions: {len(summary.positions)}")
+    name = spec["name"] if spec["name"] != "python" else f"python {spec['ref']}"
+    c.print(
+        f"[bold]plan[/]: {escape(name)}  positions: {len(summary.positions)}  format: "
+        f"{image_format or 'as the camera is set'}",
+        highlight=False,
+    )
     if summary.metered:
         c.print(
-            "brackets are metered at each position; the estimate assumes up to "
-            f"{len(summary.shots) // max(1, len(summary.positions))} shots each"
+            "brackets are metered at each position; the bracket metered here (where the rig "
+            f"is now) is assumed at every one ({summary.test_shots} test shot(s) in all)",
+            highlight=False,
         )
     by_pos: dict[str, list[str]] = {}
     for s in summary.shots:
         by_pos.setdefault(s.position, []).append(format_time(s.exposure.exposure_time))
     for pos, times in by_pos.items():
-        c.print(f"  {pos}: {', '.join(times)}")
+        c.print(f"  {pos}: {', '.join(times)}", highlight=False)
+    for note in summary.notes:
+        c.print(f"[yellow]note[/]: {escape(note)}", highlight=False)
+    cost = summary.cost
+    scale = f"; clock scale {cost.clock_scale:g}" if cost.clock_scale != 1 else ""
+    parts = [
+        f"exposure {summary.exposure_s * cost.clock_scale:.1f} s",
+        f"camera {summary.overhead_s:.1f} s",
+        f"transfer {summary.transfer_s:.1f} s",
+    ]
+    if summary.motion_s:
+        parts.append(f"motion {summary.motion_s:.1f} s")
+    if summary.homing_s:
+        parts.append(f"homing {summary.homing_s:.1f} s")
+    if summary.metering_s:
+        parts.append(f"metering {summary.metering_s:.1f} s")
+    if cost.first_shot_extra_s and (summary.shots or summary.test_shots):
+        parts.append(f"first shot +{cost.first_shot_extra_s:.1f} s")
+    if summary.hidden_s >= 0.05:
+        parts.append(f"overlap -{summary.hidden_s:.1f} s")
     c.print(
-        f"shots: {len(summary.shots)}  time: ~{summary.total_s:.0f} s (exposure "
-        f"{summary.exposure_s:.1f} s, motion {summary.motion_s:.1f} s, transfer "
-        f"{summary.transfer_s:.1f} s)  disk: ~{summary.disk_bytes / 1e6:.0f} MB"
+        f"shots: {len(summary.shots)}  time: ~{_duration(summary.total_s)} ({', '.join(parts)})"
+        f"  disk: ~{_size(summary.disk_bytes)} ({_size(cost.bytes_per_shot)} per shot, from "
+        f"{cost.source}{scale})",
+        highlight=False,
     )
+
+
+def _duration(seconds: float) -> str:
+    if seconds < 100:
+        return f"{seconds:.0f} s" if seconds >= 10 else f"{seconds:.1f} s"
+    if seconds < 3600:
+        return f"{seconds / 60:.1f} min"
+    return f"{seconds / 3600:.1f} h"
+
+
+def _size(n: float) -> str:
+    for unit, scale in (("GB", 1e9), ("MB", 1e6), ("kB", 1e3)):
+        if n >= scale:
+            return f"{n / scale:.3g} {unit}"
+    return f"{n:.0f} B"
 
 
 # ---------------------------------------------------------------------------- commands
@@ -417,9 +499,31 @@ def _print_dry_run(summary: Any, spec: Mapping[str, Any]) -> None:
 _CAMERA = typer.Option(..., "--camera", help="Camera URL: usb:, usb:VID:PID, ptpip://HOST, sim:")
 _MOTION = typer.Option(None, "--motion", help="Motion URL: /dev/ttyACM0, socket://, sim://grbl")
 _PROFILE = typer.Option(None, "--profile", help="Rig profile (TOML).")
-_BRACKET = typer.Option("auto", "--bracket", help="auto, or EV steps like -4,-2,0,2,4.")
-_TIMES = typer.Option(None, "--times", help="Explicit times like 1/1000,1/60,1/4.")
-_DRY = typer.Option(False, "--dry-run", help="Print shots, time and disk; move nothing.")
+_BRACKET = typer.Option(
+    "auto",
+    "--bracket",
+    help="auto (meter and choose the fewest shots), or EV steps like -4,-2,0,2,4 centred on "
+    "the metered exposure (or on --base).",
+)
+_BASE = typer.Option(
+    None, "--base", help="Centre of the EV steps, like 1/125 (default: metered at each position)."
+)
+_TIMES = typer.Option(
+    None,
+    "--times",
+    help="Explicit times like 1/1000,1/60,1/4 (each within 1/3 stop of a camera setting).",
+)
+_FORMAT = typer.Option(
+    "auto",
+    "--format",
+    help="Files per shot: raw+jpeg, raw or jpeg; auto = raw+jpeg where the body offers RAW.",
+)
+_DRY = typer.Option(
+    False,
+    "--dry-run",
+    help="Print the snapped times, time and disk; move nothing. Takes test shots (deleted "
+    "from the card) to time the camera, and meters here when the plan meters.",
+)
 _JSON = typer.Option(False, "--json", help="Print progress events as JSON lines.")
 _SCALE = typer.Option(
     None,
@@ -435,7 +539,9 @@ def capture_bracket(
     out: Path = typer.Argument(..., help="New session directory."),
     camera: str = _CAMERA,
     bracket: str = _BRACKET,
+    base: str | None = _BASE,
     times: str | None = _TIMES,
+    image_format: str = _FORMAT,
     f_number: float | None = typer.Option(None, "--f-number"),
     iso: int | None = typer.Option(None, "--iso"),
     dry_run: bool = _DRY,
@@ -446,7 +552,7 @@ def capture_bracket(
     """One bracket where the camera is now."""
     spec = {
         "name": "bracket",
-        "policy": policy_spec(bracket, times),
+        "policy": policy_spec(bracket, times, base),
         "f_number": f_number,
         "iso": iso,
     }
@@ -461,6 +567,7 @@ def capture_bracket(
             as_json=as_json,
             time_scale=time_scale,
             sim_size=sim_size,
+            image_format=image_format,
         )
     )
 
@@ -473,7 +580,9 @@ def capture_probe(
     profile: Path | None = _PROFILE,
     azimuths: str = typer.Option("0,90", "--azimuths", help="Views in degrees."),
     bracket: str = _BRACKET,
+    base: str | None = _BASE,
     times: str | None = _TIMES,
+    image_format: str = _FORMAT,
     f_number: float | None = typer.Option(None, "--f-number"),
     iso: int | None = typer.Option(None, "--iso"),
     dry_run: bool = _DRY,
@@ -491,7 +600,7 @@ def capture_probe(
         raise ConfigError(f"--azimuths {azimuths!r} is not a list of degrees") from None
     spec = {
         "name": "probe",
-        "policy": policy_spec(bracket, times),
+        "policy": policy_spec(bracket, times, base),
         "azimuths": az,
         "f_number": f_number,
         "iso": iso,
@@ -508,6 +617,7 @@ def capture_probe(
             time_scale=time_scale,
             sim_size=sim_size,
             check_frame=check_frame,
+            image_format=image_format,
         )
     )
 
@@ -525,7 +635,9 @@ def capture_lightfield(
         None, "--centre", help="Grid centre like x=150,y=150 (default: middle of travel)."
     ),
     bracket: str = _BRACKET,
+    base: str | None = _BASE,
     times: str | None = _TIMES,
+    image_format: str = _FORMAT,
     f_number: float | None = typer.Option(None, "--f-number"),
     iso: int | None = typer.Option(None, "--iso"),
     dry_run: bool = _DRY,
@@ -536,7 +648,7 @@ def capture_lightfield(
     """A light-field grid (serpentine), one bracket or one exposure per position."""
     spec = {
         "name": "lightfield",
-        "policy": policy_spec(bracket, times),
+        "policy": policy_spec(bracket, times, base),
         "nx": nx,
         "ny": ny,
         "spacing_mm": spacing,
@@ -555,6 +667,52 @@ def capture_lightfield(
             as_json=as_json,
             time_scale=time_scale,
             sim_size=sim_size,
+            image_format=image_format,
+        )
+    )
+
+
+@capture_app.command("plan")
+def capture_plan(
+    plan: str = typer.Argument(
+        ..., metavar="FILE.py:FUNCTION", help="A Python plan: a file and its plan function."
+    ),
+    out: Path = typer.Argument(..., help="New session directory."),
+    param: list[str] = typer.Option(
+        [], "--param", "-p", help="A plan argument NAME=VALUE (repeatable), e.g. --param views=8."
+    ),
+    camera: str = _CAMERA,
+    motion: str | None = _MOTION,
+    profile: Path | None = _PROFILE,
+    image_format: str = _FORMAT,
+    dry_run: bool = _DRY,
+    as_json: bool = _JSON,
+    time_scale: float | None = _SCALE,
+    sim_size: str | None = _SIMSIZE,
+) -> None:
+    """Run your own plan: a generator function in a Python file, from any directory.
+
+    The file is copied into the session, so `rig resume` runs exactly the plan that
+    started it. Example:
+
+        rig capture plan examples/plans/turntable_ring.py:plan ring --param views=8
+        --camera sim: --motion sim://grbl --profile examples/profiles/turntable.toml
+    """
+    from rig.session import python_plan_spec
+
+    spec = python_plan_spec(plan, param)
+    raise typer.Exit(
+        run_session(
+            out,
+            spec,
+            camera_url=camera,
+            motion_url=motion,
+            profile=profile,
+            dry_run=dry_run,
+            as_json=as_json,
+            time_scale=time_scale,
+            sim_size=sim_size,
+            image_format=image_format,
         )
     )
 

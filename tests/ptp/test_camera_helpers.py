@@ -91,10 +91,16 @@ def test_parse_exposure_time_rejects(text) -> None:
 
 
 def test_format_exposure_time() -> None:
-    assert format_exposure_time(Fraction(40, 10000)) == "1/250 s"
-    assert format_exposure_time(Fraction(167, 10000)) == "≈1/60 s"
-    assert format_exposure_time(Fraction(300000, 10000)) == "30 s"
-    assert format_exposure_time(Fraction(3, 10)) == "0.3 s"
+    # as photographers write them: the marked speed, never "≈1/161"
+    assert format_exposure_time(Fraction(40, 10000)) == "1/250"
+    assert format_exposure_time(Fraction(167, 10000)) == "1/60"
+    assert format_exposure_time(Fraction(62, 10000)) == "1/160"
+    assert format_exposure_time(Fraction(31, 10000)) == "1/320"
+    assert format_exposure_time(Fraction(300000, 10000)) == '30"'
+    assert format_exposure_time(Fraction(3, 10)) == '0.3"'
+    assert format_exposure_time(Fraction(8, 10)) == '0.8"'
+    assert format_exposure_time(Fraction(2)) == '2"'
+    assert format_exposure_time(Fraction(9, 10000)) == "1/1111"  # no mark within 0.07 stop
     assert format_exposure_time("bulb") == "bulb"
 
 

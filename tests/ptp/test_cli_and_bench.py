@@ -22,7 +22,7 @@ def test_rig_camera_commands_against_the_simulated_camera(tmp_path, capsys) -> N
     assert "Exposure time" in out and "f/22" in out and "12800" in out
     assert main(["camera", "set", "-c", "sim:", "-t", "1/250", "--iso", "150"]) == 0
     out = capsys.readouterr().out
-    assert "1/250 s" in out and "ISO 160" in out and "nearest allowed" in out
+    assert "1/250" in out and "ISO 160" in out and "nearest allowed" in out
     rc = main(["camera", "shoot", "-c", "sim:", "--times", "1/250,1/60,1/15", "-o", str(tmp_path)])
     assert rc == 0
     assert sorted(p.name for p in tmp_path.iterdir()) == [

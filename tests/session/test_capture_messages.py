@@ -29,15 +29,17 @@ def test_motion_estimate_uses_the_profile_speed_and_acceleration() -> None:
 
 
 def test_dry_run_prints_the_profile_based_motion_time(tmp_path, capsys) -> None:
+    # a real-time clock: the dry run moves nothing, and its test shots are 1/100 s
     args = [
         "capture", "probe", str(tmp_path / "p"), "--camera", "sim:", "--motion",
-        "sim://grbl?scale=0", "--profile", str(TURNTABLE), "--azimuths", "0,90,180",
-        "--times", "1/100", "--dry-run", "--time-scale", "0", "--sim-size", "64x48",
+        "sim://grbl", "--profile", str(TURNTABLE), "--azimuths", "0,90,180",
+        "--times", "1/100", "--dry-run", "--time-scale", "1", "--sim-size", "64x48",
     ]  # fmt: skip
     assert main(args) == 0
-    out = capsys.readouterr().out
+    out = " ".join(capsys.readouterr().out.split())
     per_move = 90 / 30 + 30 / 90 + 0.3
-    assert f"motion {2 * per_move:.1f} s" in out
+    first_poll = 0.25 * 0.2  # the first status poll after the predicted end
+    assert f"motion {2 * (per_move + first_poll):.1f} s" in out
 
 
 def test_download_bar_counts_the_bytes_really_written() -> None:

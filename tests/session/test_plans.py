@@ -8,7 +8,7 @@ from fractions import Fraction
 
 import pytest
 
-from rig.errors import ConfigError
+from rig.errors import ConfigError, LimitError
 from rig.exposure import (
     Metering,
     NoiseModel,
@@ -61,8 +61,9 @@ def test_parse_lists() -> None:
 
 def test_format_time() -> None:
     assert format_time(Fraction(1, 250)) == "1/250"
-    assert format_time(Fraction(2)) == "2"
-    assert format_time(Fraction(6, 10)) == "0.6"
+    assert format_time(Fraction(2)) == '2"'
+    assert format_time(Fraction(6, 10)) == '0.6"'
+    assert format_time(Fraction(62, 10000)) == "1/160"  # the body's 1/160, not "1/161"
 
 
 def test_nearest_and_ev_bracket() -> None:
@@ -70,8 +71,10 @@ def test_nearest_and_ev_bracket() -> None:
         nearest(Fraction(1, 251), ALLOWED) == Fraction(1, 250)
         or abs(math.log2(float(nearest(Fraction(1, 251), ALLOWED)) * 250)) < 1 / 6
     )
-    times = ev_bracket(Fraction(1, 60), [-2, 0, 2, 2], ALLOWED)
-    assert len(times) == 3 and times == sorted(times)
+    times = ev_bracket(Fraction(1, 60), [-2, 0, 2], ALLOWED)
+    assert len(times) == 3 and [s.time for s in times] == sorted(s.time for s in times)
+    with pytest.raises(LimitError, match="given twice"):  # refused, never silently dropped
+        ev_bracket(Fraction(1, 60), [-2, 0, 2, 2], ALLOWED)
 
 
 def test_serpentine_grid() -> None:

@@ -213,19 +213,48 @@ def parse_exposure_time(value: Any) -> Fraction | str:
     return t
 
 
+#: shutter speeds as cameras mark them (third- and half-stop scales, 1/8000 s to 30 s)
+MARKED_SHUTTER_SPEEDS: tuple[str, ...] = (
+    "1/8000", "1/6400", "1/6000", "1/5000", "1/4000", "1/3200", "1/3000", "1/2500",
+    "1/2000", "1/1600", "1/1500", "1/1250", "1/1000", "1/800", "1/750", "1/640", "1/500",
+    "1/400", "1/350", "1/320", "1/250", "1/200", "1/180", "1/160", "1/125", "1/100",
+    "1/90", "1/80", "1/60", "1/50", "1/45", "1/40", "1/30", "1/25", "1/20", "1/15",
+    "1/13", "1/10", "1/8", "1/6", "1/5", "1/4", "0.3", "0.4", "0.5", "0.6", "0.7",
+    "0.8", "1", "1.3", "1.5", "1.6", "2", "2.5", "3", "3.2", "4", "5", "6", "8", "10",
+    "12", "13", "15", "20", "25", "30",
+)  # fmt: skip
+_MARKED = tuple((math.log2(Fraction(s)), s) for s in MARKED_SHUTTER_SPEEDS)
+#: a time within this many stops of a marked speed is shown as that mark (a body that
+#: reports 62 units of 0.1 ms for its 1/160 setting); tighter than half the 0.093-stop
+#: gap between neighbouring third- and half-stop marks (1/1500 and 1/1600)
+MARK_TOLERANCE_STOPS = 0.07
+
+
 def format_exposure_time(t: Any) -> str:
-    """``1/250 s``, ``0.5 s``, ``30 s``; ``≈1/60 s`` when the exact value is 0.0167 s."""
+    """An exposure time as photographers write it: ``1/160``, ``1/4``, ``0.8"``, ``2"``.
+
+    A time within :data:`MARK_TOLERANCE_STOPS` of a marked shutter speed is shown as
+    that mark (ExposureTime 62, i.e. 6.2 ms, is the body's 1/160); any other time
+    below 0.3 s as ``1/N`` with N rounded, longer ones in seconds with the seconds mark
+    (``45"``). Names (``bulb``) are shown as they are. The exact value is never lost:
+    this is display only.
+    """
+    if isinstance(t, int) and not isinstance(t, bool):
+        t = Fraction(t)
     if not isinstance(t, Fraction):
         return str(t)
-    if t >= 1 or t == 0:
-        return f"{float(t):g} s"
-    inv = 1 / t
-    n = round(inv)
-    if inv == n:
-        return f"1/{n} s"
-    if abs(float(inv) - n) / n < 0.02:
-        return f"≈1/{n} s"
-    return f"{float(t):.4g} s"
+    if t <= 0:
+        return str(t)
+    x = math.log2(t.numerator) - math.log2(t.denominator)
+    mark, label = min(_MARKED, key=lambda m: abs(m[0] - x))
+    if abs(mark - x) <= MARK_TOLERANCE_STOPS:
+        return label if "/" in label else f'{label}"'
+    if t < Fraction(3, 10):
+        inverse = 1 / t
+        return f"1/{round(inverse)}" if inverse < 10**7 else f"1/{float(inverse):.3g}"
+    if t < 1000:
+        return f'{float(t):.3g}"'
+    return f'{float(t):.0f}"' if t < 10**7 else f'{float(t):.3g}"'
 
 
 def decode_exposure_time(code: int) -> Fraction | str:
@@ -534,6 +563,7 @@ class GenericVendor:
 __all__ = [
     "AUTO",
     "BULB",
+    "MARKED_SHUTTER_SPEEDS",
     "STANDARD_PROPERTIES",
     "GenericVendor",
     "LiveViewUnsupported",
