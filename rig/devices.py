@@ -196,6 +196,23 @@ class PtpCamera:
             int(iso) if iso is not None else None,
         )
 
+    @contextlib.contextmanager
+    def metering(self) -> Iterator[None]:
+        """Test shots in JPEG while a RAW-only session meters (then back to RAW).
+
+        Metering reads a full-size JPEG (a thumbnail averages a small sun away, and
+        some bodies give none for their RAW files), so a RAW-only body is switched to
+        JPEG for its test shots and back afterwards.
+        """
+        if self.image_format != "raw":
+            yield
+            return
+        self.set_image_format("jpeg")
+        try:
+            yield
+        finally:
+            self.set_image_format("raw")
+
     def trigger(self) -> list[CapturedObject]:
         """Fire; return every file the shot added (folders left out).
 

@@ -182,7 +182,7 @@ def dry_run_meter(
 ) -> Callable[[Meter], Metered]:
     """A ``meter`` for :func:`rig.plans.summarize`: meter here, as the run will there."""
     from rig.plans import resolve_static
-    from rig.runner import camera_exposure_range, metered_base
+    from rig.runner import _metering, camera_exposure_range, metered_base
 
     rng = camera_exposure_range(camera)
     noise = noise or NoiseModel()
@@ -194,7 +194,8 @@ def dry_run_meter(
         def shoot(t: Fraction) -> Any:
             return metering_shot(camera, Exposure(t, step.f_number, step.iso), timings=timings)
 
-        metering, shots = meter_scene(shoot, list(rng.allowed))
+        with _metering(camera):
+            metering, shots = meter_scene(shoot, list(rng.allowed))
         tests = [s.exposure_time for s in shots]
         if isinstance(step.policy, Auto):
             choice = plan_bracket(

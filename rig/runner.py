@@ -458,7 +458,8 @@ class Runner:
             if isinstance(step.policy, EVs):
                 check_ev_span(step.policy.steps, rng)  # before anything moves or meters
             self._ensure_at(step.position)
-            metering, shots = meter_scene(self._test_shot(step), list(rng.allowed))
+            with _metering(self.camera):
+                metering, shots = meter_scene(self._test_shot(step), list(rng.allowed))
             found = {
                 "metering": {
                     "highlight": metering.highlight,
@@ -628,6 +629,12 @@ class Runner:
     def _drain_quietly(self) -> None:
         with contextlib.suppress(Exception):
             self._wait_downloads()
+
+
+def _metering(camera: Camera) -> contextlib.AbstractContextManager[Any]:
+    """The camera's set-up for test shots (JPEG on a RAW-only body), if it has one."""
+    hook = getattr(camera, "metering", None)
+    return hook() if callable(hook) else contextlib.nullcontext()
 
 
 def camera_exposure_range(camera: Camera) -> ExposureRange:

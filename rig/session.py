@@ -99,7 +99,9 @@ def _load_user_plan(ref: str) -> Callable[..., Plan]:
     fn = getattr(module, func, None)
     if not callable(fn):
         names = [
-            n for n, v in vars(module).items() if inspect.isfunction(v) and not n.startswith("_")
+            n
+            for n, v in vars(module).items()
+            if inspect.isfunction(v) and v.__module__ == module.__name__ and not n.startswith("_")
         ]
         raise ConfigError(
             f"{path} has no plan function {func!r} (its functions: {', '.join(names) or 'none'})"

@@ -59,11 +59,18 @@ class StageResult:
 
 
 def merge_bracket(
-    frames: list[Frame], *, weights: str = "noise", align: str = "auto", deghost: str = "auto"
+    frames: list[Frame],
+    *,
+    weights: str = "noise",
+    align: str = "auto",
+    deghost: str = "auto",
+    response: Any = "auto",
 ) -> Any:
     """Merge one position's bracket: raw in the mosaic domain when there is raw.
 
     Exposure times come from the journal (the camera's exact values), not from EXIF.
+    ``response`` applies to JPEG-only frames (``"auto"`` recovers it from the bracket,
+    which needs two exposure times; see :func:`rig.response.session_response`).
     """
     from pipeline.io import read_codes, read_raw
     from pipeline.merge import merge, merge_raw
@@ -78,8 +85,15 @@ def merge_bracket(
     if any(p is None for p in ldr):
         missing = [f"{f.position}/{f.index}" for f, p in zip(frames, ldr, strict=True) if p is None]
         raise DataError(f"no raw or image file to merge for {', '.join(missing)}")
+    if isinstance(response, str) and response == "auto" and len(set(times)) < 2:
+        where = frames[0].position if frames else "?"
+        raise DataError(
+            f"{where} has one exposure and no raw file, so its camera response cannot be "
+            "recovered: pass --response srgb (the JPEG curve), or --response FILE (a curve "
+            "from `rig response`), or shoot with --format raw+jpeg"
+        )
     codes = [read_codes(p)[0] for p in ldr]
-    return merge(codes, times, response="auto", weights=weights, align=align, deghost=deghost)
+    return merge(codes, times, response=response, weights=weights, align=align, deghost=deghost)
 
 
 def verify_frames(session: Session) -> None:
@@ -104,7 +118,7 @@ def verify_frames(session: Session) -> None:
                 )
 
 
-def stage_merge(session: Session) -> StageResult:
+def stage_merge(session: Session, *, response: Any = "auto") -> StageResult:
     """Merge every position's bracket to ``derived/merged/<position>.exr``."""
     from pipeline.io import ImageMeta, write_image
 
@@ -115,7 +129,7 @@ def stage_merge(session: Session) -> StageResult:
     outputs: list[Path] = []
     info: dict[str, Any] = {}
     for position, frames in session.brackets().items():
-        result = merge_bracket(frames)
+        result = merge_bracket(frames, response=response)
         path = out_dir / f"{position}.exr"
         chroma = result.info.get("chromaticities")
         write_image(path, result.radiance, confidence=result.confidence,
@@ -225,7 +239,9 @@ def probe_error(latlong: np.ndarray, truth: np.ndarray, confidence: np.ndarray) 
 _GRID = re.compile(r"^r(\d+)c(\d+)$")
 
 
-def session_lightfield(session: Session, *, lens: Mapping[str, float] | None = None) -> Any:
+def session_lightfield(
+    session: Session, *, lens: Mapping[str, float] | None = None, response: Any = "auto"
+) -> Any:
     """The merged views of a grid session as a :class:`pipeline.lightfield.LightField`.
 
     Positions come from the journal's move targets: gantry ``(x, y)`` in mm with ``y``
@@ -238,7 +254,7 @@ def session_lightfield(session: Session, *, lens: Mapping[str, float] | None = N
     merged = session.dir.derived / "merged"
     brackets = session.brackets()
     if any(not (merged / f"{p}.exr").exists() for p in brackets):
-        stage_merge(session)
+        stage_merge(session, response=response)
     cells = {}
     for pos in brackets:
         m = _GRID.match(pos)
@@ -364,7 +380,7 @@ def run_stages(
         if on_stage is not None:
             on_stage(r)
 
-    done(stage_merge(session))
+    done(stage_merge(session, response=context.get("response", "auto")))
     if plan == "probe":
         truth = (context.get("truth") or {}).get("environment")
         done(stage_probe(session, lens=context.get("lens"), truth_env=truth))

@@ -9,9 +9,12 @@
 FOLDER is a Stanford Light Field Archive folder (``out_{row}_{col}_{y}_{x}[_].png``) or
 a grid capture session (a directory with ``session.json``, as ``rig capture lightfield``
 writes): its merged views and journal positions are read by
-:func:`rig.stages.session_lightfield` (``--response`` and ``--units`` do not apply;
-``--focal-length-mm``/``--pixel-pitch-mm`` override the session's lens). EXR outputs
-carry a ``confidence`` channel; each command also writes a JSON sidecar saying what ran.
+:func:`rig.stages.session_lightfield`, merging the brackets first where needed (raw
+frames are linear; JPEG-only frames go through ``--response``: ``auto`` recovers it
+from each bracket, and a single-exposure grid takes ``srgb`` or a curve FILE, see
+:mod:`rig.response`; ``--units`` does not apply; ``--focal-length-mm``/
+``--pixel-pitch-mm`` override the session's lens). EXR outputs carry a ``confidence``
+channel; each command also writes a JSON sidecar saying what ran.
 """
 
 from __future__ import annotations
@@ -33,11 +36,14 @@ Folder = Annotated[
     Path, typer.Argument(help="Stanford-layout folder, or a grid capture session directory.")
 ]
 Response = Annotated[
-    str,
+    str | None,
     typer.Option(
         "--response",
-        help="Response for 8/16-bit views: srgb, linear, or a .npy/.txt/.csv table of "
-        "256 linear values per code (one column, or one per channel).",
+        help="Response for 8/16-bit views: srgb (default for folders), linear, or a "
+        ".npy/.txt/.csv table of 256 linear values per code (one column, or one per "
+        "channel). For a session's JPEG-only frames: auto (default: recovered from each "
+        "bracket), srgb (a single-exposure grid), linear or a curve FILE from `rig "
+        "response`; raw frames need none.",
     ),
 ]
 Units = Annotated[
@@ -76,21 +82,23 @@ def _response(text: str) -> Any:
         raise ConfigError(f"--response {path}: cannot read the table ({exc})") from exc
 
 
-def _load(folder: Path, response: str, units: str, focal: float | None, pitch: float | None):
+def _load(folder: Path, response: str | None, units: str, focal: float | None, pitch: float | None):
     from pipeline.lightfield import CameraGeometry, open_lightfield
 
     if (focal is None) != (pitch is None):
         raise ConfigError("give both --focal-length-mm and --pixel-pitch-mm, or neither")
     geometry = None if focal is None else CameraGeometry(focal, pitch)  # type: ignore[arg-type]
     if (folder / "session.json").is_file():
+        from rig.response import session_response
         from rig.session import Session
         from rig.stages import session_lightfield
 
-        lf = session_lightfield(Session(folder))
+        lf = session_lightfield(Session(folder), response=session_response(response))
         if geometry is not None:
             lf.geometry = geometry
         return lf
-    return open_lightfield(folder, response=_response(response), units=units, geometry=geometry)
+    curve = _response(response or "srgb")
+    return open_lightfield(folder, response=curve, units=units, geometry=geometry)
 
 
 def _sidecar(path: Path, info: dict[str, Any]) -> Path:
@@ -118,7 +126,7 @@ def refocus_command(
     ] = None,
     aperture: Aperture = None,
     method: Method = "auto",
-    response: Response = "srgb",
+    response: Response = None,
     units: Units = "px",
     focal_length_mm: FocalMM = None,
     pixel_pitch_mm: PitchMM = None,
@@ -196,7 +204,7 @@ def stack_command(
     far: Far = None,
     aperture: Aperture = None,
     method: Method = "auto",
-    response: Response = "srgb",
+    response: Response = None,
     units: Units = "px",
     focal_length_mm: FocalMM = None,
     pixel_pitch_mm: PitchMM = None,
@@ -255,7 +263,7 @@ def depth_command(
     far: Far = None,
     aperture: Aperture = None,
     method: Method = "auto",
-    response: Response = "srgb",
+    response: Response = None,
     units: Units = "px",
     focal_length_mm: FocalMM = None,
     pixel_pitch_mm: PitchMM = None,
