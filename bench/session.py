@@ -35,6 +35,17 @@ the rendering cost is printed in the header, not charged to the runner.
 Run: ``python bench/session.py [--quick] [--repeat N] [--scale S]``. ``--quick`` uses
 480 x 320 frames, one run, and a clock 4x faster than real time (simulated seconds are
 reported, so host overheads weigh 4x more there than at scale 1).
+
+Dry run against actual: ``python bench/session.py --estimates [--scale S]`` runs each
+plan of :data:`ESTIMATE_CASES` twice through the real CLI, each in its own process as
+an operator would: ``rig capture ... --dry-run`` (its estimate, taken from the summary
+the dry run prints), then ``rig capture ...`` (the actual time, from the journal's
+``started`` to ``complete`` records, and the bytes of every saved file). The simulated
+camera is the default 480 x 320 body on a real-time clock (scale 1); the goal is the
+estimate within 25% of the actual time and bytes. A metered plan meters where the rig
+is when the dry run runs and assumes that bracket at every position: a scene whose
+views need different brackets (the probe's sun is in one view, not the other) is the
+bound of that rule, shown in the ``shots`` column.
 """
 
 from __future__ import annotations
@@ -245,6 +256,120 @@ def run_case(name: str, *, size: tuple[int, int], scale: float, repeat: int) -> 
     return row
 
 
+TURNTABLE = ROOT / "examples" / "profiles" / "turntable.toml"
+GANTRY = ROOT / "examples" / "profiles" / "gantry_xy.toml"
+_PROBE = ["--motion", "sim://grbl", "--profile", str(TURNTABLE)]
+_GRID = ["--motion", "sim://grbl", "--profile", str(GANTRY)]
+#: plans compared dry run against actual: (name, ``rig capture`` arguments after OUT)
+ESTIMATE_CASES: list[tuple[str, list[str]]] = [
+    ("bracket EV -2,0,2", ["bracket", "--bracket", "-2,0,2"]),
+    ("bracket --times", ["bracket", "--times", "1/1000,1/60,1/4,2"]),
+    ("probe auto", ["probe", *_PROBE]),
+    ("probe --times", ["probe", *_PROBE, "--times", "1/1000,1/60,1/4"]),
+    ("lightfield 3x3 1/60", ["lightfield", *_GRID, "--nx", "3", "--ny", "3", "--times", "1/60"]),
+    ("lightfield 3x2 auto", ["lightfield", *_GRID, "--nx", "3", "--ny", "2"]),
+]
+
+_DRY_RUNNER = (
+    "import json, sys\n"
+    "sys.path.insert(0, {root!r})\n"
+    "import rig.cli.capture as c\n"
+    "def dump(summary, spec, **kw):\n"
+    "    print('DRYRUN ' + json.dumps(summary.as_json()))\n"
+    "c._print_dry_run = dump\n"
+    "from rig.cli.main import main\n"
+    "sys.exit(main(sys.argv[1:]))\n"
+)
+
+
+def _capture_args(kind: list[str], out: Path, scale: float) -> list[str]:
+    command, *rest = kind
+    return ["capture", command, str(out), "--camera", "sim:", *rest, "--time-scale", str(scale)]
+
+
+def estimate_row(name: str, kind: list[str], *, scale: float, tmp: Path) -> dict[str, Any]:
+    """One plan: the dry run's estimate and the run's actual time and bytes."""
+    import json
+    import subprocess
+
+    out = tmp / name.replace(" ", "_").replace("/", "_").replace(",", "_")
+    dry = subprocess.run(
+        [sys.executable, "-c", _DRY_RUNNER.format(root=str(ROOT)),
+         *_capture_args(kind, out, scale), "--dry-run"],
+        capture_output=True, text=True, check=False, timeout=900,
+    )  # fmt: skip
+    lines = [x for x in dry.stdout.splitlines() if x.startswith("DRYRUN ")]
+    if dry.returncode != 0 or not lines:
+        raise RuntimeError(f"{name}: the dry run failed: {dry.stderr}")
+    estimate = json.loads(lines[-1][len("DRYRUN ") :])
+    real = subprocess.run(
+        [sys.executable, "-m", "rig.cli.main", *_capture_args(kind, out, scale), "--json"],
+        capture_output=True, text=True, check=False, timeout=1800, cwd=ROOT,
+    )  # fmt: skip
+    if real.returncode != 0:
+        raise RuntimeError(f"{name}: the run failed: {real.stderr}")
+    records = [json.loads(x) for x in (out / "journal.jsonl").read_text().splitlines()]
+    from datetime import datetime
+
+    def at(kind_: str) -> datetime:
+        return datetime.fromisoformat(next(r["t"] for r in records if r["kind"] == kind_))
+
+    saved = [r for r in records if r["kind"] == "saved"]
+    actual_bytes = sum(int(f["size"]) for r in saved for f in r["files"])
+    e = estimate["estimate"]
+    return {
+        "name": name,
+        "shots_dry": len(estimate["shots"]),
+        "shots": len(saved),
+        "time_dry": e["total_s"],
+        "time": (at("complete") - at("started")).total_seconds(),
+        "bytes_dry": e["disk_bytes"],
+        "bytes": actual_bytes,
+        "parts": e,
+    }
+
+
+def estimates_main(scale: float, cases: list[str] | None = None) -> int:
+    """Print the dry-run-against-actual table; exit 1 if an estimate misses 25%."""
+    rows = []
+    with tempfile.TemporaryDirectory(prefix="hdrig-bench-estimates-") as tmp:
+        for name, kind in ESTIMATE_CASES:
+            if cases and name not in cases:
+                continue
+            rows.append(estimate_row(name, kind, scale=scale, tmp=Path(tmp)))
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+    print(
+        f"dry run against actual: rig capture on the simulated camera (480x320, RAW+JPEG) "
+        f"and GRBL, clock scale {scale:g}; load average {load:.1f} on {os.cpu_count()} CPUs"
+    )
+    head = (
+        f"{'plan':<22}{'shots':>9}{'dry-run s':>11}{'actual s':>10}{'ratio':>7}"
+        f"{'dry-run MB':>12}{'actual MB':>11}{'ratio':>7}  within 25%"
+    )
+    print(head)
+    print("-" * len(head))
+    ok = True
+    for r in rows:
+        t_ratio = r["time_dry"] / r["time"] if r["time"] else float("nan")
+        b_ratio = r["bytes_dry"] / r["bytes"] if r["bytes"] else float("nan")
+        good = abs(t_ratio - 1) <= 0.25 and abs(b_ratio - 1) <= 0.25
+        ok = ok and good
+        verdict = "yes" if good else (
+            "no (time)" if abs(t_ratio - 1) > 0.25 and abs(b_ratio - 1) <= 0.25
+            else "no (bytes)" if abs(t_ratio - 1) <= 0.25 else "no"
+        )  # fmt: skip
+        print(
+            f"{r['name']:<22}{r['shots_dry']:>4} /{r['shots']:>3}{r['time_dry']:>11.1f}"
+            f"{r['time']:>10.1f}{t_ratio:>7.2f}{r['bytes_dry'] / 1e6:>12.2f}"
+            f"{r['bytes'] / 1e6:>11.2f}{b_ratio:>7.2f}  {verdict}"
+        )
+    print(
+        "shots: dry run / run. A metered plan assumes the bracket metered where the rig "
+        "stands at every position."
+    )
+    return 0 if ok else 1
+
+
 def main(argv: list[str] | None = None) -> int:
     """Print one table; exit 1 if a session misses the 1.10x goal (full run only)."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -252,7 +377,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--repeat", type=int, default=None, help="timed runs per session")
     ap.add_argument("--scale", type=float, default=None, help="clock scale (1 = real time)")
     ap.add_argument("--cases", default="probe,lightfield")
+    ap.add_argument(
+        "--estimates", action="store_true", help="dry run against actual (time and bytes)"
+    )
     args = ap.parse_args(argv)
+    if args.estimates:
+        chosen = None if args.cases == "probe,lightfield" else args.cases.split(";")
+        return estimates_main(1.0 if args.scale is None else args.scale, chosen)
     size = (480, 320) if args.quick else (3000, 2000)
     scale = args.scale if args.scale is not None else (0.25 if args.quick else 1.0)
     repeat = args.repeat if args.repeat is not None else (1 if args.quick else 3)
