@@ -21,6 +21,11 @@ Write your own plan like this::
             exposures = yield Meter(pos, Auto())
             for k, exposure in enumerate(exposures):
                 yield Expose(pos, k, exposure)
+
+and run it with ``rig capture plan my_plans.py:my_plan OUT --camera ... [--param k=v]``.
+Every exposure time a plan asks for is checked against the camera: within 1/3 stop of
+one of its settings it is snapped (with a note), farther off it is refused with the
+camera's range; two times shot alike in one bracket are refused.
 """
 
 from __future__ import annotations

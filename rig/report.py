@@ -205,7 +205,7 @@ def _plan_vs_actual(session: Session) -> str:
     from rig.session import build_plan
 
     metered = {r["position"]: r["exposures"] for r in session.journal.of_kind("metered")}
-    plan = build_plan(session.plan)
+    plan = build_plan(session.plan, root=session.root)  # a Python plan: the session copy
     planned: dict[str, int] = {}
     reply: Any = None
     while True:

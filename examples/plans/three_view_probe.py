@@ -6,7 +6,14 @@ degrees apart see every direction near the centre of at least one ball image. Ea
 view meters its own bracket (``Auto``), because the sun is in some views and not in
 others.
 
-Run it with the Python API (see examples/scripted_probe.py)::
+Run it from the command line, from any directory (``--param`` takes the function's
+arguments; ``rig resume`` later runs the copy of this file the session keeps)::
+
+    rig capture plan examples/plans/three_view_probe.py:plan probe3 \
+        --camera sim: --motion sim://grbl --profile examples/profiles/turntable.toml \
+        --param times=1/500,1/60
+
+or with the Python API (see examples/scripted_probe.py)::
 
     from rig.devices import connect
     from rig.session import start

@@ -6,7 +6,13 @@ metered once, at the first view, and that bracket is reused at every other view 
 resumed run reuses exactly the same exposures). With ``single=True`` only the middle
 exposure of the metered bracket is shot at each view: a ring of plain photographs.
 
-Run it with the Python API::
+Run it from the command line, from any directory::
+
+    rig capture plan examples/plans/turntable_ring.py:plan ring --param views=8 \
+        --param single=true --camera sim: --motion sim://grbl \
+        --profile examples/profiles/turntable.toml
+
+or with the Python API::
 
     from rig.devices import connect
     from rig.session import start

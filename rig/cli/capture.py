@@ -690,13 +690,13 @@ def capture_plan(
     time_scale: float | None = _SCALE,
     sim_size: str | None = _SIMSIZE,
 ) -> None:
-    """Run your own plan: a generator function in a Python file, from any directory.
+    r"""Run your own plan: a generator function in a Python file, from any directory.
 
     The file is copied into the session, so `rig resume` runs exactly the plan that
     started it. Example:
 
-        rig capture plan examples/plans/turntable_ring.py:plan ring --param views=8
-        --camera sim: --motion sim://grbl --profile examples/profiles/turntable.toml
+        rig capture plan examples/plans/turntable_ring.py:plan ring --param views=8 \
+            --camera sim: --motion sim://grbl --profile examples/profiles/turntable.toml
     """
     from rig.session import python_plan_spec
 

@@ -48,7 +48,7 @@ def _merge_session(
         write_image(path, result.radiance, half=half,
                     confidence=result.confidence if confidence and exr else None)  # fmt: skip
         times = ", ".join(format_time(f.exposure.exposure_time) for f in frames)
-        typer.echo(f"{position}: merged {len(frames)} frames ({times} s) -> {path}")
+        typer.echo(f"{position}: merged {len(frames)} frames ({times}) -> {path}")
 
 
 def _bracket_inputs(images: list[Path], times: str | None) -> tuple[list[Path], list[float]]:
