@@ -22,9 +22,10 @@ Lower bound, from the devices' own timing models (nothing measured on the host):
 simulated camera spends hashing and storing each shot on its card after its modelled
 processing time (simulator cost that delays CaptureComplete, see :class:`StoreTimer`);
 ``excl sim`` is ``(wall - sim cpu) / bound``, the runner's and drivers' own overhead.
-``serial`` is the same sum with nothing hidden; ``dry-run`` is what
-``rig capture --dry-run`` estimates for the plan (exposure + motion + transfer, no
-camera processing, no overlap).
+``serial`` is the same sum with nothing hidden; ``dry-run`` is the plan summary from
+the profile's motion and the shot size alone (exposure + motion + transfer, no camera
+processing): ``rig capture --dry-run`` measures the camera too, and its estimate
+against the actual run is the ``--estimates`` table.
 
 The simulator renders each frame on the host's CPU *before* its modelled exposure
 starts (seconds per 6 MP frame here), which is not device time. So each session is
