@@ -247,7 +247,8 @@ def estimate(
     if rig is not None:
         with contextlib.suppress(RigError, AttributeError):
             start = dict(rig.position())
-    homing_s = homing_seconds(rig)[0] * scale if rig is not None else 0.0
+    homing = homing_seconds(rig) if rig is not None else (0.0, 0.0)
+    homing_s, homing_max_s = homing[0] * scale, homing[1] * scale
     if homing_s:
         start.update(homed_position(rig))  # the first move starts where homing ends
     move_seconds = rig.estimate_seconds if rig is not None else None
@@ -277,6 +278,7 @@ def estimate(
             cost=cost,
             start=start,
             homing_s=homing_s,
+            homing_max_s=homing_max_s,
         )
     timings: list[ShotTiming] = []
     found: dict[Any, Metered] = {}
@@ -304,4 +306,5 @@ def estimate(
         cost=cost,
         start=start,
         homing_s=homing_s,
+        homing_max_s=homing_max_s,
     )

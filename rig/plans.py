@@ -309,6 +309,8 @@ class PlanSummary:
     overhead_s: float = 0.0
     metering_s: float = 0.0
     homing_s: float = 0.0
+    #: the homing cycle from the far end of travel (the worst case), wall seconds
+    homing_max_s: float = 0.0
     hidden_s: float = 0.0
     test_shots: int = 0
     disk_bytes: int = 0
@@ -355,6 +357,7 @@ class PlanSummary:
                 "motion_s": self.motion_s,
                 "metering_s": self.metering_s,
                 "homing_s": self.homing_s,
+                "homing_max_s": self.homing_max_s,
                 "first_shot_s": self.cost.first_shot_extra_s,
                 "overlap_s": self.hidden_s,
                 "test_shots": self.test_shots,
@@ -376,6 +379,7 @@ def summarize(
     cost: ShotCost | None = None,
     start: Mapping[str, float] | None = None,
     homing_s: float = 0.0,
+    homing_max_s: float | None = None,
 ) -> PlanSummary:
     """Dry-run a plan without touching a device.
 
@@ -401,15 +405,19 @@ def summarize(
         Measured per-shot costs.
     start : mapping, optional
         Where the rig is now (the first move is timed from there).
-    homing_s : float
-        Wall seconds of a homing cycle the run will make first.
+    homing_s, homing_max_s : float
+        Wall seconds of the homing cycle the run will make first: expected, and worst.
     """
     if cost is None:
         cost = ShotCost(
             bytes_per_shot=30_000_000 if bytes_per_frame is None else int(bytes_per_frame),
             link_bytes_per_s=35e6 if link_bytes_per_s is None else float(link_bytes_per_s),
         )
-    s = PlanSummary(cost=cost, homing_s=float(homing_s))
+    s = PlanSummary(
+        cost=cost,
+        homing_s=float(homing_s),
+        homing_max_s=float(homing_s if homing_max_s is None else homing_max_s),
+    )
     here: dict[str, float] = dict(start or {})
     reply: Any = None
     metered_cache: dict[Any, Metered] = {}

@@ -464,7 +464,7 @@ def _print_dry_run(summary: Any, spec: Mapping[str, Any], *, image_format: str |
     if summary.motion_s:
         parts.append(f"motion {summary.motion_s:.1f} s")
     if summary.homing_s:
-        parts.append(f"homing {summary.homing_s:.1f} s")
+        parts.append(f"homing {summary.homing_s:.1f} s, up to {summary.homing_max_s:.1f} s")
     if summary.metering_s:
         parts.append(f"metering {summary.metering_s:.1f} s")
     if cost.first_shot_extra_s and (summary.shots or summary.test_shots):
