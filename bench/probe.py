@@ -603,32 +603,37 @@ def map_rows(args, rows):
     # simulator code), 128x64 irradiance as the issue measured it
     from tests.probe.outdoor_sky import OutdoorSky
 
-    n128 = cv.latlong_directions(128, 64, dtype=np.float64)
-    sky_w = 1024 if not args.quick else 512
-    for label, kw in (
+    # --quick: one sky, a 32x16 output and a coarser reference (a smoke run, not a figure)
+    out_w = 128 if not args.quick else 32
+    n_out = cv.latlong_directions(out_w, out_w // 2, dtype=np.float64)
+    sky_w = 1024 if not args.quick else 256
+    ref_rows = 256 if not args.quick else 64
+    skies = (
         ("sun 40 deg over grass", {"sun_elevation_deg": 40.0}),
         ("sun 15 deg over dark ground",
          {"sun_elevation_deg": 15.0, "turbidity": 3.0, "ground_albedo": (0.03, 0.1)}),
         ("sun 60 deg over asphalt",
          {"sun_elevation_deg": 60.0, "turbidity": 2.0, "ground_albedo": (0.02, 0.08)}),
-    ):  # fmt: skip
+    )  # fmt: skip
+    for label, kw in skies[:1] if args.quick else skies:
         outdoor = OutdoorSky(sun_azimuth_deg=130.0, **kw).latlong(sky_w, sky_w // 2)
         ref_o, t_ref, _ = measure(
-            lambda o=outdoor: brute_force_irradiance(o, n128, max_source=256), 1
+            lambda o=outdoor: brute_force_irradiance(o, n_out, max_source=ref_rows), 1
         )
         for method in ("sh9", "sh9-lights"):
             est, t_o, m_o = measure(
-                lambda m=method, o=outdoor: irradiance_map(o, size=(128, 64), method=m), 3
+                lambda m=method, o=outdoor: irradiance_map(o, size=(out_w, out_w // 2), method=m),
+                3 if not args.quick else 1,
             )
             rel = np.abs(est - ref_o) / ref_o
             rows.append(
                 (
                     f"  {method}, outdoor: {label}",
-                    f"{sky_w}x{sky_w // 2} -> 128x64",
+                    f"{sky_w}x{sky_w // 2} -> {out_w}x{out_w // 2}",
                     t_o,
                     m_o,
                     f"mean {rel.mean():.4f} max {rel.max():.4f}",
-                    f"vs brute force ({t_ref:.2f} s, 256 rows)",
+                    f"vs brute force ({t_ref:.2f} s, {ref_rows} rows)",
                 )
             )
     ones = np.ones((H, 2 * H, 3), np.float32)
