@@ -104,8 +104,11 @@ def verify_frames(session: Session) -> None:
                 )
 
 
-def stage_merge(session: Session) -> StageResult:
-    """Merge every position's bracket to ``derived/merged/<position>.exr``."""
+def stage_merge(session: Session, *, progress: Callable[[str], None] | None = None) -> StageResult:
+    """Merge every position's bracket to ``derived/merged/<position>.exr``.
+
+    ``progress`` is told which position is being merged (``"az090 (2 of 2): 3 frames"``).
+    """
     from pipeline.io import ImageMeta, write_image
 
     t0 = time.monotonic()
@@ -114,7 +117,11 @@ def stage_merge(session: Session) -> StageResult:
     out_dir.mkdir(parents=True, exist_ok=True)
     outputs: list[Path] = []
     info: dict[str, Any] = {}
-    for position, frames in session.brackets().items():
+    brackets = session.brackets()
+    for k, (position, frames) in enumerate(brackets.items(), 1):
+        if progress is not None:
+            n = len(frames)
+            progress(f"{position} ({k} of {len(brackets)}): {n} frame{'s' if n != 1 else ''}")
         result = merge_bracket(frames)
         path = out_dir / f"{position}.exr"
         chroma = result.info.get("chromaticities")
@@ -311,10 +318,51 @@ def stage_lightfield(
     )
 
 
+def path_to_white(display: np.ndarray) -> np.ndarray:
+    """Display colours brighter than white move toward white, as a camera's JPEG does.
+
+    A tone-mapped pixel whose brightest channel exceeds 1 (a sun's core, a specular
+    glint) would otherwise be clipped channel by channel and show a false colour (the
+    magenta of a core whose green is clipped). It is blended toward white by
+    ``s = (m - 1) / m`` for a brightest channel ``m > 1``: 0 at white, approaching 1
+    far above it; colours at or below white are untouched.
+    """
+    d = np.asarray(display, np.float32)
+    m = d.max(axis=-1, keepdims=True)
+    s = np.clip((m - 1.0) / np.maximum(m, 1e-12), 0.0, 1.0)
+    return np.clip(d, 0.0, 1.0) * (1.0 - s) + s
+
+
+def preview_display(image: np.ndarray, method: str = "reinhard-global") -> np.ndarray:
+    """Tone-map an HDR image for a preview, with :func:`path_to_white` on its highlights.
+
+    A global operator maps luminance and keeps colour ratios (Reinhard et al. 2002,
+    ``C_d = C L_d / L``); the tone-mapped luminance is taken from the operator on the
+    luminance alone, so the channels above display white are known before any clip.
+    Other operators are used as they are.
+    """
+    from pipeline.tonemap import tonemap
+    from pipeline.tonemap.common import luminance, srgb_encode
+
+    rgb = np.ascontiguousarray(image[..., :3], np.float32)
+    if method != "reinhard-global":
+        return tonemap(rgb, method=method)
+    rgb = np.nan_to_num(np.maximum(rgb, 0.0), posinf=0.0)
+    lum = luminance(rgb)
+    grey = np.repeat(lum[..., None], 3, axis=-1)
+    lum_d = tonemap(grey, method=method, gamma=1.0)[..., 1]  # display-linear, before sRGB
+    ratio = np.where(lum > 0, lum_d / np.maximum(lum, 1e-30), 0.0).astype(np.float32)
+    return srgb_encode(path_to_white(rgb * ratio[..., None]))
+
+
 def stage_previews(session: Session, *, method: str = "reinhard-global") -> StageResult:
-    """Tone-mapped PNG previews of every merged view and of the probe."""
+    """Tone-mapped PNG previews of every merged view and of the probe.
+
+    Colours brighter than display white go to white (:func:`path_to_white`), so a
+    saturated sun shows white, not magenta.
+    """
     from pipeline.io import read_image, write_image
-    from pipeline.tonemap import to_srgb8, tonemap
+    from pipeline.tonemap import to_srgb8
 
     t0 = time.monotonic()
     out = session.dir.derived / "previews"
@@ -323,7 +371,7 @@ def stage_previews(session: Session, *, method: str = "reinhard-global") -> Stag
 
     sources = sorted((session.dir.derived / "merged").glob("*.exr"))
     probe = session.dir.derived / "probe"
-    sources += [probe / n for n in ("latlong.exr", "angular.exr", "irradiance.exr")]
+    sources += [probe / n for n in ("latlong.exr", "irradiance.exr")]
     lfdir = session.dir.derived / "lightfield"
     sources += [lfdir / n for n in ("refocus_near.exr", "refocus_far.exr", "all_in_focus.exr")]
     outputs = []
@@ -331,7 +379,7 @@ def stage_previews(session: Session, *, method: str = "reinhard-global") -> Stag
         if not src.exists():
             continue
         image, _ = read_image(src)
-        display = tonemap(image[..., :3], method=method)
+        display = preview_display(image, method)
         png = out / f"{src.parent.name}_{src.stem}.png"
         write_image(png, to_srgb8(display))
         outputs.append(png)
@@ -344,6 +392,11 @@ def stage_previews(session: Session, *, method: str = "reinhard-global") -> Stag
             png = out / "probe_cube_cross.png"
             write_image(png, to_srgb8(np.clip(cross, 0.0, 1.0)))
             outputs.append(png)
+            # the angular map likewise (its black corners would brighten it otherwise)
+            angular = convert(display, "latlong", "angular", display.shape[0])
+            png = out / "probe_angular.png"
+            write_image(png, to_srgb8(np.clip(angular, 0.0, 1.0)))
+            outputs.append(png)
     return StageResult("previews", time.monotonic() - t0, outputs, note=f"tone map: {method}")
 
 
@@ -352,28 +405,72 @@ def run_stages(
     *,
     context: Mapping[str, Any] | None = None,
     on_stage: Callable[[StageResult], None] | None = None,
+    on_start: Callable[[str, str], None] | None = None,
+    on_step: Callable[[str, str], None] | None = None,
 ) -> list[StageResult]:
-    """Run every stage that applies to the session's plan; write ``derived/stages.json``."""
+    """Run every stage that applies to the session's plan; write ``derived/stages.json``.
+
+    ``on_start(stage, what)`` is called before each stage, ``on_step(stage, what)`` as a
+    stage moves on (a position), ``on_stage(result)`` after it. When a stage fails, the
+    stages that do not need its output still run, the failure is recorded in
+    ``stages.json`` (``info["failed"]``) and the report is written showing it; then the
+    stage's error is raised.
+    """
     session = Session(session_path)
     context = dict(context or {})
     plan = session.plan.get("name")
     results: list[StageResult] = []
+    failure: BaseException | None = None
 
     def done(r: StageResult) -> None:
         results.append(r)
         if on_stage is not None:
             on_stage(r)
 
-    done(stage_merge(session))
-    if plan == "probe":
+    def run(name: str, what: str, fn: Callable[[], StageResult]) -> bool:
+        nonlocal failure
+        if on_start is not None:
+            on_start(name, what)
+        t0 = time.monotonic()
+        try:
+            done(fn())
+        except Exception as exc:  # recorded and shown in the report, raised at the end
+            failure = failure or exc
+            done(StageResult(name, time.monotonic() - t0, error=f"failed: {exc}",
+                             info={"failed": True, "error_type": type(exc).__name__}))  # fmt: skip
+            return False
+        return True
+
+    def step(name: str) -> Callable[[str], None] | None:
+        return None if on_step is None else (lambda what: on_step(name, what))
+
+    brackets = session.brackets()
+    merged = run(
+        "merge",
+        f"merging {len(brackets)} bracket{'s' if len(brackets) != 1 else ''}",
+        lambda: stage_merge(session, progress=step("merge")),
+    )
+    if merged and plan == "probe":
         truth = (context.get("truth") or {}).get("environment")
-        done(stage_probe(session, lens=context.get("lens"), truth_env=truth))
-    elif plan == "lightfield":
-        done(stage_lightfield(session, lens=context.get("lens")))
-    done(stage_previews(session))
+        run(
+            "probe",
+            f"unwrapping {len(brackets)} mirror-ball views into a lat-long, cube, angular "
+            "and irradiance maps",
+            lambda: stage_probe(session, lens=context.get("lens"), truth_env=truth),
+        )
+    elif merged and plan == "lightfield":
+        run(
+            "lightfield",
+            f"focal stack, depth and refocus of {len(brackets)} views",
+            lambda: stage_lightfield(session, lens=context.get("lens")),
+        )
+    if merged:
+        run("previews", "tone-mapping previews", lambda: stage_previews(session))
     _write_stages(session, results)
-    done(stage_report(session))
+    run("report", "writing the report", lambda: stage_report(session))
     _write_stages(session, results)
+    if failure is not None:
+        raise failure
     return results
 
 

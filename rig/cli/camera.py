@@ -7,7 +7,8 @@
     rig camera liveview --camera usb: [--port 8080] [--fps 10] [--save DIR]
     rig camera frame-check --camera usb: --probe [--json] [--save FILE]
 
-Camera URLs: ``usb:``, ``usb:VID:PID``, ``usb:BUS.ADDR``, ``ptpip://HOST[:PORT]``,
+``info`` and ``props`` take ``--json`` (one JSON document on stdout). Camera URLs:
+``usb:``, ``usb:VID:PID``, ``usb:BUS.ADDR``, ``ptpip://HOST[:PORT]``,
 ``sim:`` (see :mod:`rig.camera_url`). ``RIG_CAMERA`` sets the default.
 """
 
@@ -57,8 +58,27 @@ def _console() -> Any:
     return Console(highlight=False, markup=False, emoji=False)
 
 
-def info_command(camera: str = _camera_option()) -> None:
-    """Show what the camera says about itself (DeviceInfo, storages)."""
+_JSON = typer.Option(False, "--json", help="Print one JSON document on stdout.")
+
+
+def _value(v: Any) -> Any:
+    """A property value as JSON: numbers stay numbers, exact fractions (seconds) are text."""
+    from fractions import Fraction
+
+    if isinstance(v, Fraction):
+        return str(v)
+    if isinstance(v, (int, float, str, bool)) or v is None:
+        return v
+    return str(v)
+
+
+def info_command(camera: str = _camera_option(), as_json: bool = _JSON) -> None:
+    """Show what the camera says about itself (DeviceInfo, storages).
+
+    Example: rig camera info --camera ptpip://192.168.1.20 --json
+    """
+    import json
+
     from rich.table import Table
 
     from drivers.ptp.constants import name_of
@@ -67,6 +87,20 @@ def info_command(camera: str = _camera_option()) -> None:
     console = _console()
     with open_camera(camera) as cam:
         i = cam.info
+        if as_json:
+            doc = dict(cam.describe())
+            doc["storages"] = [
+                {
+                    "id": f"0x{sid:08X}",
+                    "label": st.volume_label or st.storage_description,
+                    "free_bytes": st.free_space_in_bytes,
+                    "capacity_bytes": st.max_capacity,
+                    "free_images": st.free_space_in_images,
+                }
+                for sid, st in cam.storages()
+            ]
+            typer.echo(json.dumps(doc, default=str))
+            return
         table = Table(title=f"{cam.name} at {cam.url}", show_header=False)
         table.add_column("field", style="bold")
         table.add_column("value")
@@ -121,14 +155,42 @@ def _capabilities(caps: dict[str, Any]) -> str:
     return "; ".join(parts)
 
 
-def props_command(camera: str = _camera_option()) -> None:
-    """List exposure time, f-number and ISO: current value and every allowed value."""
+def props_command(camera: str = _camera_option(), as_json: bool = _JSON) -> None:
+    """List exposure time, f-number and ISO: current value and every allowed value.
+
+    Example: rig camera props --camera usb: --json
+    """
+    import json
+
     from rich.table import Table
 
     from rig.camera_url import open_camera
 
     console = _console()
     with open_camera(camera) as cam:
+        if as_json:
+            states = cam.properties()
+            doc = {
+                "camera": cam.name,
+                "url": cam.url,
+                "settings": [
+                    {
+                        "name": st.name,
+                        "label": st.label,
+                        "code": f"0x{st.code:04X}",
+                        "value": _value(st.value),
+                        "display": st.formatted(),
+                        "writable": bool(st.writable),
+                        "allowed": [_value(v) for v in st.allowed],
+                        "allowed_display": [st.formatted(v) for v in st.allowed],
+                    }
+                    for st in states.values()
+                ],
+            }
+            if not states:
+                doc["note"] = cam.vendor.unsupported or "its driver module exposes no settings"
+            typer.echo(json.dumps(doc, default=str))
+            return
         table = Table(title=f"{cam.name} at {cam.url}")
         table.add_column("setting", style="bold")
         table.add_column("code")
@@ -173,7 +235,10 @@ def set_command(
     f_number: str | None = typer.Option(None, "--f-number", "-f", help="Aperture: 8, 5.6."),
     iso: str | None = typer.Option(None, "--iso", help="ISO speed: 100, 400, auto."),
 ) -> None:
-    """Set exposure; each value snaps to the nearest one the camera allows, and says so."""
+    """Set exposure; each value snaps to the nearest one the camera allows, and says so.
+
+    Example: rig camera set --camera usb: --exposure-time 1/250 --f-number 8 --iso 100
+    """
     from rig.camera_url import open_camera
 
     if exposure_time is None and f_number is None and iso is None:
@@ -195,7 +260,10 @@ def shoot_command(
     iso: str | None = typer.Option(None, "--iso", help="Set first: 100."),
     delete: bool = typer.Option(False, "--delete", help="Delete each frame from the card."),
 ) -> None:
-    """Shoot one frame per exposure time and download every file, hashed."""
+    """Shoot one frame per exposure time and download every file, hashed.
+
+    Example: rig camera shoot --camera sim: --times 1/250,1/60,1/15 -o shots
+    """
     from rich.progress import BarColumn, DownloadColumn, Progress, TransferSpeedColumn
     from rich.table import Table
 
@@ -257,7 +325,10 @@ def liveview_command(
         None, "--frames", help="Stop after this many frames (default: until Ctrl-C)."
     ),
 ) -> None:
-    """Serve the camera's live view as MJPEG on 127.0.0.1 (open the printed URL)."""
+    """Serve the camera's live view as MJPEG on 127.0.0.1 (open the printed URL).
+
+    Example: rig camera liveview --camera usb: --port 8080 --save lv --every 10
+    """
     from rig.camera_url import open_camera
     from rig.liveview import LiveView, MjpegServer, frame_saver
 
@@ -300,19 +371,25 @@ def liveview_command(
 def frame_check_command(
     camera: str = _camera_option(),
     probe: bool = typer.Option(
-        False, "--probe", help="Check the framing of a mirror ball (light probe)."
+        True,
+        "--probe",
+        help="Check the framing of a mirror ball (light probe): the one check there is, "
+        "done whether or not this is given.",
     ),
     as_json: bool = typer.Option(False, "--json", help="Print the report as JSON."),
     save: Path | None = typer.Option(None, "--save", help="Write the checked frame (JPEG)."),
 ) -> None:
-    """Check one live-view frame: ball centre, diameter, margin and focus; GO or NO-GO."""
+    """Check one live-view frame: ball centre, diameter, margin and focus; GO or NO-GO.
+
+    Exit status 0 for GO, 1 for NO-GO.
+
+    Example: rig camera frame-check --camera usb: --probe --save frame.jpg
+    """
     import json
 
     from rig.camera_url import open_camera
     from rig.framecheck import check_camera, format_report
 
-    if not probe:
-        raise ConfigError("say what to check: --probe (a mirror ball for a light probe)")
     with open_camera(camera) as cam:
         report, jpeg = check_camera(cam)
     if save is not None:

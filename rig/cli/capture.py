@@ -311,7 +311,10 @@ def run_session(
             if not report.go:
                 return 1
         if dry_run:
-            _print_dry_run(summary, spec)
+            if as_json:
+                _dry_run_json(summary, spec)
+            else:
+                _print_dry_run(summary, spec)
             return 0
         runner_ref: list[Any] = []
         display = _Display(
@@ -367,9 +370,20 @@ def run_session(
             _console.print(
                 f"[bold red]error:[/] {escape(str(exc))}", highlight=False, soft_wrap=True
             )
-            _console.print(
-                f"the session is consistent; after fixing it run: rig resume {out}", soft_wrap=True
-            )
+            if d.exists():
+                _console.print(
+                    "the session is consistent; after fixing it run: "
+                    f"rig resume {escape(str(out))}",
+                    soft_wrap=True,
+                    highlight=False,
+                )
+            else:  # nothing was created: there is no session to resume
+                _console.print(
+                    f"no session was started in {escape(str(out))}; after fixing it run the "
+                    "same command again",
+                    soft_wrap=True,
+                    highlight=False,
+                )
             return 2
     _console.print(
         f"[green]done[/]: {result.shot} shot, {result.skipped} already there, "
@@ -388,6 +402,35 @@ def _ask_position(question: str) -> bool:
     except EOFError:
         return False
     return answer.strip().lower() in ("y", "yes")
+
+
+def _dry_run_json(summary: Any, spec: Mapping[str, Any]) -> None:
+    """``--dry-run --json``: the plan, its shots and the estimate as one JSON document."""
+    from rig.exposure import format_time
+
+    doc = {
+        "plan": dict(spec),
+        "positions": list(summary.positions),
+        "metered": bool(summary.metered),
+        "shots": [
+            {
+                "position": s.position,
+                "exposure_time": str(s.exposure.exposure_time),
+                "display": format_time(s.exposure.exposure_time),
+            }
+            for s in summary.shots
+        ],
+        "moves": [{"position": m.position, "target": dict(m.target)} for m in summary.moves],
+        "estimate": {
+            "seconds": summary.total_s,
+            "exposure_s": summary.exposure_s,
+            "motion_s": summary.motion_s,
+            "transfer_s": summary.transfer_s,
+            "disk_bytes": summary.disk_bytes,
+        },
+    }
+    sys.stdout.write(json.dumps(doc, default=str) + "\n")
+    sys.stdout.flush()
 
 
 def _print_dry_run(summary: Any, spec: Mapping[str, Any]) -> None:
@@ -414,13 +457,22 @@ def _print_dry_run(summary: Any, spec: Mapping[str, Any]) -> None:
 
 # ---------------------------------------------------------------------------- commands
 
-_CAMERA = typer.Option(..., "--camera", help="Camera URL: usb:, usb:VID:PID, ptpip://HOST, sim:")
-_MOTION = typer.Option(None, "--motion", help="Motion URL: /dev/ttyACM0, socket://, sim://grbl")
-_PROFILE = typer.Option(None, "--profile", help="Rig profile (TOML).")
+_CAMERA = typer.Option(
+    ..., "--camera", help="Camera URL: usb:, usb:VID:PID, ptpip://HOST, sim:", envvar="RIG_CAMERA"
+)
+_MOTION = typer.Option(
+    ..., "--motion", help="Motion URL: /dev/ttyACM0, socket://, sim://grbl", envvar="RIG_MOTION"
+)
+_PROFILE = typer.Option(..., "--profile", help="Rig profile (TOML).", envvar="RIG_PROFILE")
 _BRACKET = typer.Option("auto", "--bracket", help="auto, or EV steps like -4,-2,0,2,4.")
 _TIMES = typer.Option(None, "--times", help="Explicit times like 1/1000,1/60,1/4.")
 _DRY = typer.Option(False, "--dry-run", help="Print shots, time and disk; move nothing.")
-_JSON = typer.Option(False, "--json", help="Print progress events as JSON lines.")
+_JSON = typer.Option(
+    False,
+    "--json",
+    help="JSON on stdout: progress events as JSON lines (the dry run: one document); "
+    "human text on stderr.",
+)
 _SCALE = typer.Option(
     None,
     "--time-scale",
@@ -443,7 +495,10 @@ def capture_bracket(
     time_scale: float | None = _SCALE,
     sim_size: str | None = _SIMSIZE,
 ) -> None:
-    """One bracket where the camera is now."""
+    """One bracket where the camera is now.
+
+    Example: rig capture bracket B1 --camera usb: --bracket -2,0,2 --dry-run
+    """
     spec = {
         "name": "bracket",
         "policy": policy_spec(bracket, times),
@@ -469,8 +524,8 @@ def capture_bracket(
 def capture_probe(
     out: Path = typer.Argument(..., help="New session directory."),
     camera: str = _CAMERA,
-    motion: str | None = _MOTION,
-    profile: Path | None = _PROFILE,
+    motion: str = _MOTION,
+    profile: Path = _PROFILE,
     azimuths: str = typer.Option("0,90", "--azimuths", help="Views in degrees."),
     bracket: str = _BRACKET,
     times: str | None = _TIMES,
@@ -484,7 +539,11 @@ def capture_probe(
         False, "--check-frame", help="First check the ball's framing and focus in live view."
     ),
 ) -> None:
-    """A light probe: a bracket of the mirror ball at each azimuth (0 and 90 by default)."""
+    """A light probe: a bracket of the mirror ball at each azimuth (0 and 90 by default).
+
+    Example: rig capture probe SHOOT1 --camera usb: --motion /dev/ttyACM0 --profile
+    examples/profiles/turntable.toml --bracket auto
+    """
     try:
         az = [float(a) for a in azimuths.split(",") if a.strip()]
     except ValueError:
@@ -516,8 +575,8 @@ def capture_probe(
 def capture_lightfield(
     out: Path = typer.Argument(..., help="New session directory."),
     camera: str = _CAMERA,
-    motion: str | None = _MOTION,
-    profile: Path | None = _PROFILE,
+    motion: str = _MOTION,
+    profile: Path = _PROFILE,
     nx: int = typer.Option(5, "--nx", help="Grid columns."),
     ny: int = typer.Option(5, "--ny", help="Grid rows."),
     spacing: float = typer.Option(10.0, "--spacing", help="Grid spacing, mm."),
@@ -533,7 +592,11 @@ def capture_lightfield(
     time_scale: float | None = _SCALE,
     sim_size: str | None = _SIMSIZE,
 ) -> None:
-    """A light-field grid (serpentine), one bracket or one exposure per position."""
+    """A light-field grid (serpentine), one bracket or one exposure per position.
+
+    Example: rig capture lightfield GRID1 --camera usb: --motion /dev/ttyUSB0 --profile
+    examples/profiles/gantry_xy.toml --nx 3 --ny 3 --spacing 10 --times 1/60
+    """
     spec = {
         "name": "lightfield",
         "policy": policy_spec(bracket, times),
@@ -561,9 +624,24 @@ def capture_lightfield(
 
 def resume_command(
     out: Path = typer.Argument(..., help="Session directory to finish."),
-    camera: str | None = typer.Option(None, "--camera", help="Override the recorded camera."),
-    motion: str | None = typer.Option(None, "--motion", help="Override the recorded motion."),
-    profile: Path | None = typer.Option(None, "--profile", help="Override the profile."),
+    camera: str | None = typer.Option(
+        None,
+        "--camera",
+        help="Camera URL instead of the one the session recorded.",
+        envvar="RIG_CAMERA",
+    ),
+    motion: str | None = typer.Option(
+        None,
+        "--motion",
+        help="Motion URL instead of the one the session recorded.",
+        envvar="RIG_MOTION",
+    ),
+    profile: Path | None = typer.Option(
+        None,
+        "--profile",
+        help="Rig profile instead of the one the session recorded.",
+        envvar="RIG_PROFILE",
+    ),
     as_json: bool = _JSON,
     time_scale: float | None = _SCALE,
     sim_size: str | None = _SIMSIZE,
@@ -574,7 +652,13 @@ def resume_command(
         "it reports: a rig without homing that you put there by hand.",
     ),
 ) -> None:
-    """Re-verify what a session holds and shoot only what is missing."""
+    """Re-verify what a session holds and shoot only what is missing.
+
+    The devices are the ones the session recorded unless --camera, --motion or --profile
+    (or RIG_CAMERA, RIG_MOTION, RIG_PROFILE) say otherwise.
+
+    Example: rig resume SHOOT1
+    """
     raise typer.Exit(
         run_session(
             out,

@@ -24,6 +24,7 @@ def _merge_session(
     deghost: str,
     half: bool,
     confidence: bool,
+    as_json: bool = False,
 ) -> None:
     """Merge every bracket of a capture session; exposures come from its journal.
 
@@ -48,7 +49,34 @@ def _merge_session(
         write_image(path, result.radiance, half=half,
                     confidence=result.confidence if confidence and exr else None)  # fmt: skip
         times = ", ".join(format_time(f.exposure.exposure_time) for f in frames)
-        typer.echo(f"{position}: merged {len(frames)} frames ({times} s) -> {path}")
+        if as_json:
+            _echo_json({"position": position, "output": str(path), "frames": len(frames),
+                        "times": [str(f.exposure.exposure_time) for f in frames],
+                        **_result_json(result)})  # fmt: skip
+        else:
+            typer.echo(f"{position}: merged {len(frames)} frames ({times} s) -> {path}")
+
+
+def _echo_json(doc: dict) -> None:
+    import json
+
+    typer.echo(json.dumps(doc, default=str))
+
+
+def _result_json(result) -> dict:
+    """What ``--json`` says of a merge: method, colour space, size, flags, shifts."""
+    from pipeline.merge import FLAG_NAMES
+
+    h, w = result.radiance.shape[:2]
+    return {
+        "response": result.info.get("response"),
+        "colour_space": result.info.get("colour_space"),
+        "width": int(w),
+        "height": int(h),
+        "flagged": {name: int(result.count(bit)) for bit, name in FLAG_NAMES.items()},
+        "shifts": [[float(dy), float(dx)] for dy, dx in result.shifts],
+        "motion_found": bool(result.info.get("motion_found")),
+    }
 
 
 def _bracket_inputs(images: list[Path], times: str | None) -> tuple[list[Path], list[float]]:
@@ -129,8 +157,16 @@ def merge_command(
     ghost_mask: Annotated[
         Path | None, typer.Option("--ghost-mask", help="Also write the ghost mask (PNG).")
     ] = None,
+    as_json: Annotated[
+        bool,
+        typer.Option("--json", help="Print the result as JSON (one line per output) on stdout."),
+    ] = False,
 ) -> None:
-    """Merge a bracket into one HDR image."""
+    """Merge a bracket into one HDR image.
+
+    Example: rig merge IMG_0001.JPG IMG_0002.JPG IMG_0003.JPG -o merged.exr (or: rig merge
+    SHOOT1 -o SHOOT1.exr, a capture session: exposures from its journal)
+    """
     import numpy as np
 
     _check_sampling(sampling)
@@ -141,7 +177,7 @@ def merge_command(
 
     if len(images) == 1 and (images[0] / "session.json").is_file():
         _merge_session(images[0], output, weights=weights, align=align, deghost=deghost,
-                       half=half, confidence=confidence)  # fmt: skip
+                       half=half, confidence=confidence, as_json=as_json)  # fmt: skip
         return
     paths, t = _bracket_inputs(list(images), times)
     raw_flags = {is_raw(p) for p in paths}
@@ -183,6 +219,12 @@ def merge_command(
                     ".exr", ".tif", ".tiff") else None)  # fmt: skip
     if ghost_mask is not None:
         write_image(ghost_mask, result.ghost_mask)
+    if not np.isfinite(result.radiance).all():  # defensive: the merge guarantees this
+        raise DataError("merge produced non-finite values")
+    if as_json:
+        _echo_json({"output": str(output), "frames": len(paths), "times": [float(x) for x in t],
+                    "weights": weights, **_result_json(result)})  # fmt: skip
+        return
     counts = ", ".join(f"{name} {result.count(bit)}" for bit, name in FLAG_NAMES.items())
     moved = [f"{dy:+.2f},{dx:+.2f}" for dy, dx in result.shifts if (dy, dx) != (0.0, 0.0)]
     space = {"rec709": ", Rec. 709 primaries", "camera": ", camera RGB primaries"}.get(
@@ -197,8 +239,6 @@ def merge_command(
         "alignment: " + (f"applied ({'; '.join(moved)})" if moved else "no shift detected")
         + "; motion: " + ("found" if result.info.get("motion_found") else "none")
     )  # fmt: skip
-    if not np.isfinite(result.radiance).all():  # defensive: the merge guarantees this
-        raise DataError("merge produced non-finite values")
 
 
 def response_command(
@@ -214,7 +254,11 @@ def response_command(
     plot: Annotated[Path | None, typer.Option("--plot", help="Also plot the curve (PNG).")] = None,
     sampling: _Sampling = "histogram",
 ) -> None:
-    """Recover the camera response of a bracket and save it as CSV."""
+    """Recover the camera response of a bracket and save it as CSV.
+
+    Example: rig response IMG_0001.JPG IMG_0002.JPG IMG_0003.JPG -o response.csv --plot
+    response.png
+    """
     import numpy as np
 
     _check_sampling(sampling)

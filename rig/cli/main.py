@@ -4,11 +4,24 @@ Each command family lives in its own module under ``rig.cli`` and adds itself th
 ``register(app, sim)``: ``app`` is the top-level ``rig`` app, ``sim`` the ``rig sim``
 group that serves simulated devices. Errors from hdrig (:class:`rig.errors.RigError`)
 are printed as one clear message, without a traceback, and exit with status 2.
+
+Warnings never reach the terminal as raw Python warnings (``file.py:12: FutureWarning:
+...``): hdrig's own print as one ``warning:`` line, known third-party ones are
+translated into one ``note:`` line saying what they mean here, and the rest are logged
+(logger ``rig.warnings``; ``RIG_DEBUG=1`` shows them).
+
+Environment: ``RIG_CAMERA``, ``RIG_MOTION`` and ``RIG_PROFILE`` give the default
+``--camera``, ``--motion`` and ``--profile`` of every command that takes them;
+``RIG_TRUTH`` the default ``--truth`` of ``rig report``.
 """
 
 from __future__ import annotations
 
+import logging
+import os
 import sys
+import warnings
+from typing import Any
 
 import typer
 from rich.console import Console
@@ -57,6 +70,7 @@ _FAMILIES: list[str] = [
     "rig.cli.simcamera",
     "rig.cli.motion",
     "rig.cli.simmotion",
+    "rig.cli.simrig",
     "rig.cli.probe",
     "rig.cli.capture",
     "rig.cli.demo",
@@ -73,9 +87,60 @@ def _register_all() -> None:
         importlib.import_module(name).register(app, sim)
 
 
+#: packages whose warning classes are hdrig's own (printed as a ``warning:`` line)
+_OWN_PACKAGES = ("rig", "drivers", "pipeline", "simulators")
+#: third-party warnings translated into what they mean for a user of hdrig
+_TRANSLATED = {
+    "MatrixRankWarning": (
+        "a least-squares solve had too little independent data (a singular matrix, "
+        "typically from frames that are all clipped or all black) and fell back to an "
+        "approximate solution; check the frames and the result"
+    ),
+}
+_log = logging.getLogger("rig.warnings")
+
+
+def _own_file(filename: str) -> bool:
+    parts = os.path.normpath(filename).split(os.sep)
+    return any(p in _OWN_PACKAGES for p in parts[-3:-1])
+
+
+def show_warning(
+    message: Warning | str,
+    category: type[Warning],
+    filename: str,
+    lineno: int,
+    file: Any = None,
+    line: str | None = None,
+) -> None:
+    """``warnings.showwarning`` for the CLI: one line for the user, or a log record."""
+    text = " ".join(str(message).split()) or category.__name__
+    own_class = category.__module__.split(".")[0] in _OWN_PACKAGES
+    console = Console(stderr=True, emoji=False, highlight=False)
+    if own_class or (category is UserWarning and _own_file(filename)):
+        console.print(f"[yellow]warning:[/] {escape(text)}", soft_wrap=True)
+        return
+    _log.info("%s: %s (%s:%d)", category.__name__, text, filename, lineno)
+    note = _TRANSLATED.get(category.__name__)
+    if note is not None and note not in _notes_shown:
+        _notes_shown.add(note)
+        console.print(f"note: {escape(note)}", soft_wrap=True)
+
+
+_notes_shown: set[str] = set()
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run the ``rig`` CLI; return the exit status."""
     _register_all()
+    if os.environ.get("RIG_DEBUG") == "1":
+        logging.basicConfig(level=logging.DEBUG, format="%(name)s: %(message)s")
+    with warnings.catch_warnings():
+        warnings.showwarning = show_warning
+        return _run(argv)
+
+
+def _run(argv: list[str] | None) -> int:
     try:
         rv = app(args=argv, standalone_mode=False)
     except RigError as exc:

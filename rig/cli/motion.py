@@ -1,5 +1,11 @@
 """``rig motion info|home|unlock|set-origin|move|jog``: drive the rig's motion controller.
 
+    rig motion info --motion /dev/ttyACM0 --profile examples/profiles/turntable.toml [--json]
+    rig motion set-origin --motion /dev/ttyACM0 --profile turntable.toml [--at azimuth=0]
+    rig motion move --motion socket://127.0.0.1:2323 --profile turntable.toml --to azimuth=90
+
+``RIG_MOTION`` and ``RIG_PROFILE`` give the default ``--motion`` and ``--profile``.
+
 Each command opens the port, does its job and closes it. The controller keeps its
 position between commands (the port keeps DTR up, so an Arduino does not reset), and
 the rig's origin is kept on the controller; after a reset (power loss, the first open
@@ -24,9 +30,12 @@ MotionOpt = Annotated[
     typer.Option(
         "--motion",
         help="Port or URL: /dev/ttyACM0, socket://HOST:PORT, any pyserial URL, or sim://grbl.",
+        envvar="RIG_MOTION",
     ),
 ]
-ProfileOpt = Annotated[str, typer.Option("--profile", help="Rig profile (TOML).")]
+ProfileOpt = Annotated[
+    str, typer.Option("--profile", help="Rig profile (TOML).", envvar="RIG_PROFILE")
+]
 TrafficOpt = Annotated[bool, typer.Option("--traffic", help="Log every byte to stderr (hexdump).")]
 AcceptOpt = Annotated[
     bool,
@@ -98,6 +107,55 @@ def _session(
         motion.close()
 
 
+def _info_json(m: Any, st: Any) -> None:
+    """``rig motion info --json``: the same facts as the text, as one JSON document."""
+    import json
+    import math
+
+    def num(v: float) -> float | None:
+        return None if v is None or not math.isfinite(v) else round(float(v), 6)
+
+    i = m.info
+    s_ = i.settings
+    doc = {
+        "port": str(m.port),
+        "firmware": f"Grbl {i.version}",
+        "options": i.options or None,
+        "reset_on_open": bool(i.reset_on_open),
+        "state": st.state,
+        "substate": st.substate,
+        "position_known": bool(m.position_known),
+        "unknown_reason": None if m.position_known else str(m.unknown_reason),
+        "position": {s.name: num(st.wpos.get(s.letter, math.nan)) for s in m.axes.values()},
+        "machine_position": {s.name: num(st.mpos.get(s.letter, math.nan)) for s in m.axes.values()},
+        "locked": m.controller.locked_reason or None,
+        "limits": {
+            "soft": bool(s_.get(20)),
+            "hard": bool(s_.get(21)),
+            "homing": bool(s_.get(22)),
+            "homing_direction": int(s_.get(23, 0)),
+            "pull_off": float(s_.get(27, 0)),
+        },
+        "axes": {
+            spec.name: {
+                "controller_axis": spec.letter,
+                "unit": spec.unit,
+                "min": spec.minimum,
+                "max": spec.maximum,
+                "tolerance": spec.tolerance,
+                "origin": m.origin[spec.name] if m.position_known else None,
+            }
+            for spec in m.axes.values()
+        },
+        "problems": list(m.problems),
+        "messages": [msg for msg in i.messages if msg.startswith("[MSG:")],
+        "settings": {f"${k}": v for k, v in sorted(s_.items())},
+    }
+    if not m.position_known:
+        doc["to_move"] = "rig motion home" if m.homing_available else "rig motion set-origin"
+    typer.echo(json.dumps(doc, default=str))
+
+
 def _fmt(pos: dict[str, float], motion: Any) -> str:
     return ", ".join(f"{k}={v:.3f} {motion.axes[k].unit}" for k, v in pos.items())
 
@@ -117,11 +175,24 @@ def register(app: typer.Typer, sim: typer.Typer) -> None:
     app.add_typer(group, name="motion")
 
     @group.command("info")
-    def info(motion: MotionOpt, profile: ProfileOpt, traffic: TrafficOpt = False) -> None:
-        """Connect and show firmware, settings, state and position."""
+    def info(
+        motion: MotionOpt,
+        profile: ProfileOpt,
+        traffic: TrafficOpt = False,
+        as_json: Annotated[
+            bool, typer.Option("--json", help="Print one JSON document on stdout.")
+        ] = False,
+    ) -> None:
+        """Connect and show firmware, settings, state and position.
+
+        Example: rig motion info --motion /dev/ttyACM0 --profile examples/profiles/turntable.toml
+        """
         with _session(motion, profile, traffic) as m:
             st = m.status()
             i = m.info
+            if as_json:
+                _info_json(m, st)
+                return
             typer.echo(f"port:      {m.port}")
             typer.echo(f"firmware:  Grbl {i.version}  options {i.options or '-'}")
             typer.echo(f"reset on open: {'yes' if i.reset_on_open else 'no'}")
@@ -168,7 +239,10 @@ def register(app: typer.Typer, sim: typer.Typer) -> None:
 
     @group.command("home")
     def home(motion: MotionOpt, profile: ProfileOpt, traffic: TrafficOpt = False) -> None:
-        """Run the homing cycle ($H)."""
+        """Run the homing cycle ($H).
+
+        Example: rig motion home --motion /dev/ttyUSB0 --profile examples/profiles/gantry_xy.toml
+        """
         with _session(motion, profile, traffic) as m:
             pos = m.home()
             typer.echo(f"homed: {_fmt(pos, m)}")
@@ -186,7 +260,10 @@ def register(app: typer.Typer, sim: typer.Typer) -> None:
         ] = False,
         traffic: TrafficOpt = False,
     ) -> None:
-        """Clear an alarm lock ($X)."""
+        """Clear an alarm lock ($X).
+
+        Example: rig motion unlock --motion /dev/ttyACM0 --profile turntable.toml
+        """
         with _session(motion, profile, traffic) as m:
             m.unlock(accept_position=accept_position)
             typer.echo("unlocked" + (" (position accepted)" if accept_position else ""))
@@ -204,7 +281,10 @@ def register(app: typer.Typer, sim: typer.Typer) -> None:
         ] = None,
         traffic: TrafficOpt = False,
     ) -> None:
-        """Declare where the rig is now (it is at its zero, or at --at); moves work again."""
+        """Declare where the rig is now (it is at its zero, or at --at); moves work again.
+
+        Example: rig motion set-origin --motion /dev/ttyACM0 --profile turntable.toml --at azimuth=0
+        """
         values = parse_axes(at) if at else {}
         with _session(motion, profile, traffic) as m:
             pos = m.set_origin(values)
@@ -223,7 +303,10 @@ def register(app: typer.Typer, sim: typer.Typer) -> None:
         accept_position: AcceptOpt = False,
         traffic: TrafficOpt = False,
     ) -> None:
-        """Move to a target and wait until the rig has truly settled."""
+        """Move to a target and wait until the rig has truly settled.
+
+        Example: rig motion move --motion /dev/ttyACM0 --profile turntable.toml --to azimuth=90
+        """
         targets = parse_axes(to)
         with _session(motion, profile, traffic, None if relative else targets) as m:
             if home_first:
@@ -245,7 +328,10 @@ def register(app: typer.Typer, sim: typer.Typer) -> None:
         accept_position: AcceptOpt = False,
         traffic: TrafficOpt = False,
     ) -> None:
-        """Jog ($J=) by an offset, within the profile's limits."""
+        """Jog ($J=) by an offset, within the profile's limits.
+
+        Example: rig motion jog --motion /dev/ttyACM0 --profile turntable.toml --by azimuth=5
+        """
         deltas = parse_axes(by)
         with _session(motion, profile, traffic) as m:
             _accept(m, accept_position)

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
+from typing import Any
 
 import typer
 
@@ -10,6 +12,29 @@ import typer
 def register(app: typer.Typer, sim: typer.Typer) -> None:
     """Add ``rig report``."""
     app.command("report")(report_command)
+
+
+def truth_context(session_path: Path, truth_dir: Path | None) -> tuple[dict[str, Any], Any]:
+    """The processing context a simulator's truth gives a session, and the truth.
+
+    The lens comes from the truth only when the session recorded none (a simulated body
+    over PTP/IP writes no EXIF lens data; the truth folder stands in for it).
+    """
+    from rig.session import Session
+    from rig.truth import find_truth, link_truth
+
+    session = Session(session_path)
+    truth = find_truth(session, truth_dir)
+    context: dict[str, Any] = {}
+    if truth is None:
+        return context, None
+    if truth_dir is not None:
+        link_truth(session, truth)
+    if not (session.info.get("devices", {}) or {}).get("lens"):
+        context["lens"] = truth.lens
+    if truth.has_environment:
+        context["truth"] = {"environment": truth}
+    return context, truth
 
 
 def report_command(
@@ -20,17 +45,103 @@ def report_command(
     process: bool = typer.Option(
         False, "--process", help="Run the processing stages first (merge, probe, previews)."
     ),
+    truth: Path | None = typer.Option(
+        None,
+        "--truth",
+        help="A simulator's truth folder (rig sim rig --truth DIR): errors against it in the "
+        "report [default: SESSION/truth when a sim: camera wrote one].",
+        envvar="RIG_TRUTH",
+    ),
+    as_json: bool = typer.Option(
+        False,
+        "--json",
+        help="JSON on stdout: stage progress as JSON lines, then one document (report "
+        "path, stages); human text on stderr.",
+    ),
 ) -> None:
     """Write the session's self-contained HTML report.
 
     Plan against what happened, brackets with histograms, response curves, merged
-    previews, probe maps, a sphere lit by the irradiance and per-stage figures.
+    previews, probe maps, a sphere lit by the irradiance, errors against a simulator's
+    truth and per-stage figures. When a stage fails, the report is still written and
+    shows the failure (exit status 2).
+
+    Example: rig report SHOOT1 --process
     """
+    from rig.errors import ConfigError
+    from rig.journal import CaptureDir
+
+    if not CaptureDir(session).exists():
+        raise ConfigError(
+            f"{session} is not a capture session (no session.json); give the directory "
+            "`rig capture` wrote"
+        )
+    context, found = truth_context(session, truth)
+    results: list[Any] = []
+    failure: BaseException | None = None
     if process:
+        from rig.progress import StageProgress
         from rig.stages import run_stages
 
-        run_stages(session)
+        progress = StageProgress(as_json=as_json)
+
+        def on_stage(r: Any) -> None:
+            results.append(r)
+            progress.on_stage(r)
+
+        with progress:
+            try:
+                run_stages(
+                    session,
+                    context=context,
+                    on_stage=on_stage,
+                    on_start=progress.on_start,
+                    on_step=progress.on_step,
+                )
+            except Exception as exc:  # the report shows it; the CLI reports it after
+                failure = exc
     from rig.report import build_report
 
-    path = build_report(session, output)
-    typer.echo(f"report: {path.resolve()}")
+    report_ran = any(r.name == "report" and not r.info.get("failed") for r in results)
+    if report_ran and output is None:
+        path = session / "derived" / "report.html"
+    else:
+        path = build_report(session, output)
+    if as_json:
+        typer.echo(
+            json.dumps(
+                {
+                    "report": str(path.resolve()),
+                    "truth": str(found.folder) if found is not None else None,
+                    "stages": [
+                        {
+                            "name": r.name,
+                            "seconds": r.seconds,
+                            "error": r.error,
+                            "note": r.note,
+                            "failed": bool(r.info.get("failed")),
+                            "outputs": [str(p) for p in r.outputs],
+                        }
+                        for r in results
+                    ],
+                    "failed": failure is not None,
+                }
+            )
+        )
+    else:
+        typer.echo(f"report: {path.resolve()}", err=failure is not None)
+    if failure is not None:
+        from rich.console import Console
+        from rich.markup import escape
+
+        from rig.errors import RigError
+
+        if not isinstance(failure, RigError):
+            raise failure
+        console = Console(stderr=True, emoji=False, highlight=False)
+        console.print(f"[bold red]error:[/] {escape(str(failure))}", soft_wrap=True)
+        console.print(
+            f"the report shows what was done and what failed: {escape(str(path.resolve()))}",
+            soft_wrap=True,
+        )
+        raise typer.Exit(2)
