@@ -93,6 +93,7 @@ def capture(
         time_scale=time_scale,
         scene_hint="probe",
         sim_size=size,
+        truth_dir=out / "truth",
     ) as (camera, rig):
         frames = camera.simulator.frame_source
         lens = default_camera(frames.scene, *size)
@@ -157,33 +158,76 @@ def run(
     time_scale: float = 0.1,
     size: tuple[int, int] = (640, 480),
     stage_callback: Callable[[StageResult], None] | None = None,
+    on_start: Callable[[str, str], None] | None = None,
+    on_step: Callable[[str, str], None] | None = None,
 ) -> DemoResult:
     """The whole demo; see the module docstring."""
-    from rig.stages import run_stages
+    result, context = shoot(out, on_event=on_event, time_scale=time_scale, size=size)
+    process(result, context, stage_callback=stage_callback, on_start=on_start, on_step=on_step)
+    return result
 
+
+def shoot(
+    out: Path,
+    *,
+    on_event: Callable[[dict[str, Any]], None] | None = None,
+    time_scale: float = 0.1,
+    size: tuple[int, int] = (640, 480),
+) -> tuple[DemoResult, dict[str, Any]]:
+    """The capture half of the demo: a fresh ``out``, the probe session shot into it."""
     prepare_output(out)
     session = session_dir(out)
     seconds, context = capture(session, on_event=on_event, time_scale=time_scale, size=size)
     result = DemoResult(session=session, capture_seconds=seconds)
     result.frames = sum(1 for r in _records(session) if r["kind"] == "saved")
-    result.stages = run_stages(session, context=context, on_stage=stage_callback)
-    _add_viewer(result, stage_callback)
+    return result, context
+
+
+def process(
+    result: DemoResult,
+    context: dict[str, Any],
+    *,
+    stage_callback: Callable[[StageResult], None] | None = None,
+    on_start: Callable[[str, str], None] | None = None,
+    on_step: Callable[[str, str], None] | None = None,
+) -> DemoResult:
+    """The processing half: every stage, then the viewer page and the report again."""
+    from rig.stages import run_stages
+
+    result.stages = run_stages(
+        result.session,
+        context=context,
+        on_stage=stage_callback,
+        on_start=on_start,
+        on_step=on_step,
+    )
+    _add_viewer(result, stage_callback, on_start)
     return result
 
 
-def _add_viewer(result: DemoResult, stage_callback: Callable[[StageResult], None] | None) -> None:
+def _add_viewer(
+    result: DemoResult,
+    stage_callback: Callable[[StageResult], None] | None,
+    on_start: Callable[[str, str], None] | None = None,
+) -> None:
     """Write the probe's viewer page, then the report again so that it links the page."""
     from rig.session import Session
     from rig.stages import stage_report
     from rig.viewer.page import stage_viewer
 
+    if on_start is not None:
+        on_start("viewer", "writing the real-time viewer page")
     viewer = stage_viewer(result.session)
     if stage_callback is not None:
         stage_callback(viewer)
     stages_file = result.session / "derived" / "stages.json"
     entries = [e for e in json.loads(stages_file.read_text()) if e["name"] != "report"]
     stages_file.write_text(json.dumps([*entries, viewer.as_json(result.session)], indent=2) + "\n")
+    if on_start is not None:
+        on_start("report", "writing the report again, with a link to the viewer")
     report = stage_report(Session(result.session))
+    if stage_callback is not None:
+        stage_callback(report)
     stages_file.write_text(
         json.dumps([*entries, viewer.as_json(result.session), report.as_json(result.session)],
                    indent=2) + "\n"

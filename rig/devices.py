@@ -348,12 +348,15 @@ def connect(
     sim_size: tuple[int, int] = (480, 320),
     sim_format: str = "raw+jpeg",
     raw: bool = False,
+    truth_dir: Path | None = None,
 ) -> Iterator[tuple[PtpCamera, MotionRig | None]]:
     """Open the camera (and the rig) for a session; close both afterwards.
 
     Simulated devices (``sim:`` camera, ``sim://grbl`` rig) share one world whose
     scene follows ``scene_hint`` (probe, lightfield, sky) and whose clock runs at
-    ``time_scale`` (1 = real device timings).
+    ``time_scale`` (1 = real device timings). With ``truth_dir`` a simulated camera
+    also writes its ground truth there (:mod:`simulators.rig` layout, read by
+    :mod:`rig.truth`), from its first shot on.
     """
     camera: PtpCamera | None = None
     rig: MotionRig | None = None
@@ -376,7 +379,13 @@ def connect(
             from rig.camera_url import open_camera as _open
             from simulators.ptp.personalities import make_camera
 
-            sim = make_camera(vendor, world=world, frame_source=frames)
+            source: Any = frames
+            if truth_dir is not None:
+                from simulators.rig import TruthRecorder
+
+                info = {"scene": SIM_SCENES.get(scene_hint, "sky"), "seed": 0, "vendor": vendor}
+                source = TruthRecorder(frames, truth_dir, info)
+            sim = make_camera(vendor, world=world, frame_source=source)
             lens = sim_lens(frames, width, height)
             shot = width * height * 2 + width * height // 2
             ptp = _open("sim:", simulator=sim)

@@ -241,11 +241,14 @@ class CaptureDir:
         """Where frame ``index`` of ``position`` lives, e.g. ``frames/az090/2.dng``."""
         return self.frames / position / f"{index}{ext.lower()}"
 
-    def sweep(self, vouched: set[Path]) -> tuple[list[Path], list[Path]]:
+    def sweep(
+        self, vouched: set[Path], moved: dict[Path, Path] | None = None
+    ) -> tuple[list[Path], list[Path]]:
         """Clean up after a crash before resuming.
 
         Temporary files are removed (they were never journaled); complete files the
         journal does not vouch for are moved to ``orphans/`` (never trusted, never lost).
+        ``moved``, when given, receives ``{orphan path: the path it was moved from}``.
 
         Returns
         -------
@@ -267,6 +270,8 @@ class CaptureDir:
                 dest.parent.mkdir(parents=True, exist_ok=True)
                 shutil.move(str(path), dest)
                 orphaned.append(dest)
+                if moved is not None:
+                    moved[dest] = path.resolve()
         return removed, orphaned
 
 

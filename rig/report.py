@@ -133,6 +133,40 @@ def _reference_code(curve: Any, known: np.ndarray) -> int | None:
     return int(codes[np.argmin(np.abs(codes - target))])
 
 
+def aligned_response(curve: Any) -> tuple[np.ndarray, np.ndarray, int | None, float]:
+    """A response's channels in log2 exposure, all through 0 at one observed code.
+
+    Each channel of a recovered inverse response is known only up to its own scale
+    (Debevec & Malik 1997, eq. 2 fixes ``g(Z_mid) = 0`` per channel). Where the middle
+    code was never observed, that anchor is extrapolation and the channels' offsets
+    mean nothing; aligning them at a code every channel observed compares what the data
+    measured (for a white-balanced body a neutral patch gives equal codes).
+
+    Returns
+    -------
+    log2 : ndarray (K, C)
+        ``log2`` exposure per code and channel, 0 at the reference code.
+    known : ndarray of bool (K, C)
+        Codes the data constrained.
+    reference : int or None
+        The reference code (None when no code was observed in every channel).
+    spread : float
+        How far apart, in stops, the channels sat at the reference code before the
+        alignment (the offsets the anchor at the middle code had given them).
+    """
+    known = (
+        np.asarray(curve.constrained, bool)
+        if curve.constrained is not None
+        else np.ones_like(curve.exposure, bool)
+    )
+    g = np.log2(np.maximum(np.asarray(curve.exposure, np.float64), 1e-300))
+    ref = _reference_code(curve, known)
+    if ref is None:
+        return g, known, None, 0.0
+    offsets = g[ref]
+    return g - offsets, known, ref, float(offsets.max() - offsets.min())
+
+
 def _response_png(session: Session, truth: Any = None) -> tuple[bytes | None, list[str]]:
     """Recover a response from each JPEG bracket and plot it, one line style per view.
 
@@ -168,35 +202,28 @@ def _response_png(session: Session, truth: Any = None) -> tuple[bytes | None, li
         except Exception as exc:  # shown in the report, never fatal to it
             notes.append(f"{position}: {exc}")
             continue
-        known = (
-            np.asarray(curve.constrained, bool)
-            if curve.constrained is not None
-            else np.ones_like(curve.exposure, bool)
-        )
-        ref = _reference_code(curve, known)
+        logs, known, ref, spread = aligned_response(curve)
         style = styles[drawn % len(styles)]
-        offsets = []
         for c, (colour, name) in enumerate((("r", "R"), ("g", "G"), ("b", "B"))):
             k = min(c, curve.exposure.shape[1] - 1)
             ok = known[:, k]
-            g = np.log2(np.maximum(curve.exposure[:, k], 1e-12))
-            if ref is not None:
-                offsets.append(float(g[ref]))
-                g = g - g[ref]
-            ax.plot(curve.codes[ok], g[ok], color=colour, lw=1.1, ls=style,
+            ax.plot(curve.codes[ok], logs[ok, k], color=colour, lw=1.1, ls=style,
                     label=f"{position} {name}")  # fmt: skip
         span = int(known.any(axis=1).sum())
         note = f"{position}: {curve.method}, {span} of {len(curve.codes)} codes observed"
         if ref is not None:
-            spread = max(offsets) - min(offsets)
-            note += (
-                f"; channels drawn through 0 at code {ref} (at code 128, which the bracket "
-                f"{'did not reach' if not known[128].all() else 'reached'}, the solution's "
-                f"channels sit {spread:.1f} stops apart there by extrapolation)"
-                if spread > 0.25
-                else f"; channels drawn through 0 at code {ref}"
-            )
-            srgb_ref.append(ref)
+            mid = len(curve.codes) // 2
+            at = f"; channels drawn through 0 at code {int(curve.codes[ref])}"
+            if spread > 0.25 and not known[mid].all():
+                at += (
+                    f": anchored at the middle code {int(curve.codes[mid])}, which the bracket "
+                    f"never reached, they sat {spread:.1f} stops apart (an extrapolation, "
+                    "not a colour)"
+                )
+            elif spread > 0.25:
+                at += f" (they differ by {spread:.1f} stops at the middle code)"
+            note += at
+            srgb_ref.append(int(curve.codes[ref]))
         notes.append(note)
         drawn += 1
     if not drawn:

@@ -152,31 +152,45 @@ class Runner:
     def _replay(self) -> list[Path]:
         """Verify what the journal vouches for; sweep the rest aside."""
         vouched: set[Path] = set()
-        for rec in self.journal.of_kind("saved"):
-            key = (rec["position"], int(rec["index"]))
+        damaged: dict[Path, str] = {}  # journaled files that fail their check: why
+        latest: dict[tuple[str, int], dict[str, Any]] = {}
+        for rec in self.journal.of_kind("saved"):  # a reshot frame's last record wins
+            latest[(rec["position"], int(rec["index"]))] = rec
+        for key, rec in latest.items():
             files = rec["files"]
-            ok = True
+            problems = []
             for f in files:
                 path = self.dir.root / f["file"]
-                if (
-                    not path.exists()
-                    or path.stat().st_size != f["size"]
-                    or sha256_file(path) != f["sha256"]
-                ):
-                    ok = False
-            if ok:
+                if not path.exists():
+                    problems.append(f"{f['file']} is missing")
+                elif path.stat().st_size != f["size"]:
+                    why = f"is {path.stat().st_size:,} bytes, the journal says {f['size']:,}"
+                    problems.append(f"{f['file']} {why}")
+                    damaged[path.resolve()] = why
+                elif sha256_file(path) != f["sha256"]:
+                    why = "does not match the sha256 the journal recorded for it"
+                    problems.append(f"{f['file']} {why}")
+                    damaged[path.resolve()] = why
+            if not problems:
                 self._done[key] = _Done(files, Exposure.from_json(rec["exposure"]))
                 if self._locked is None:
                     first = Exposure.from_json(rec["exposure"])
                     self._locked = (first.f_number, first.iso)
                 vouched.update((self.dir.root / f["file"]).resolve() for f in files)
             else:
+                bad = ", ".join(p.split(" ")[0] for p in problems)
+                for f in files:
+                    path = (self.dir.root / f["file"]).resolve()
+                    if path.exists() and path not in damaged:  # fine, but its shot is not
+                        damaged[path] = f"is fine but belongs to a shot that is not ({bad})"
                 self.emit(
                     {
                         "event": "reshoot",
                         "position": key[0],
                         "index": key[1],
-                        "why": "file missing or its hash does not match the journal",
+                        "frame": f"{key[0]}/{key[1]}",
+                        "path": files[0]["file"] if files else "",
+                        "why": "; ".join(problems) + ": shot again",
                     }
                 )
                 self._done.pop(key, None)
@@ -184,15 +198,16 @@ class Runner:
             self._metered[rec["position"]] = [Exposure.from_json(e) for e in rec["exposures"]]
         for rec in self.journal.of_kind("moved"):
             self.position = rec["position"]
-        removed, orphaned = self.dir.sweep(vouched)
+        moved: dict[Path, Path] = {}
+        removed, orphaned = self.dir.sweep(vouched, moved)
         for p in orphaned:
-            self.emit(
-                {
-                    "event": "orphan",
-                    "path": str(p),
-                    "why": "on disk but not in the journal: kept aside, shot again",
-                }
-            )
+            source = moved.get(p)
+            if source in damaged:
+                rel = source.relative_to(self.dir.root.resolve())
+                why = f"was {rel}, which {damaged[source]}: kept aside, shot again"
+            else:
+                why = "on disk but not in the journal: kept aside, shot again"
+            self.emit({"event": "orphan", "path": str(p), "why": why})
         if removed:
             self.emit({"event": "cleaned", "count": len(removed)})
         return orphaned

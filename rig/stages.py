@@ -148,6 +148,34 @@ def _json_default(v: Any) -> Any:
     return str(v)
 
 
+#: the hint the probe stage's "no mirror ball found" error ends with, where it names flags
+_BALL_HINT = "; give the ball by hand"
+
+
+def ball_advice(message: str, advice: str) -> str:
+    """A "no mirror ball found" message with the pipeline's generic hint replaced.
+
+    The pipeline cannot know which command the user ran; ``advice`` says what to do in
+    that command's own flags.
+    """
+    head, sep, _ = message.partition(_BALL_HINT)
+    return f"{head}; {advice}" if sep else f"{message}; {advice}"
+
+
+def session_ball_advice(session: Session) -> str:
+    """What to do when the ball of a session's view is not found."""
+    merged = session.dir.derived / "merged"
+    targets = session.targets()
+    positions = list(session.brackets())
+    views = " ".join(str(merged / f"{p}.exr") for p in positions)
+    az = ",".join(f"{float(targets.get(p, {}).get('azimuth', 0.0)):g}" for p in positions)
+    return (
+        "check the ball is in the frame (rig camera frame-check --probe), or unwrap the "
+        f"merged views with its outline by hand: rig probe unwrap {views} --azimuths {az} "
+        "--ball X,Y,R -o probe.exr (X,Y,R in pixels, once or once per view)"
+    )
+
+
 def stage_probe(
     session: Session,
     *,
@@ -161,8 +189,10 @@ def stage_probe(
     from pipeline.probe import ProbeView, unwrap_probe
 
     t0 = time.monotonic()
+    from rig.truth import session_lens
+
     merged = session.dir.derived / "merged"
-    lens = dict(lens or session.info.get("devices", {}).get("lens") or {})
+    lens = dict(lens or session_lens(session))
     targets = session.targets()
     views = []
     for position in session.brackets():
@@ -171,12 +201,17 @@ def stage_probe(
         views.append(ProbeView(image[..., :3], azimuth, focal_px=lens.get("focal_px")))
     if not views:
         raise DataError(f"{session.root} has no merged views to unwrap")
-    result = unwrap_probe(
-        views,
-        size=size,
-        sphere_radius_mm=lens.get("sphere_radius_mm"),
-        distance_mm=lens.get("distance_mm"),
-    )
+    from pipeline.probe import NoSphereFound
+
+    try:
+        result = unwrap_probe(
+            views,
+            size=size,
+            sphere_radius_mm=lens.get("sphere_radius_mm"),
+            distance_mm=lens.get("distance_mm"),
+        )
+    except NoSphereFound as exc:
+        raise NoSphereFound(ball_advice(str(exc), session_ball_advice(session))) from None
     out = session.dir.derived / "probe"
     out.mkdir(parents=True, exist_ok=True)
     latlong = result.radiance
@@ -268,7 +303,9 @@ def session_lightfield(session: Session, *, lens: Mapping[str, float] | None = N
         views[r, c] = img[..., :3]
         t = targets.get(pos, {})
         positions[r, c] = (float(t.get("x", 0.0)), -float(t.get("y", 0.0)))
-    lens = dict(lens or session.info.get("devices", {}).get("lens") or {})
+    from rig.truth import session_lens
+
+    lens = dict(lens or session_lens(session))
     geometry = None
     if lens.get("focal_length_mm") and lens.get("sensor_width_mm"):
         geometry = CameraGeometry.from_sensor(

@@ -142,6 +142,23 @@ def link_truth(session: Any, truth: SimTruth) -> None:
     (derived / LINK_FILE).write_text(text, encoding="utf-8")
 
 
+def session_lens(session: Any) -> dict[str, float]:
+    """The lens (and ball) a session's processing uses.
+
+    What ``session.json`` recorded (a ``sim:`` camera records it, as EXIF would give it);
+    else, for a simulated body that recorded none (over PTP/IP it writes no EXIF lens
+    data), the lens of its truth folder (:func:`find_truth`); else nothing.
+    """
+    recorded = dict((session.info.get("devices", {}) or {}).get("lens") or {})
+    if recorded:
+        return recorded
+    try:
+        truth = find_truth(session)
+    except ConfigError:
+        return {}
+    return truth.lens if truth is not None else {}
+
+
 def log_error(
     estimate: np.ndarray, truth: np.ndarray, confidence: np.ndarray | None = None
 ) -> dict[str, float]:
@@ -188,4 +205,4 @@ def format_error(err: dict[str, float]) -> str:
     )
 
 
-__all__ = ["SimTruth", "find_truth", "format_error", "link_truth", "log_error"]
+__all__ = ["SimTruth", "find_truth", "format_error", "link_truth", "log_error", "session_lens"]

@@ -405,7 +405,10 @@ def frame_check_command(
 
 def register(app: typer.Typer, sim: typer.Typer) -> None:
     """Add ``rig camera info|props|set|shoot|liveview|frame-check``."""
-    camera = typer.Typer(help="PTP cameras over USB or PTP/IP.", no_args_is_help=True)
+    camera = typer.Typer(
+        help="PTP cameras over USB or PTP/IP.\n\nExample: rig camera info --camera usb:",
+        no_args_is_help=True,
+    )
     camera.command("info")(info_command)
     camera.command("props")(props_command)
     camera.command("set")(set_command)

@@ -29,7 +29,9 @@ from rich.text import Text
 from rig.errors import ConfigError, RigError
 
 capture_app = typer.Typer(
-    help="Shoot a bracket, a light probe or a light-field grid into a session directory.",
+    help="Shoot a bracket, a light probe or a light-field grid into a session directory.\n\n"
+    "Example: rig capture probe SHOOT1 --camera usb: --motion /dev/ttyACM0 --profile "
+    "examples/profiles/turntable.toml --dry-run",
     no_args_is_help=True,
 )
 
@@ -189,8 +191,18 @@ class _Display:
             p.update(self.t_pos, completed=len(self.positions))
             total = max(self.shots_hint, self.saved)
             p.update(self.t_frames, completed=self.saved, total=total)
-        elif kind in ("orphan", "reshoot"):
-            p.console.print(f"[yellow]{kind}[/]: {event.get('path', '')} {event['why']}")
+        elif kind == "reshoot":
+            p.console.print(
+                f"[yellow]reshoot[/] {escape(event['frame'])}: {escape(event['why'])}",
+                highlight=False,
+                soft_wrap=True,
+            )
+        elif kind == "orphan":
+            p.console.print(
+                f"[yellow]orphan[/] {escape(event['path'])}: {escape(event['why'])}",
+                highlight=False,
+                soft_wrap=True,
+            )
 
 
 @contextmanager
@@ -285,6 +297,7 @@ def run_session(
         time_scale=time_scale,
         scene_hint=spec["name"],
         sim_size=size,
+        truth_dir=None if dry_run else out / "truth",  # simulated cameras only
     ) as (camera, rig):
         if spec["name"] == "lightfield" and not spec.get("centre") and rig is not None:
             c = rig.centre()

@@ -25,7 +25,8 @@ import typer
 from rig.errors import ConfigError
 
 lightfield_app = typer.Typer(
-    help="Refocus, focal stacks and depth from a light field (Stanford folder or grid session).",
+    help="Refocus, focal stacks and depth from a light field (Stanford folder or grid session)."
+    "\n\nExample: rig lightfield refocus GRID1 --depth 1000 -o refocus.exr",
     no_args_is_help=True,
 )
 
@@ -123,7 +124,10 @@ def refocus_command(
     focal_length_mm: FocalMM = None,
     pixel_pitch_mm: PitchMM = None,
 ) -> None:
-    """Refocus at one depth (``--alpha`` or ``--depth MM``)."""
+    """Refocus at one depth (--alpha A, or --depth MM with the geometry).
+
+    Example: rig lightfield refocus GRID1 --depth 1000 -o GRID1/refocus_1m.exr
+    """
     from rich.console import Console
 
     from pipeline.lightfield import refocus
@@ -201,7 +205,10 @@ def stack_command(
     focal_length_mm: FocalMM = None,
     pixel_pitch_mm: PitchMM = None,
 ) -> None:
-    """Write a focal stack: one EXR per depth plus stack.json (range estimated if not given)."""
+    """Write a focal stack: one EXR per depth plus stack.json (range estimated if not given).
+
+    Example: rig lightfield stack GRID1 --depths 16 -o GRID1/stack
+    """
     from rich.console import Console
 
     if depths < 1:
@@ -260,7 +267,10 @@ def depth_command(
     focal_length_mm: FocalMM = None,
     pixel_pitch_mm: PitchMM = None,
 ) -> None:
-    """Depth map (mm with geometry, else alpha) + confidence from a focal stack."""
+    """Depth map (mm with geometry, else alpha) + confidence from a focal stack.
+
+    Example: rig lightfield depth GRID1 -o GRID1/depth.exr --all-in-focus GRID1/aif.exr
+    """
     from rich.console import Console
 
     from pipeline.lightfield import depth_from_focus

@@ -31,13 +31,18 @@ from rig.errors import RigError
 
 app = typer.Typer(
     name="rig",
-    help="Capture-rig controller and tethered HDR acquisition.",
+    help="Capture-rig controller and tethered HDR acquisition.\n\n"
+    "Example: rig demo (a light probe shot and processed on simulated devices); "
+    "rig COMMAND -h for each command's options and example.",
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
     context_settings={"help_option_names": ["-h", "--help"]},
 )
-sim = typer.Typer(help="Serve simulated devices until Ctrl-C.", no_args_is_help=True)
+sim = typer.Typer(
+    help="Serve simulated devices until Ctrl-C.\n\nExample: rig sim rig --scene probe",
+    no_args_is_help=True,
+)
 app.add_typer(sim, name="sim")
 
 

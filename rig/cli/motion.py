@@ -169,7 +169,8 @@ def _accept(m: Any, accept: bool) -> None:
 def register(app: typer.Typer, sim: typer.Typer) -> None:
     """Add the ``motion`` command group."""
     group = typer.Typer(
-        help="Motion controller: info, home, unlock, set-origin, move, jog.",
+        help="Motion controller: info, home, unlock, set-origin, move, jog.\n\n"
+        "Example: rig motion info --motion /dev/ttyACM0 --profile examples/profiles/turntable.toml",
         no_args_is_help=True,
     )
     app.add_typer(group, name="motion")

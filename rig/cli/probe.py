@@ -24,9 +24,13 @@ import typer
 
 from rig.errors import ConfigError
 
-probe_app = typer.Typer(help="Light probes from mirror-ball views.", no_args_is_help=True)
+probe_app = typer.Typer(
+    help="Light probes from mirror-ball views.\n\nExample: rig probe unwrap SHOOT1 -o probe.exr",
+    no_args_is_help=True,
+)
 pano_app = typer.Typer(
-    help="Panorama maps: convert between lat-long, cube, angular and mirror ball; irradiance.",
+    help="Panorama maps: convert between lat-long, cube, angular and mirror ball; irradiance."
+    "\n\nExample: rig pano convert probe.exr probe_angular.exr --to angular",
     no_args_is_help=True,
 )
 
@@ -295,7 +299,11 @@ def unwrap_cmd(
         Path | None, typer.Option("--irradiance", help="Also write the irradiance lat-long.")
     ] = None,
 ) -> None:
-    """Unwrap mirror-ball views into one seamless HDR lat-long (camera and tripod removed)."""
+    """Unwrap mirror-ball views into one seamless HDR lat-long (camera and tripod removed).
+
+    Example: rig probe unwrap SHOOT1 -o probe.exr --cube cube --irradiance irr.exr (or view
+    files: rig probe unwrap a.exr b.exr --azimuths 0,90 --ball 320,240,180 -o probe.exr)
+    """
     from pipeline.panorama import convert, irradiance_map, sh9_coefficients
     from pipeline.probe import Reflectance, unwrap_probe
 
@@ -311,7 +319,8 @@ def unwrap_cmd(
             raise ConfigError(f"--reflectance: 'fresnel' or a number in (0, 1], got {reflectance}")
         refl = Reflectance.scalar(vals[0])
     out_size = _latlong_size(_parse_size(size), (2048, 1024))
-    if len(inputs) == 1 and inputs[0].is_dir():
+    session_dir = len(inputs) == 1 and inputs[0].is_dir()
+    if session_dir:
         views, lens = _views_from_session(inputs[0], azimuths)
         if focal_length_mm is not None or ball:
             raise ConfigError(
@@ -321,16 +330,29 @@ def unwrap_cmd(
             distance_mm, sphere_radius_mm = lens["distance_mm"], lens["sphere_radius_mm"]
     else:
         views = _views_from_files(inputs, azimuths, focal_length_mm, sensor_width_mm, ball or [])
-    result = unwrap_probe(
-        views,
-        size=out_size,
-        model=model,
-        reflectance=refl,
-        refine_rotation=not no_refine,
-        match_exposure=not no_match,
-        sphere_radius_mm=sphere_radius_mm,
-        distance_mm=distance_mm,
-    )
+    from pipeline.probe import NoSphereFound
+    from rig.stages import ball_advice
+
+    try:
+        result = unwrap_probe(
+            views,
+            size=out_size,
+            model=model,
+            reflectance=refl,
+            refine_rotation=not no_refine,
+            match_exposure=not no_match,
+            sphere_radius_mm=sphere_radius_mm,
+            distance_mm=distance_mm,
+        )
+    except NoSphereFound as exc:
+        if session_dir:  # a session's views: give them by file with the ball's outline
+            from rig.session import Session
+            from rig.stages import session_ball_advice
+
+            advice = session_ball_advice(Session(inputs[0]))
+        else:
+            advice = "give the ball by hand: --ball X,Y,R in pixels (once, or once per view)"
+        raise NoSphereFound(ball_advice(str(exc), advice)) from None
     _write(output, result.radiance, result.confidence)
     written = [str(output)]
     if cube is not None:
@@ -383,7 +405,10 @@ def convert_cmd(
         str, typer.Option("--filter", help="area (mip-mapped when shrinking) or bilinear.")
     ] = "area",
 ) -> None:
-    """Convert a panorama between lat-long, cube, angular map and mirror ball."""
+    """Convert a panorama between lat-long, cube, angular map and mirror ball.
+
+    Example: rig pano convert probe.exr cube.exr --to cube --layout cross-h
+    """
     from pipeline.panorama import CUBE_LAYOUTS, convert
 
     _check_kind(to, "--to")
@@ -427,7 +452,10 @@ def irradiance_cmd(
         ),
     ] = "sh9-lights",
 ) -> None:
-    """Diffuse irradiance (SH9, Ramamoorthi-Hanrahan 2001) of an environment map."""
+    """Diffuse irradiance (SH9, Ramamoorthi-Hanrahan 2001) of an environment map.
+
+    Example: rig pano irradiance probe.exr -o irradiance.exr --sh sh9.json
+    """
     from pipeline.panorama import METHODS, irradiance_map, sh9_coefficients
     from pipeline.panorama.ramamoorthi2001 import SH_ORDER
 

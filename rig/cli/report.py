@@ -17,8 +17,8 @@ def register(app: typer.Typer, sim: typer.Typer) -> None:
 def truth_context(session_path: Path, truth_dir: Path | None) -> tuple[dict[str, Any], Any]:
     """The processing context a simulator's truth gives a session, and the truth.
 
-    The lens comes from the truth only when the session recorded none (a simulated body
-    over PTP/IP writes no EXIF lens data; the truth folder stands in for it).
+    The stages take the lens from the truth only when the session recorded none
+    (:func:`rig.truth.session_lens`).
     """
     from rig.session import Session
     from rig.truth import find_truth, link_truth
@@ -30,8 +30,6 @@ def truth_context(session_path: Path, truth_dir: Path | None) -> tuple[dict[str,
         return context, None
     if truth_dir is not None:
         link_truth(session, truth)
-    if not (session.info.get("devices", {}) or {}).get("lens"):
-        context["lens"] = truth.lens
     if truth.has_environment:
         context["truth"] = {"environment": truth}
     return context, truth

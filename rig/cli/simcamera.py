@@ -76,7 +76,12 @@ def camera_command(
         "a slow link makes a pulled cable land mid-transfer.",
     ),
 ) -> None:
-    """Serve the simulated camera over PTP/IP until Ctrl-C."""
+    """Serve the simulated camera over PTP/IP until Ctrl-C.
+
+    Its world does not move: for a rig whose camera moves, use rig sim rig.
+
+    Example: rig sim camera --ptpip 127.0.0.1:0 --scene probe --vendor canon-eos
+    """
     from simulators.clock import Clock
     from simulators.ptp import PtpIpServer
     from simulators.ptp.personalities import make_camera, personality_name

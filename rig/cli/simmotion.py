@@ -46,7 +46,11 @@ def register(app: typer.Typer, sim: typer.Typer) -> None:
     def motion(
         profile: Annotated[
             str | None,
-            typer.Option("--profile", help="Rig profile (TOML) to configure it (axes, limits)."),
+            typer.Option(
+                "--profile",
+                help="Rig profile (TOML) to configure it (axes, limits).",
+                envvar="RIG_PROFILE",
+            ),
         ] = None,
         socket_addr: Annotated[
             str | None,
@@ -86,7 +90,12 @@ def register(app: typer.Typer, sim: typer.Typer) -> None:
             typer.Option("--trace", help="Append each motion start and stop to this JSON file."),
         ] = None,
     ) -> None:
-        """Serve a simulated GRBL 1.1 controller on a pty or a TCP socket until Ctrl-C."""
+        """Serve a simulated GRBL 1.1 controller on a pty or a TCP socket until Ctrl-C.
+
+        No camera sees it move: for a camera on the rig, use rig sim rig.
+
+        Example: rig sim motion --profile examples/profiles/turntable.toml --time-scale 0.1
+        """
         import threading
 
         if time_scale < 0:

@@ -98,7 +98,10 @@ def tonemap_command(
     thumb_width: int = typer.Option(320, "--thumb-width", help="Sheet thumbnail width (px)."),
     list_ops: bool = typer.Option(False, "--list", help="List operators and parameters."),
 ) -> None:
-    """Tone-map an HDR image to an 8-bit sRGB file, or draw a contact sheet."""
+    """Tone-map an HDR image to an 8-bit sRGB file, or draw a contact sheet.
+
+    Example: rig tonemap probe.exr -o probe.png --op durand --param target_contrast=8
+    """
     from rich.console import Console
 
     from pipeline.tonemap import METHODS, operator_parameters, to_srgb8, tonemap

@@ -42,6 +42,8 @@ def view_command(
     W/A/S/D move, drag looks around, Up/Down exposure, Left/Right bloom
     threshold, V/B/N/M operator; the address keeps the look, so a link
     shares it.
+
+    Example: rig view SHOOT1 --serve
     """
     from rig.viewer import build_viewer, default_state
     from rig.viewer.state import OPERATOR_KEYS
