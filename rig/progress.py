@@ -150,7 +150,7 @@ class StageProgress:
     def on_stage(self, result: Any) -> None:
         """A stage finished (a :class:`rig.stages.StageResult`, failed or not)."""
         failed = bool(result.info.get("failed")) if isinstance(result.info, dict) else False
-        text = result.error or result.note or ""
+        text = (result.error or result.note or "").removeprefix("failed: ")
         with self._lock:
             if self._current == result.name:
                 self._current = None
@@ -200,6 +200,7 @@ class StageProgress:
             self._json({"event": "stage", "stage": stage, "status": "step", "what": COMPILING})
         elif self._progress is not None and stage in self._tasks:
             self._progress.update(self._tasks[stage], description=self._text(stage))
+            self._progress.refresh()  # at once: the compile is what holds the line
         else:
             self.console.print(f"{stage}: {COMPILING}", soft_wrap=True)
 

@@ -85,11 +85,19 @@ _FAMILIES: list[str] = [
 ]
 
 
+_registered = False
+
+
 def _register_all() -> None:
+    """Add every family's commands, once per process (main() may run many times)."""
+    global _registered
     import importlib
 
+    if _registered:
+        return
     for name in _FAMILIES:
         importlib.import_module(name).register(app, sim)
+    _registered = True
 
 
 #: packages whose warning classes are hdrig's own (printed as a ``warning:`` line)
@@ -147,7 +155,7 @@ def main(argv: list[str] | None = None) -> int:
 
 def _run(argv: list[str] | None) -> int:
     try:
-        rv = app(args=argv, standalone_mode=False)
+        rv = app(args=argv, prog_name="rig", standalone_mode=False)
     except RigError as exc:
         Console(stderr=True, emoji=False).print(
             f"[bold red]error:[/] {escape(str(exc))}", highlight=False, soft_wrap=True

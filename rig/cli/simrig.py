@@ -82,11 +82,12 @@ def rig_command(
 ) -> None:
     """Serve a PTP/IP camera and a GRBL controller that share one world, until Ctrl-C.
 
-    Example, in one shell:  rig sim rig --scene probe --truth sim-truth
-    then in another, with the printed URLs and profile:
-    rig motion set-origin --motion /dev/pts/N --profile PROFILE
-    rig capture probe SHOOT1 --camera ptpip://127.0.0.1:15740 --motion /dev/pts/N
-    --profile PROFILE; rig report SHOOT1 --process --truth sim-truth
+    It prints the camera URL, the controller's pty, the profile and the truth folder;
+    the field commands take them (rig capture probe SHOOT1 --camera URL --motion PTY
+    --profile PROFILE), and rig report SESSION --process --truth DIR adds the errors
+    against the simulator's truth.
+
+    Example: rig sim rig --scene probe --truth sim-truth
     """
     from rig.cli.simmotion import parse_socket
 
@@ -148,7 +149,7 @@ def rig_command(
         first = (
             "rig motion set-origin (the table stands at azimuth 0)"
             if not prof.homing_enabled
-            else "nothing: rig capture homes the rig first"
+            else "nothing (a capture homes the rig before its first move)"
         )
         typer.echo(
             f"simulated rig: camera {cam.vendor} {cam.model} ({personality}, RAW+JPEG) and "

@@ -59,11 +59,9 @@ def commands(block: str) -> list[list[str]]:
 def _argv(cmd: list[str], devices: dict[str, str]) -> list[str]:
     assert cmd[0] == "rig", cmd
     args = []
-    for token in cmd[1:]:
-        token = devices.get(token, token)
-        if token.startswith("examples/"):
-            token = str(ROOT / token)
-        args.append(token)
+    for word in cmd[1:]:
+        token = devices.get(word, word)
+        args.append(str(ROOT / token) if token.startswith("examples/") else token)
     return [sys.executable, "-m", "rig.cli.main", *args]
 
 
