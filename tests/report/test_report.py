@@ -95,7 +95,7 @@ def test_report_in_headless_chromium(probe_session: Path, tmp_path: Path) -> Non
         title = driver.title
     finally:
         driver.quit()
-    assert title.startswith("hdrig session")
+    assert title == "Light probe probe"  # the plan, then the session directory
     assert not errors, errors
     assert len(images) >= 10
     for alt, complete, w, h, shown in images:
