@@ -622,7 +622,12 @@ def build_report(
     session = Session(session_path)
     out_path = Path(out) if out else session.dir.derived / "report.html"
     if truth is None:
-        truth = find_truth(session)
+        from rig.errors import ConfigError
+
+        try:
+            truth = find_truth(session)
+        except ConfigError:  # an unreadable truth folder costs its section, not the report
+            truth = None
     stages = _stages(session)
     parts: list[str] = []
     title = report_title(session)
