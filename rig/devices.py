@@ -473,6 +473,7 @@ def connect(
     sim_format: str = "raw+jpeg",
     raw: bool = False,
     image_format: str | None = None,
+    truth_dir: Path | None = None,
 ) -> Iterator[tuple[PtpCamera, MotionRig | None]]:
     """Open the camera (and the rig) for a session; close both afterwards.
 
@@ -483,6 +484,9 @@ def connect(
     ``image_format`` (``auto``, ``raw+jpeg``, ``raw``, ``jpeg``) is set on the camera
     and checked on every shot (:meth:`PtpCamera.set_image_format`); None leaves a real
     body as it is and gives a simulated one ``sim_format``.
+
+    With ``truth_dir`` a simulated camera also writes its ground truth there
+    (:mod:`simulators.rig` layout, read by :mod:`rig.truth`), from its first shot on.
     """
     camera: PtpCamera | None = None
     rig: MotionRig | None = None
@@ -505,7 +509,13 @@ def connect(
             from rig.camera_url import open_camera as _open
             from simulators.ptp.personalities import make_camera
 
-            sim = make_camera(vendor, world=world, frame_source=frames)
+            source: Any = frames
+            if truth_dir is not None:
+                from simulators.rig import TruthRecorder
+
+                info = {"scene": SIM_SCENES.get(scene_hint, "sky"), "seed": 0, "vendor": vendor}
+                source = TruthRecorder(frames, truth_dir, info)
+            sim = make_camera(vendor, world=world, frame_source=source)
             lens = sim_lens(frames, width, height)
             shot = width * height * 2 + width * height // 2
             ptp = _open("sim:", simulator=sim)

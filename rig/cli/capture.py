@@ -29,7 +29,9 @@ from rich.text import Text
 from rig.errors import ConfigError, RigError
 
 capture_app = typer.Typer(
-    help="Shoot a bracket, a light probe or a light-field grid into a session directory.",
+    help="Shoot a bracket, a light probe or a light-field grid into a session directory.\n\n"
+    "Example: rig capture probe SHOOT1 --camera usb: --motion /dev/ttyACM0 --profile "
+    "examples/profiles/turntable.toml --dry-run",
     no_args_is_help=True,
 )
 
@@ -206,8 +208,18 @@ class _Display:
             p.update(self.t_pos, completed=len(self.positions))
             total = max(self.shots_hint, self.saved)
             p.update(self.t_frames, completed=self.saved, total=total)
-        elif kind in ("orphan", "reshoot"):
-            p.console.print(f"[yellow]{kind}[/]: {event.get('path', '')} {event['why']}")
+        elif kind == "reshoot":
+            p.console.print(
+                f"[yellow]reshoot[/] {escape(event['frame'])}: {escape(event['why'])}",
+                highlight=False,
+                soft_wrap=True,
+            )
+        elif kind == "orphan":
+            p.console.print(
+                f"[yellow]orphan[/] {escape(event['path'])}: {escape(event['why'])}",
+                highlight=False,
+                soft_wrap=True,
+            )
 
 
 @contextmanager
@@ -310,6 +322,7 @@ def run_session(
         scene_hint=scene_hint,
         sim_size=size,
         image_format=image_format or "auto",
+        truth_dir=None if dry_run else out / "truth",  # simulated cameras only
     ) as (camera, rig):
         if spec["name"] == "lightfield" and not spec.get("centre") and rig is not None:
             c = rig.centre()
@@ -334,7 +347,10 @@ def run_session(
             summary = estimate(
                 lambda: build_plan(plan_spec, root=root), camera, rig, test_shot=True
             )
-            _print_dry_run(summary, spec, image_format=camera.image_format)
+            if as_json:
+                _dry_run_json(summary, spec, image_format=camera.image_format)
+            else:
+                _print_dry_run(summary, spec, image_format=camera.image_format)
             return 0
         runner_ref: list[Any] = []
         display = _Display(
@@ -392,9 +408,20 @@ def run_session(
             _console.print(
                 f"[bold red]error:[/] {escape(str(exc))}", highlight=False, soft_wrap=True
             )
-            _console.print(
-                f"the session is consistent; after fixing it run: rig resume {out}", soft_wrap=True
-            )
+            if d.exists():
+                _console.print(
+                    "the session is consistent; after fixing it run: "
+                    f"rig resume {escape(str(out))}",
+                    soft_wrap=True,
+                    highlight=False,
+                )
+            else:  # nothing was created: there is no session to resume
+                _console.print(
+                    f"no session was started in {escape(str(out))}; after fixing it run the "
+                    "same command again",
+                    soft_wrap=True,
+                    highlight=False,
+                )
             return 2
     _console.print(
         f"[green]done[/]: {result.shot} shot, {result.skipped} already there, "
@@ -429,6 +456,13 @@ def _plan_scene(spec: Mapping[str, Any], *, root: Path | None = None) -> str:
     if "azimuth" in axes:
         return "probe"
     return "lightfield" if axes else "bracket"
+
+
+def _dry_run_json(summary: Any, spec: Mapping[str, Any], *, image_format: str | None) -> None:
+    """``--dry-run --json``: the plan, its snapped shots and the estimate as one document."""
+    doc = {"plan": dict(spec), "format": image_format, **summary.as_json()}
+    sys.stdout.write(json.dumps(doc, default=str) + "\n")
+    sys.stdout.flush()
 
 
 def _print_dry_run(summary: Any, spec: Mapping[str, Any], *, image_format: str | None) -> None:
@@ -496,9 +530,18 @@ def _size(n: float) -> str:
 
 # ---------------------------------------------------------------------------- commands
 
-_CAMERA = typer.Option(..., "--camera", help="Camera URL: usb:, usb:VID:PID, ptpip://HOST, sim:")
-_MOTION = typer.Option(None, "--motion", help="Motion URL: /dev/ttyACM0, socket://, sim://grbl")
-_PROFILE = typer.Option(None, "--profile", help="Rig profile (TOML).")
+_CAMERA = typer.Option(
+    ..., "--camera", help="Camera URL: usb:, usb:VID:PID, ptpip://HOST, sim:", envvar="RIG_CAMERA"
+)
+_MOTION = typer.Option(
+    ..., "--motion", help="Motion URL: /dev/ttyACM0, socket://, sim://grbl", envvar="RIG_MOTION"
+)
+_PROFILE = typer.Option(..., "--profile", help="Rig profile (TOML).", envvar="RIG_PROFILE")
+# a user plan may not move anything: motion and profile are optional there
+_MOTION_ANY = typer.Option(
+    None, "--motion", help="Motion URL: /dev/ttyACM0, socket://, sim://grbl", envvar="RIG_MOTION"
+)
+_PROFILE_ANY = typer.Option(None, "--profile", help="Rig profile (TOML).", envvar="RIG_PROFILE")
 _BRACKET = typer.Option(
     "auto",
     "--bracket",
@@ -524,7 +567,12 @@ _DRY = typer.Option(
     help="Print the snapped times, time and disk; move nothing. Takes test shots (deleted "
     "from the card) to time the camera, and meters here when the plan meters.",
 )
-_JSON = typer.Option(False, "--json", help="Print progress events as JSON lines.")
+_JSON = typer.Option(
+    False,
+    "--json",
+    help="JSON on stdout: progress events as JSON lines (the dry run: one document); "
+    "human text on stderr.",
+)
 _SCALE = typer.Option(
     None,
     "--time-scale",
@@ -549,7 +597,10 @@ def capture_bracket(
     time_scale: float | None = _SCALE,
     sim_size: str | None = _SIMSIZE,
 ) -> None:
-    """One bracket where the camera is now."""
+    """One bracket where the camera is now.
+
+    Example: rig capture bracket B1 --camera usb: --bracket -2,0,2 --dry-run
+    """
     spec = {
         "name": "bracket",
         "policy": policy_spec(bracket, times, base),
@@ -576,8 +627,8 @@ def capture_bracket(
 def capture_probe(
     out: Path = typer.Argument(..., help="New session directory."),
     camera: str = _CAMERA,
-    motion: str | None = _MOTION,
-    profile: Path | None = _PROFILE,
+    motion: str = _MOTION,
+    profile: Path = _PROFILE,
     azimuths: str = typer.Option("0,90", "--azimuths", help="Views in degrees."),
     bracket: str = _BRACKET,
     base: str | None = _BASE,
@@ -593,7 +644,11 @@ def capture_probe(
         False, "--check-frame", help="First check the ball's framing and focus in live view."
     ),
 ) -> None:
-    """A light probe: a bracket of the mirror ball at each azimuth (0 and 90 by default)."""
+    """A light probe: a bracket of the mirror ball at each azimuth (0 and 90 by default).
+
+    Example: rig capture probe SHOOT1 --camera usb: --motion /dev/ttyACM0 --profile
+    examples/profiles/turntable.toml --bracket auto
+    """
     try:
         az = [float(a) for a in azimuths.split(",") if a.strip()]
     except ValueError:
@@ -626,8 +681,8 @@ def capture_probe(
 def capture_lightfield(
     out: Path = typer.Argument(..., help="New session directory."),
     camera: str = _CAMERA,
-    motion: str | None = _MOTION,
-    profile: Path | None = _PROFILE,
+    motion: str = _MOTION,
+    profile: Path = _PROFILE,
     nx: int = typer.Option(5, "--nx", help="Grid columns."),
     ny: int = typer.Option(5, "--ny", help="Grid rows."),
     spacing: float = typer.Option(10.0, "--spacing", help="Grid spacing, mm."),
@@ -645,7 +700,11 @@ def capture_lightfield(
     time_scale: float | None = _SCALE,
     sim_size: str | None = _SIMSIZE,
 ) -> None:
-    """A light-field grid (serpentine), one bracket or one exposure per position."""
+    """A light-field grid (serpentine), one bracket or one exposure per position.
+
+    Example: rig capture lightfield GRID1 --camera usb: --motion /dev/ttyUSB0 --profile
+    examples/profiles/gantry_xy.toml --nx 3 --ny 3 --spacing 10 --times 1/60
+    """
     spec = {
         "name": "lightfield",
         "policy": policy_spec(bracket, times, base),
@@ -682,8 +741,8 @@ def capture_plan(
         [], "--param", "-p", help="A plan argument NAME=VALUE (repeatable), e.g. --param views=8."
     ),
     camera: str = _CAMERA,
-    motion: str | None = _MOTION,
-    profile: Path | None = _PROFILE,
+    motion: str | None = _MOTION_ANY,
+    profile: Path | None = _PROFILE_ANY,
     image_format: str = _FORMAT,
     dry_run: bool = _DRY,
     as_json: bool = _JSON,
@@ -719,9 +778,24 @@ def capture_plan(
 
 def resume_command(
     out: Path = typer.Argument(..., help="Session directory to finish."),
-    camera: str | None = typer.Option(None, "--camera", help="Override the recorded camera."),
-    motion: str | None = typer.Option(None, "--motion", help="Override the recorded motion."),
-    profile: Path | None = typer.Option(None, "--profile", help="Override the profile."),
+    camera: str | None = typer.Option(
+        None,
+        "--camera",
+        help="Camera URL instead of the one the session recorded.",
+        envvar="RIG_CAMERA",
+    ),
+    motion: str | None = typer.Option(
+        None,
+        "--motion",
+        help="Motion URL instead of the one the session recorded.",
+        envvar="RIG_MOTION",
+    ),
+    profile: Path | None = typer.Option(
+        None,
+        "--profile",
+        help="Rig profile instead of the one the session recorded.",
+        envvar="RIG_PROFILE",
+    ),
     as_json: bool = _JSON,
     time_scale: float | None = _SCALE,
     sim_size: str | None = _SIMSIZE,
@@ -732,7 +806,13 @@ def resume_command(
         "it reports: a rig without homing that you put there by hand.",
     ),
 ) -> None:
-    """Re-verify what a session holds and shoot only what is missing."""
+    """Re-verify what a session holds and shoot only what is missing.
+
+    The devices are the ones the session recorded unless --camera, --motion or --profile
+    (or RIG_CAMERA, RIG_MOTION, RIG_PROFILE) say otherwise.
+
+    Example: rig resume SHOOT1
+    """
     raise typer.Exit(
         run_session(
             out,
