@@ -51,7 +51,12 @@ def test_camera_info_and_props_json(capsys):
     (props,) = _json_lines(capsys.readouterr().out)
     settings = {s["name"]: s for s in props["settings"]}
     t = settings["exposure_time"]
-    assert t["value"] in t["allowed"] and t["display"].endswith("s")
+    assert t["value"] in t["allowed"]
+    from fractions import Fraction
+
+    from rig.exposure import format_time
+
+    assert t["display"] == format_time(Fraction(t["value"]))  # as photographers write it
     assert all(isinstance(v, str) for v in t["allowed"])  # exact fractions as text
 
 
@@ -80,7 +85,7 @@ def test_dry_run_json_is_one_document(capsys, tmp_path, args):
     out = capsys.readouterr()
     (doc,) = _json_lines(out.out)
     assert doc["plan"]["name"] == args[1] and doc["shots"]
-    assert doc["estimate"]["seconds"] > 0 and doc["estimate"]["disk_bytes"] > 0
+    assert doc["estimate"]["total_s"] > 0 and doc["estimate"]["disk_bytes"] > 0
     assert all("/" in s["exposure_time"] or s["exposure_time"].isdigit() for s in doc["shots"])
     assert not any(tmp_path.iterdir())  # a dry run writes nothing
 
