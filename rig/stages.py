@@ -82,15 +82,15 @@ def merge_bracket(
     return merge(codes, times, response="auto", weights=weights, align=align, deghost=deghost)
 
 
-def verify_frames(session: Session) -> None:
-    """Check every frame file against the hash its journal record vouches for.
+def verify_frames(session: Session, frames: list[Frame] | None = None) -> None:
+    """Check every frame file (or those of ``frames``) against its journal's hash.
 
     A damaged or truncated frame is named with the next step (``rig resume`` reshoots
     it) instead of reaching a decoder that would fail obscurely or, worse, not fail.
     """
     from rig.journal import sha256_file
 
-    for frame in session.frames():
+    for frame in session.frames() if frames is None else frames:
         for path, digest in zip(frame.files, frame.sha256, strict=True):
             if not path.exists():
                 raise DataError(
@@ -106,8 +106,6 @@ def verify_frames(session: Session) -> None:
 
 def stage_merge(session: Session) -> StageResult:
     """Merge every position's bracket to ``derived/merged/<position>.exr``."""
-    from pipeline.io import ImageMeta, write_image
-
     t0 = time.monotonic()
     verify_frames(session)
     out_dir = session.dir.derived / "merged"
@@ -115,22 +113,32 @@ def stage_merge(session: Session) -> StageResult:
     outputs: list[Path] = []
     info: dict[str, Any] = {}
     for position, frames in session.brackets().items():
-        result = merge_bracket(frames)
-        path = out_dir / f"{position}.exr"
-        chroma = result.info.get("chromaticities")
-        write_image(path, result.radiance, confidence=result.confidence,
-                    meta=ImageMeta(chromaticities=chroma) if chroma else None)  # fmt: skip
-        outputs.append(path)
-        info[position] = {
-            "frames": len(frames),
-            "times": [str(f.exposure.exposure_time) for f in frames],
-            "saturated_px": int(result.info.get("saturated", 0) or 0),
-            "method": result.info.get("method", ""),
-        }
-        (out_dir / f"{position}.json").write_text(
-            json.dumps(result.info, indent=2, default=_json_default) + "\n"
-        )
+        info[position] = merge_position(position, frames, out_dir)
+        outputs.append(out_dir / f"{position}.exr")
     return StageResult("merge", time.monotonic() - t0, outputs, info=info)
+
+
+def merge_position(position: str, frames: list[Frame], out_dir: Path) -> dict[str, Any]:
+    """Merge one position's bracket to ``out_dir/<position>.exr`` (and its ``.json``).
+
+    The serial stage and the task graph (:mod:`rig.process`) both merge through here.
+    """
+    from pipeline.io import ImageMeta, write_image
+
+    result = merge_bracket(frames)
+    path = out_dir / f"{position}.exr"
+    chroma = result.info.get("chromaticities")
+    write_image(path, result.radiance, confidence=result.confidence,
+                meta=ImageMeta(chromaticities=chroma) if chroma else None)  # fmt: skip
+    (out_dir / f"{position}.json").write_text(
+        json.dumps(result.info, indent=2, default=_json_default) + "\n"
+    )
+    return {
+        "frames": len(frames),
+        "times": [str(f.exposure.exposure_time) for f in frames],
+        "saturated_px": int(result.info.get("saturated", 0) or 0),
+        "method": result.info.get("method", ""),
+    }
 
 
 def _json_default(v: Any) -> Any:
@@ -149,28 +157,63 @@ def stage_probe(
     truth_env: Any = None,
 ) -> StageResult:
     """Unwrap and fill the merged views into a lat-long probe, cube, angular, irradiance."""
-    from pipeline.io import read_image, write_image
-    from pipeline.panorama import convert, irradiance_map, sh9_coefficients
-    from pipeline.probe import ProbeView, unwrap_probe
-
     t0 = time.monotonic()
-    merged = session.dir.derived / "merged"
-    lens = dict(lens or session.info.get("devices", {}).get("lens") or {})
-    targets = session.targets()
-    views = []
-    for position in session.brackets():
-        image, _ = read_image(merged / f"{position}.exr")
-        azimuth = float(targets.get(position, {}).get("azimuth", 0.0))
-        views.append(ProbeView(image[..., :3], azimuth, focal_px=lens.get("focal_px")))
+    lens = probe_lens(session, lens)
+    views = [probe_view(session, position, lens) for position in session.brackets()]
+    result = unwrap_session_probe(session, views, lens, size=size)
+    outputs, error, sh9 = write_probe(
+        session.dir.derived / "probe", result, size=size, truth_env=truth_env
+    )
+    return StageResult(
+        "probe",
+        time.monotonic() - t0,
+        outputs,
+        error=error,
+        info={"views": len(views), "sh9": sh9},
+    )
+
+
+def probe_lens(session: Session, lens: Mapping[str, float] | None = None) -> dict[str, float]:
+    """The lens facts the probe needs: given, else the session's recorded ones."""
+    return dict(lens or session.info.get("devices", {}).get("lens") or {})
+
+
+def probe_view(session: Session, position: str, lens: Mapping[str, float], fit: Any = None) -> Any:
+    """One merged view as a :class:`pipeline.probe.ProbeView` (azimuth from the journal)."""
+    from pipeline.io import read_image
+    from pipeline.probe import ProbeView
+
+    image, _ = read_image(session.dir.derived / "merged" / f"{position}.exr")
+    azimuth = float(session.targets().get(position, {}).get("azimuth", 0.0))
+    return ProbeView(image[..., :3], azimuth, fit=fit, focal_px=lens.get("focal_px"))
+
+
+def unwrap_session_probe(
+    session: Session, views: list[Any], lens: Mapping[str, float], *, size: tuple[int, int]
+) -> Any:
+    """:func:`pipeline.probe.unwrap_probe` of a session's views with its lens facts."""
+    from pipeline.probe import unwrap_probe
+
     if not views:
         raise DataError(f"{session.root} has no merged views to unwrap")
-    result = unwrap_probe(
+    return unwrap_probe(
         views,
         size=size,
         sphere_radius_mm=lens.get("sphere_radius_mm"),
         distance_mm=lens.get("distance_mm"),
     )
-    out = session.dir.derived / "probe"
+
+
+def write_probe(
+    out: Path, result: Any, *, size: tuple[int, int], truth_env: Any = None
+) -> tuple[list[Path], str, list[list[float]]]:
+    """Write the probe's lat-long, cube cross, angular map, irradiance and ``probe.json``.
+
+    Returns the paths written, the error against truth (empty when unknown) and SH9.
+    """
+    from pipeline.io import write_image
+    from pipeline.panorama import convert, irradiance_map, sh9_coefficients
+
     out.mkdir(parents=True, exist_ok=True)
     latlong = result.radiance
     paths = {
@@ -196,13 +239,7 @@ def stage_probe(
             f"(after one gain)"
         )
     (out / "probe.json").write_text(json.dumps(report, indent=2, default=_json_default) + "\n")
-    return StageResult(
-        "probe",
-        time.monotonic() - t0,
-        [*paths.values(), out / "probe.json"],
-        error=error,
-        info={"views": len(views), "sh9": sh9.tolist()},
-    )
+    return [*paths.values(), out / "probe.json"], error, sh9.tolist()
 
 
 def probe_error(latlong: np.ndarray, truth: np.ndarray, confidence: np.ndarray) -> dict[str, float]:
@@ -272,18 +309,92 @@ def session_lightfield(session: Session, *, lens: Mapping[str, float] | None = N
     return from_array(views, positions, units="mm", geometry=geometry)
 
 
+#: depths refocused per light-field task; the serial stage uses the same chunks, so a
+#: task graph on any number of workers writes the same bits
+DEPTH_CHUNK = 4
+
+
 def stage_lightfield(
     session: Session, *, lens: Mapping[str, float] | None = None, depths: int = 16
 ) -> StageResult:
-    """Focal stack, all-in-focus image, depth map and two refocused images of a grid."""
-    from pipeline.io import write_image
-    from pipeline.lightfield import depth_from_focus, focal_stack
+    """Focal stack, all-in-focus image, depth map and two refocused images of a grid.
 
+    The stack is refocused :data:`DEPTH_CHUNK` depths at a time (the task graph's split)
+    and kept in ``derived/lightfield/stack/``.
+    """
     t0 = time.monotonic()
     lf = session_lightfield(session, lens=lens)
-    stack = focal_stack(lf, n=depths)
-    dff = depth_from_focus(stack)
+    alphas, method = lightfield_depths(lf, depths)
     out = session.dir.derived / "lightfield"
+    for chunk in depth_chunks(len(alphas)):
+        write_focal_chunk(out, lf, alphas, method, chunk)
+    outputs, info = write_lightfield(out, lf, read_focal_stack(out, lf, alphas, method))
+    return StageResult(
+        "lightfield",
+        time.monotonic() - t0,
+        outputs,
+        note=f"{info['method']}, {len(info['alphas'])} depths",
+        info=info,
+    )
+
+
+def lightfield_depths(lf: Any, depths: int) -> tuple[list[float], str]:
+    """The alphas of the focal stack (range estimated from the views) and its method.
+
+    As :func:`pipeline.lightfield.focal_stack` with ``n=depths`` chooses them, decided
+    once for the whole stack so that every chunk refocuses the same way.
+    """
+    from pipeline.lightfield import choose_method, estimate_alpha_range
+
+    lo, hi = estimate_alpha_range(lf)
+    alphas = np.linspace(min(lo, hi), max(lo, hi), int(depths))
+    return [float(a) for a in alphas], choose_method(int(depths))
+
+
+def depth_chunks(n: int, size: int = DEPTH_CHUNK) -> list[range]:
+    """Indices of the focal stack, :data:`DEPTH_CHUNK` at a time."""
+    return [range(i, min(i + size, n)) for i in range(0, n, size)]
+
+
+def write_focal_chunk(
+    out: Path, lf: Any, alphas: list[float], method: str, chunk: range
+) -> list[Path]:
+    """Refocus depths ``chunk`` of the stack to ``out/stack/<k>.exr`` (with confidence)."""
+    from pipeline.io import write_image
+    from pipeline.lightfield import focal_stack
+
+    part = focal_stack(lf, alphas=[alphas[k] for k in chunk], method=method)
+    paths = []
+    for i, k in enumerate(chunk):
+        path = out / "stack" / f"{k:02d}.exr"
+        write_image(path, part.images[i], confidence=part.confidence[i])
+        paths.append(path)
+    return paths
+
+
+def read_focal_stack(out: Path, lf: Any, alphas: list[float], method: str) -> Any:
+    """The focal stack the chunks wrote, as a :class:`pipeline.lightfield.FocalStack`."""
+    from pipeline.io import read_image
+    from pipeline.lightfield import FocalStack
+
+    planes = [read_image(out / "stack" / f"{k:02d}.exr")[0] for k in range(len(alphas))]
+    a = np.asarray(alphas, np.float64)
+    return FocalStack(
+        images=np.stack([p[..., :3] for p in planes]),
+        alphas=a,
+        depths_mm=lf.depth_for_alpha(a),
+        confidence=np.stack([p[..., 3] for p in planes]),
+        method=method,
+        weights=lf.aperture_weights(None),
+    )
+
+
+def write_lightfield(out: Path, lf: Any, stack: Any) -> tuple[list[Path], dict[str, Any]]:
+    """Depth from focus of ``stack``; write refocused, all-in-focus, depth, lightfield.json."""
+    from pipeline.io import write_image
+    from pipeline.lightfield import depth_from_focus
+
+    dff = depth_from_focus(stack)
     out.mkdir(parents=True, exist_ok=True)
     outputs = []
     near, far = int(np.argmax(stack.alphas)), int(np.argmin(stack.alphas))
@@ -302,49 +413,59 @@ def stage_lightfield(
         "depth_units": "mm" if dff.depth_mm is not None else "alpha (px per mm)",
     }
     (out / "lightfield.json").write_text(json.dumps(info, indent=2) + "\n")
-    return StageResult(
-        "lightfield",
-        time.monotonic() - t0,
-        outputs,
-        note=f"{stack.method}, {len(stack.alphas)} depths",
-        info=info,
-    )
+    return outputs, info
 
 
 def stage_previews(session: Session, *, method: str = "reinhard-global") -> StageResult:
     """Tone-mapped PNG previews of every merged view and of the probe."""
-    from pipeline.io import read_image, write_image
-    from pipeline.tonemap import to_srgb8, tonemap
-
     t0 = time.monotonic()
     out = session.dir.derived / "previews"
-    out.mkdir(parents=True, exist_ok=True)
-    from pipeline.panorama import convert
-
-    sources = sorted((session.dir.derived / "merged").glob("*.exr"))
-    probe = session.dir.derived / "probe"
-    sources += [probe / n for n in ("latlong.exr", "angular.exr", "irradiance.exr")]
-    lfdir = session.dir.derived / "lightfield"
-    sources += [lfdir / n for n in ("refocus_near.exr", "refocus_far.exr", "all_in_focus.exr")]
     outputs = []
-    for src in sources:
-        if not src.exists():
-            continue
-        image, _ = read_image(src)
-        display = tonemap(image[..., :3], method=method)
-        png = out / f"{src.parent.name}_{src.stem}.png"
-        write_image(png, to_srgb8(display))
-        outputs.append(png)
-        if src.parent == lfdir:  # the report shows light-field previews from there
-            write_image(lfdir / f"{src.stem}.png", to_srgb8(display))
-        if src.name == "latlong.exr":
-            # the cube cross from the displayed lat-long: the panorama's exposure
-            # (tone-mapping the cross itself would meter its empty corners)
-            cross = convert(display, "latlong", "cube", display.shape[0] // 2, layout="cross-h")
-            png = out / "probe_cube_cross.png"
-            write_image(png, to_srgb8(np.clip(cross, 0.0, 1.0)))
-            outputs.append(png)
+    for src in preview_sources(session):
+        if src.exists():
+            outputs += write_preview(src, out, method=method)
     return StageResult("previews", time.monotonic() - t0, outputs, note=f"tone map: {method}")
+
+
+def preview_sources(session: Session) -> list[Path]:
+    """The HDR images that get a preview (whether or not they exist yet)."""
+    derived = session.dir.derived
+    sources = sorted((derived / "merged").glob("*.exr"))
+    probe = derived / "probe"
+    sources += [probe / n for n in ("latlong.exr", "angular.exr", "irradiance.exr")]
+    lfdir = derived / "lightfield"
+    sources += [lfdir / n for n in ("refocus_near.exr", "refocus_far.exr", "all_in_focus.exr")]
+    return sources
+
+
+def write_preview(
+    src: Path, out: Path, *, method: str = "reinhard-global", lfdir: Path | None = None
+) -> list[Path]:
+    """Tone-map ``src`` to ``out/<folder>_<stem>.png`` (and the probe's cube cross).
+
+    A light-field image's preview is also written beside it (``lfdir``, default its own
+    folder), where the report shows it from.
+    """
+    from pipeline.io import read_image, write_image
+    from pipeline.panorama import convert
+    from pipeline.tonemap import to_srgb8, tonemap
+
+    out.mkdir(parents=True, exist_ok=True)
+    image, _ = read_image(src)
+    display = tonemap(image[..., :3], method=method)
+    png = out / f"{src.parent.name}_{src.stem}.png"
+    write_image(png, to_srgb8(display))
+    outputs = [png]
+    if src.parent.name == "lightfield":  # the report shows light-field previews from there
+        write_image((lfdir or src.parent) / f"{src.stem}.png", to_srgb8(display))
+    if src.name == "latlong.exr":
+        # the cube cross from the displayed lat-long: the panorama's exposure
+        # (tone-mapping the cross itself would meter its empty corners)
+        cross = convert(display, "latlong", "cube", display.shape[0] // 2, layout="cross-h")
+        png = out / "probe_cube_cross.png"
+        write_image(png, to_srgb8(np.clip(cross, 0.0, 1.0)))
+        outputs.append(png)
+    return outputs
 
 
 def run_stages(

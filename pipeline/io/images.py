@@ -414,6 +414,9 @@ def write_image(
         spec.alpha_channel = names.index("A")
     if ext == ".exr":
         spec.attribute("compression", "zip")
+        # an empty DateTime keeps OpenImageIO from stamping the write time: the same
+        # pixels and metadata give the same bytes (reruns and workers agree bit for bit)
+        spec.attribute("DateTime", "")
     if ext in (".jpg", ".jpeg"):
         spec.attribute("Compression", f"jpeg:{int(quality)}")
     _apply_meta(spec, meta, oiio, exr=ext == ".exr")

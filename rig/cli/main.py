@@ -62,6 +62,7 @@ _FAMILIES: list[str] = [
     "rig.cli.demo",
     "rig.cli.hdr",
     "rig.cli.report",
+    "rig.cli.process",
 ]
 
 
