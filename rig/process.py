@@ -187,7 +187,9 @@ class TaskResult:
         return cls(**fields)
 
 
-def _stages_wanted(requested: Sequence[str] | None, plan: str) -> list[str]:
+def _stages_wanted(
+    requested: Sequence[str] | None, plan: str, *, lenient: bool = False
+) -> list[str]:
     applies = {"merge", "previews", "report"}
     if plan in ("probe", "lightfield"):
         applies.add(plan)
@@ -197,7 +199,7 @@ def _stages_wanted(requested: Sequence[str] | None, plan: str) -> list[str]:
     if unknown:
         raise ConfigError(f"unknown stage {unknown[0]!r}; the stages are {', '.join(STAGES)}")
     for s in requested:
-        if s not in applies:
+        if s not in applies and not lenient:
             raise ConfigError(f"stage {s!r} does not apply to a {plan!r} session")
     want: set[str] = set()
     todo = list(requested)
@@ -249,6 +251,7 @@ def session_graph(
     *,
     stages: Sequence[str] | None = None,
     context: Mapping[str, Any] | None = None,
+    lenient: bool = False,
 ) -> list[Task]:
     """The tasks that process one session, in an order that respects their dependencies.
 
@@ -261,6 +264,9 @@ def session_graph(
         the session's plan.
     context : mapping, optional
         ``{"lens": {...}}`` to override the lens facts recorded in ``session.json``.
+    lenient : bool
+        Leave out requested stages that do not apply to this session's plan (several
+        sessions of different plans in one run) instead of refusing them.
     """
     from rig.session import Session
     from rig.stages import RAW_EXTS, depth_chunks
@@ -270,7 +276,7 @@ def session_graph(
         raise ConfigError(f"{path}: no such session directory")
     session = Session(path)
     plan = str(session.plan.get("name", ""))
-    wanted = _stages_wanted(stages, plan)
+    wanted = _stages_wanted(stages, plan, lenient=lenient)
     brackets = session.brackets()
     if not brackets:
         raise ConfigError(f"{path} holds no saved frames yet; run `rig resume {path}` first")
@@ -460,7 +466,8 @@ def _hash_inputs(task: Task, upstream: Sequence[TaskResult], files: Mapping[str,
         "hdrig": __version__,
         "inputs": dict(sorted(files.items())),
         "upstream": {
-            u.name: {k: o["sha256"] for k, o in sorted(u.outputs.items())}
+            # JSON sidecars describe a run (they hold its timings): the images are the data
+            u.name: {k: o["sha256"] for k, o in sorted(u.outputs.items()) if k[-5:] != ".json"}
             for u in sorted(upstream, key=lambda u: u.name)
         },
         "values": {u.name: u.value for u in sorted(upstream, key=lambda u: u.name)},
@@ -845,20 +852,51 @@ def _run_inline(
         done(t, r)
 
 
+async def _identity(address: str, timeout: float) -> dict[str, Any]:
+    """The server's ``identity`` reply, every step bounded by ``timeout``.
+
+    ``distributed.Client`` can wait forever on a peer that accepts the connection and
+    never speaks; asking for the identity first turns that into a timeout.
+    """
+    import asyncio
+
+    from distributed.comm import connect
+
+    comm = await asyncio.wait_for(connect(address, timeout=timeout), timeout)
+    try:
+        await asyncio.wait_for(comm.write({"op": "identity", "reply": True}), timeout)
+        return await asyncio.wait_for(comm.read(), timeout)
+    finally:
+        comm.abort()
+
+
 def _connect(address: str) -> Any:
+    import asyncio
+
     from distributed import Client
 
-    if not address.startswith(("tcp://", "tls://", "ws://", "wss://", "inproc://", "ucx://")):
+    if not address.startswith(("tcp://", "tls://", "ws://", "wss://", "ucx://")):
         raise ConfigError(f"--scheduler {address!r}: give an address like tcp://HOST:8786")
     t0 = time.monotonic()
     try:
+        ident = asyncio.run(_identity(address, CONNECT_TIMEOUT_S))
+    except (OSError, TimeoutError, ValueError) as exc:
+        why = str(exc).splitlines()[0] if str(exc) else "no reply"
+        raise SchedulerUnreachable(
+            f"the Dask scheduler at {address} did not answer within "
+            f"{time.monotonic() - t0:.0f} s ({why}); check that `dask scheduler` runs "
+            "there and that the port is reachable from here"
+        ) from None
+    kind = ident.get("type") if isinstance(ident, dict) else None
+    if kind != "Scheduler":
+        raise SchedulerUnreachable(
+            f"{address} is a Dask {kind or 'server'}, not a scheduler: give the "
+            "scheduler's address (the one `dask scheduler` prints)"
+        )
+    try:
         return Client(address, timeout=CONNECT_TIMEOUT_S, set_as_default=False)
     except (OSError, TimeoutError) as exc:
-        raise SchedulerUnreachable(
-            f"the Dask scheduler at {address} did not answer within {time.monotonic() - t0:.0f} s "
-            f"({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else 'no reply'}); "
-            "check that `dask scheduler` runs there and the port is reachable"
-        ) from None
+        raise SchedulerUnreachable(f"the Dask scheduler at {address}: {exc}") from None
 
 
 def _worker_budget(client: Any) -> tuple[int, int | None]:
@@ -871,6 +909,10 @@ def _worker_budget(client: Any) -> tuple[int, int | None]:
 
 
 def _out_of_memory(client: Any) -> bool:
+    """Whether a nanny restarted its worker for outgrowing its memory limit."""
+    with contextlib.suppress(Exception):
+        if client.get_events("worker-restart-memory"):
+            return True
     try:
         logs = client.get_worker_logs(nanny=True)
     except Exception:
@@ -974,7 +1016,7 @@ def _local_cluster(workers: int, memory: int | None) -> Iterable[Any]:
         "n_workers": workers,
         "threads_per_worker": 1,
         "processes": True,
-        "dashboard_address": ":0" if _have_bokeh() else None,
+        "dashboard_address": ":0",  # a free port (8787 may be another cluster's)
         "scheduler_port": 0,
         "host": "127.0.0.1",
         # compiled kernels split their rows over threads: one core's share each
@@ -1071,7 +1113,17 @@ def process(
     else:
         if output is not None:
             raise ConfigError("--output applies to --brackets; a session writes its derived/")
-        tasks = [t for p in paths for t in session_graph(p, stages=stages, context=context)]
+        lenient = len(paths) > 1
+        tasks = [
+            t
+            for p in paths
+            for t in session_graph(p, stages=stages, context=context, lenient=lenient)
+        ]
+        missing = set(stages or ()) - {t.stage for t in tasks}
+        if missing:
+            raise ConfigError(
+                f"stage {sorted(missing)[0]!r} applies to none of the sessions given"
+            )
     _check_graph(tasks)
     records = _Records(t.derived for t in tasks)
     results: dict[str, TaskResult] = {}
