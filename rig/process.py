@@ -78,6 +78,8 @@ STAGING = ".staging"
 LOCK = "process.lock"
 #: how long to wait for a scheduler to answer
 CONNECT_TIMEOUT_S = 5.0
+#: how long a failed run waits for its tasks still running on workers
+DRAIN_TIMEOUT_S = 60.0
 #: memory a worker process holds before any task (interpreter, numpy, numba, OpenCV)
 WORKER_BASE_BYTES = 400 << 20
 #: the probe's lat-long size (as :func:`rig.stages.stage_probe`)
@@ -977,8 +979,24 @@ def _run_dask(
             except Exception as exc:
                 raise TaskFailed(f"{t.describe()}: {type(exc).__name__}: {exc}") from exc
             done(t, r)
-    finally:
+    except BaseException:
         client.cancel(list(futures.values()), force=True)
+        _drain({t.derived for t in tasks})
+        raise
+
+
+def _drain(dirs: Iterable[str], timeout: float = DRAIN_TIMEOUT_S) -> None:
+    """Wait for tasks already running on workers to end (Dask cannot stop a running task).
+
+    A cancelled task still running finishes its outputs (whole files, renamed into
+    place, unrecorded: the next run redoes or reuses them) and removes its staging
+    directory; waiting for that keeps the run from returning while files still move.
+    """
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if not any(any((Path(d) / STAGING).glob("*")) for d in dirs):
+            return
+        time.sleep(0.1)
 
 
 def _format_bytes(n: int) -> str:
@@ -1121,9 +1139,7 @@ def process(
         ]
         missing = set(stages or ()) - {t.stage for t in tasks}
         if missing:
-            raise ConfigError(
-                f"stage {sorted(missing)[0]!r} applies to none of the sessions given"
-            )
+            raise ConfigError(f"stage {sorted(missing)[0]!r} applies to none of the sessions given")
     _check_graph(tasks)
     records = _Records(t.derived for t in tasks)
     results: dict[str, TaskResult] = {}
@@ -1177,8 +1193,9 @@ def process(
                         )
                 else:
                     n_workers = workers or os.cpu_count() or 1
-                    client = stack.enter_context(_local_cluster(n_workers, memory))
                     budget = None if memory is None else memory - WORKER_BASE_BYTES
+                    _check_memory(tasks, budget)  # before any worker starts
+                    client = stack.enter_context(_local_cluster(n_workers, memory))
                 _check_memory(tasks, budget)
                 dashboard = _dashboard(client)
                 start(n_workers, scheduler or client.scheduler.address, dashboard)

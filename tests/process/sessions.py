@@ -105,4 +105,8 @@ def child_processes() -> list[Any]:
     """Processes this test process started that are still running."""
     import psutil
 
-    return [p for p in psutil.Process().children(recursive=True) if p.is_running()]
+    return [
+        p
+        for p in psutil.Process().children(recursive=True)
+        if p.is_running() and "multiprocessing.resource_tracker" not in " ".join(p.cmdline())
+    ]  # the resource tracker is the interpreter's own helper: it ends with this process

@@ -6,7 +6,6 @@ import json
 import socket
 import subprocess
 import sys
-import threading
 import time
 from pathlib import Path
 
@@ -43,7 +42,7 @@ def test_the_graph_splits_where_the_stages_do(sessions: dict[str, Path]) -> None
     grid = {t.name: t for t in session_graph(sessions["grid"])}
     assert sum(n.startswith("merge/") for n in grid) == 9
     chunks = [n for n in grid if n.startswith("lightfield/")]
-    assert chunks == ["lightfield/00-03", "lightfield/04-07", "lightfield/08-11", "lightfield/12-15"]
+    assert chunks == [f"lightfield/{k:02d}-{k + 3:02d}" for k in (0, 4, 8, 12)]
     assert grid["lightfield-finish"].deps == ("lightfield-depths", *chunks)
     assert set(grid["lightfield-depths"].deps) == {n for n in grid if n.startswith("merge/")}
     assert all(t.memory > 0 for t in grid.values())
@@ -100,9 +99,7 @@ def test_a_rerun_skips_what_is_done_and_redoes_what_is_gone(
     assert [r["name"] for r in records].count("merge/r01c01") == 2
 
 
-def test_a_changed_output_is_redone_not_trusted(
-    sessions: dict[str, Path], tmp_path: Path
-) -> None:
+def test_a_changed_output_is_redone_not_trusted(sessions: dict[str, Path], tmp_path: Path) -> None:
     grid = fresh_copy(sessions["grid"], tmp_path / "grid")
     process([grid], workers=0, stages=["merge"])
     victim = grid / "derived" / "merged" / "r00c02.exr"
@@ -204,8 +201,8 @@ def test_a_task_too_big_for_any_worker_is_refused_up_front(
 ) -> None:
     grid = fresh_copy(sessions["grid"], tmp_path / "grid")
     with pytest.raises(WorkerOutOfMemory, match=r"merge of position r00c00 .* needs about"):
-        # 410 MiB leaves 10 MiB for tasks: less than one merge of the grid needs
-        process([grid], workers=1, memory_per_worker="410MiB", stages=["merge"])
+        # 401 MiB leaves 1 MiB for tasks: less than one merge of the grid needs
+        process([grid], workers=1, memory_per_worker="401MiB", stages=["merge"])
     assert not (grid / "derived" / "merged").exists()
 
 
@@ -247,9 +244,9 @@ def test_a_worker_that_runs_out_of_memory_is_named_and_nothing_is_half_written(
             scheduler_port=0,
             dashboard_address=":0",
         ) as c,
+        pytest.raises(WorkerOutOfMemory) as err,
     ):
-        with pytest.raises(WorkerOutOfMemory) as err:
-            process([big], brackets=True, scheduler=c.scheduler_address)
+        process([big], brackets=True, scheduler=c.scheduler_address)
     msg = str(err.value)
     assert f"merge of position {big}" in msg and "ran out of memory" in msg
     assert not (big / "derived" / "merged.exr").exists()
@@ -270,8 +267,8 @@ def test_bracket_folders_on_real_photos(cluster: str, tmp_path: Path) -> None:
     for k, picked in enumerate((entries[:6], entries[5:11], entries[10:16])):
         d = tmp_path / f"bracket{k}"
         d.mkdir()
-        for name, _ in picked:
-            (d / name).symlink_to(src / name)
+        for name, _ in picked:  # the list names the original .ppm files
+            (d / f"{Path(name).stem}.png").symlink_to(src / f"{Path(name).stem}.png")
         (d / "list.txt").write_text("".join(f"{n} {t!r}\n" for n, t in picked))
         folders.append(d)
     result = process(folders, brackets=True, scheduler=cluster)
