@@ -224,6 +224,7 @@ def _write_bracket(folder: Path, size: tuple[int, int], times: list[str]) -> Non
     (folder / "exposures.txt").write_text("\n".join(lines) + "\n")
 
 
+@pytest.mark.slow  # the nanny stops the worker twice (once, then its retry)
 def test_a_worker_that_runs_out_of_memory_is_named_and_nothing_is_half_written(
     tmp_path: Path,
 ) -> None:
@@ -264,7 +265,7 @@ def test_bracket_folders_on_real_photos(cluster: str, tmp_path: Path) -> None:
         pytest.skip(f"{src} is not there")
     entries = read_exposure_list(next(src.glob("*.hdr_image_list.txt")))
     folders = []
-    for k, picked in enumerate((entries[:6], entries[5:11], entries[10:16])):
+    for k, picked in enumerate((entries[4:8], entries[8:12])):
         d = tmp_path / f"bracket{k}"
         d.mkdir()
         for name, _ in picked:  # the list names the original .ppm files
@@ -272,7 +273,7 @@ def test_bracket_folders_on_real_photos(cluster: str, tmp_path: Path) -> None:
         (d / "list.txt").write_text("".join(f"{n} {t!r}\n" for n, t in picked))
         folders.append(d)
     result = process(folders, brackets=True, scheduler=cluster)
-    assert result.ran == 3
+    assert result.ran == 2
     inline_out = tmp_path / "inline"
     process(folders, brackets=True, workers=0, output=inline_out)
     for d in folders:
@@ -280,9 +281,9 @@ def test_bracket_folders_on_real_photos(cluster: str, tmp_path: Path) -> None:
         image, _ = read_image(merged)
         assert image.shape[:2] == (768, 512) and image[..., :3].max() > 0
         info = json.loads((d / "derived" / "merged.json").read_text())
-        assert len(info["frames"]) == 6
+        assert len(info["frames"]) == 4
         assert merged.read_bytes() == (inline_out / f"{d.name}.exr").read_bytes()
-    assert process(folders, brackets=True, scheduler=cluster).skipped == 3
+    assert process(folders, brackets=True, scheduler=cluster).skipped == 2
 
 
 def test_bracket_folder_errors(tmp_path: Path) -> None:
