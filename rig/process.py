@@ -1039,7 +1039,8 @@ def _local_cluster(workers: int, memory: int | None) -> Iterable[Any]:
         "host": "127.0.0.1",
         # compiled kernels split their rows over threads: one core's share each
         "env": {"NUMBA_NUM_THREADS": str(max(1, cores // workers))},
-        "silence_logs": logging.ERROR,
+        # failures reach the user as one message from the client, not as worker logs
+        "silence_logs": logging.CRITICAL,
     }
     if memory is not None:
         kwargs["memory_limit"] = memory

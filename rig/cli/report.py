@@ -18,7 +18,10 @@ def report_command(
         None, "-o", "--output", help="Where to write it (default SESSION/derived/report.html)."
     ),
     process: bool = typer.Option(
-        False, "--process", help="Run the processing stages first (merge, probe, previews)."
+        False,
+        "--process",
+        help="Run the processing stages first, as `rig process` does (a local cluster; "
+        "what an earlier run finished is reused).",
     ),
 ) -> None:
     """Write the session's self-contained HTML report.
@@ -26,11 +29,14 @@ def report_command(
     Plan against what happened, brackets with histograms, response curves, merged
     previews, probe maps, a sphere lit by the irradiance and per-stage figures.
     """
-    if process:
-        from rig.stages import run_stages
-
-        run_stages(session)
     from rig.report import build_report
 
+    if process:
+        from rig.process import process as run_graph
+
+        run_graph([session])  # its last task writes derived/report.html
+        if output is None:
+            typer.echo(f"report: {(session / 'derived' / 'report.html').resolve()}")
+            return
     path = build_report(session, output)
     typer.echo(f"report: {path.resolve()}")
