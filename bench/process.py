@@ -364,6 +364,36 @@ def model(
     )
 
 
+def memory_table(grid: Path, folders: list[Path]) -> None:
+    """Each task's memory estimate (what the scheduler is told) against its traced peak.
+
+    tracemalloc sees numpy's allocations, not those inside compiled kernels, OpenImageIO
+    or LibRaw: the estimates keep a margin over the traced peak for those.
+    """
+    import tracemalloc
+
+    from rig.process import bracket_graph, execute, session_graph
+
+    print("\nmemory: estimate told to the scheduler against the traced peak (one task inline)")
+    print(f"{'task':<34}{'estimate MiB':>14}{'traced MiB':>12}{'traced/est':>12}")
+    with tempfile.TemporaryDirectory(prefix="hdrig-bench-mem-") as tmp:
+        copies = fresh([grid], Path(tmp) / "g", False) + fresh(folders[:1], Path(tmp) / "b", True)
+        shown: set[str] = set()
+        for tasks in (session_graph(copies[0]), bracket_graph(copies[1:])):
+            done: dict[str, TaskResult] = {}
+            for t in tasks:
+                tracemalloc.start()
+                done[t.name] = execute(t, None, *[done[d] for d in t.deps])
+                peak = tracemalloc.get_traced_memory()[1]
+                tracemalloc.stop()
+                kind = t.kind if t.kind != "preview" else f"preview ({t.label.split('/')[0]})"
+                if kind in shown:
+                    continue
+                shown.add(kind)
+                print(f"{t.name:<34}{t.memory / 2**20:>14.1f}{peak / 2**20:>12.1f}"
+                      f"{peak / t.memory:>12.2f}")  # fmt: skip
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="4 positions, 4 folders: smoke run")
@@ -425,6 +455,7 @@ def main() -> None:
             f"{'met' if goal >= 1.7 else 'not met'} ({goal:.2f}x)"
         )
         model(rows_s, (w, h), overhead, args)
+        memory_table(grid, dirs)
 
 
 if __name__ == "__main__":

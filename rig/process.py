@@ -37,7 +37,9 @@ Memory. Each task carries an estimate of its peak memory (from the frame size); 
 scheduler is told it as the ``MEMORY`` resource, so a worker never runs more tasks at
 once than its budget holds, and a task that cannot fit any worker is refused before
 anything runs. A worker process that still outgrows its limit is restarted by Dask's
-nanny; after three such deaths the task is reported with its stage and position.
+nanny and the task runs again elsewhere; when it has killed more workers than
+``distributed.scheduler.allowed-failures`` allows (3 by default), it is reported with its
+stage and position.
 
 Data placement. Tasks exchange file names and small records, never images: every
 worker reads a session from the same path, so a session processed by workers on other
@@ -59,7 +61,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-from rig.errors import ConfigError, DataError, RigError
+from rig.errors import ConfigError, DataError, RigError, StorageError
 
 #: the stages, in order
 STAGES = ("merge", "probe", "lightfield", "previews", "report")
@@ -238,7 +240,8 @@ def _frame_pixels(paths: Iterable[Path]) -> int:
     return max((p.stat().st_size for p in paths if p.exists()), default=0) // 2
 
 
-#: peak bytes per pixel, measured by bench/process.py --memory (tracemalloc peaks)
+#: peak bytes per pixel of a merge: about twice the traced peak in bench/process.py's
+#: memory table (the kernels', OpenImageIO's and LibRaw's buffers are not traced)
 MERGE_BYTES_PER_PIXEL_FRAME = 40
 MERGE_BYTES_PER_PIXEL = 120
 
@@ -351,7 +354,7 @@ def session_graph(
             "lightfield_depths",
             params={"depths": LIGHTFIELD_DEPTHS},
             deps=tuple(m.name for m in merges),
-            memory=2 * grid,
+            memory=3 * grid,
         )
         chunks = [
             add(
@@ -520,6 +523,11 @@ def execute(task: Task, previous: Mapping[str, Any] | None, *upstream: TaskResul
     dependencies, in ``task.deps`` order.
     """
     derived = Path(task.derived)
+    if not Path(task.root).is_dir():
+        raise DataError(
+            f"{task.root} is not visible on {socket.gethostname()}: every worker must see "
+            "the sessions at the same path (shared storage)"
+        )
     t0 = time.monotonic()
     files = dict(task.inputs)
     if task.kind == "bracket":
@@ -536,10 +544,14 @@ def execute(task: Task, previous: Mapping[str, Any] | None, *upstream: TaskResul
     staging = (
         derived / STAGING / f"{task.name.replace('/', '~')}.{os.getpid()}.{uuid.uuid4().hex[:8]}"
     )
-    staging.mkdir(parents=True)
     try:
+        staging.mkdir(parents=True)
         info, value = _KINDS[task.kind](task, staging, list(upstream))
         outputs = _move_into_place(staging, derived)
+    except OSError as exc:
+        if isinstance(exc, RigError):
+            raise
+        raise _write_error(exc, Path(exc.filename or staging)) from None
     finally:
         shutil.rmtree(staging, ignore_errors=True)
     return TaskResult(
@@ -553,6 +565,18 @@ def execute(task: Task, previous: Mapping[str, Any] | None, *upstream: TaskResul
         value,
         worker=f"{socket.gethostname()}:{os.getpid()}",
     )
+
+
+def _write_error(exc: OSError, path: Path) -> StorageError:
+    import errno
+
+    if exc.errno == errno.ENOSPC:
+        return StorageError(
+            errno.ENOSPC,
+            f"disk full while writing {path}; nothing half-written is left and finished "
+            "tasks are recorded: free some space, then run the same `rig process` again",
+        )
+    return StorageError(exc.errno or 0, f"cannot write {path}: {exc.strerror or exc}")
 
 
 def _session(task: Task) -> Any:
@@ -849,7 +873,7 @@ def _run_inline(
         try:
             r = execute(t, records.previous.get((t.derived, t.name)), *upstream)
         except RigError as exc:
-            raise type(exc)(f"{t.describe()}: {exc}") from exc
+            raise _in_context(exc, t) from exc
         results[(t.derived, t.name)] = r
         done(t, r)
 
@@ -870,6 +894,15 @@ async def _identity(address: str, timeout: float) -> dict[str, Any]:
         return await asyncio.wait_for(comm.read(), timeout)
     finally:
         comm.abort()
+
+
+def _in_context(exc: RigError, task: Task) -> RigError:
+    """``exc`` with the task's stage, position and session before its message."""
+    try:
+        out = type(exc)(f"{task.describe()}: {exc}")
+    except TypeError:  # a leaf with its own constructor
+        out = TaskFailed(f"{task.describe()}: {exc}")
+    return out
 
 
 def _connect(address: str) -> Any:
@@ -930,6 +963,7 @@ def _run_dask(
     *,
     budget: int | None,
     memory_limit: int | None,
+    external: bool,
 ) -> None:
     from distributed import as_completed
     from distributed.client import FutureCancelledError
@@ -975,13 +1009,14 @@ def _run_dask(
             except FutureCancelledError:
                 raise TaskFailed(f"{t.describe()}: cancelled by the scheduler") from None
             except RigError as exc:
-                raise type(exc)(f"{t.describe()}: {exc}") from None
+                raise _in_context(exc, t) from None
             except Exception as exc:
                 raise TaskFailed(f"{t.describe()}: {type(exc).__name__}: {exc}") from exc
             done(t, r)
     except BaseException:
         client.cancel(list(futures.values()), force=True)
-        _drain({t.derived for t in tasks})
+        if external:  # a local cluster's workers stop with it
+            _drain({t.derived for t in tasks})
         raise
 
 
@@ -1200,7 +1235,8 @@ def process(
                 _check_memory(tasks, budget)
                 dashboard = _dashboard(client)
                 start(n_workers, scheduler or client.scheduler.address, dashboard)
-                _run_dask(client, tasks, records, done, budget=budget, memory_limit=memory)
+                _run_dask(client, tasks, records, done, budget=budget, memory_limit=memory,
+                          external=scheduler is not None)  # fmt: skip
         by_dir: dict[str, list[TaskResult]] = {}
         for t in tasks:
             by_dir.setdefault(t.derived, []).append(results[t.key])

@@ -22,7 +22,7 @@ import typer
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
-_console = Console(stderr=True, emoji=False)
+_console = Console(stderr=True, emoji=False, soft_wrap=True)
 
 
 class _Display:
