@@ -12,23 +12,26 @@ Workloads (the same bytes go through every mode):
   ``shared/data/memorial``), windows of 4 to 6 consecutive exposures, times from a list
   file: one merge task per folder (``rig process --brackets``).
 
-Modes:
+Modes (they take turns in each of ``--repeat`` rounds; the median run is shown):
 
 - ``serial``: every task inline in this process (``rig process --workers 0``, the same
   functions as :func:`rig.stages.run_stages`; the compiled kernels split rows over all
   cores, as a user's serial run does), after a warm-up run.
+- ``serial-1t``: the same with the kernels on one thread.
 - ``cluster``: a LocalCluster of 2 worker processes x 1 thread (one core each), started
   and warmed before the clock starts: the steady-state throughput of a long batch.
 - ``cold``: ``rig process``'s own cluster, its start and each worker's first import and
   kernel load included: what one short run pays.
 
 Columns: wall time; ``ratio`` = serial wall / this wall (goal >= 1.7 for the cluster);
-``busy`` = sum of task times; ``ovh/task`` = (wall x workers - busy) / tasks, the time a
-worker core was not in a task (scheduling, result transfer, idle at the graph's narrow
-points); peak RSS of each worker process (sampled every 20 ms; serial: this process);
-``same`` = every EXR byte-identical to the serial run. The no-op line sends 1000 empty
-tasks through the same ``client.submit`` path: the scheduler's own cost per task (goal
-< 5 ms). The critical path (longest chain of task times) bounds any cluster's ratio.
+``busy`` = sum of task times; ``idle/task`` = (wall x workers - busy) / tasks, the time
+a worker core was not in a task (scheduling, result transfer, and mostly waiting at the
+graph's narrow points: the light-field chain, the report); peak RSS of each worker
+process (sampled every 20 ms; serial: this process); ``same`` = every EXR
+byte-identical to the serial run. The overhead line sends 1000 empty tasks through the
+same ``client.submit`` path: the scheduler's own cost per task (goal < 5 ms). Two bounds
+follow each table: the cores the serial run kept busy (2 workers give at most 2 / that),
+and the cluster's critical path (longest chain of task times).
 
 The model at the end scales the measured per-task costs to the 17 x 17 x 5 raw grid
 (1,445 raws): ``T(W) = sum(merge) / W + sum(chunks) / min(W, chunks) + chains + transfer(W)
@@ -189,15 +192,30 @@ def warm(grid: Path, folders: list[Path]) -> None:
         process(fresh(folders[:2], Path(tmp) / "b", True), brackets=True, workers=0)
 
 
-def run_mode(
-    name: str, paths: list[Path], brackets: bool, base: Path, repeat: int = 1, **kw: Any
-) -> dict[str, Any]:
-    """The run of median wall time among ``repeat`` runs of one mode."""
+def run_modes(
+    modes: dict[str, dict[str, Any]], paths: list[Path], brackets: bool, base: Path, repeat: int
+) -> list[dict[str, Any]]:
+    """Per mode, the run of median wall time among ``repeat`` rounds.
+
+    The modes take turns within each round, so a load that drifts over minutes (other
+    users of the machine) weighs on all of them alike.
+    """
     import statistics
 
-    runs = [_run_once(name, paths, brackets, base / f"{name}-{k}", **kw) for k in range(repeat)]
-    med = statistics.median_low(r["wall"] for r in runs)
-    return next(r for r in runs if r["wall"] == med)
+    runs: dict[str, list[dict[str, Any]]] = {m: [] for m in modes}
+    for k in range(repeat):
+        for m, kw in modes.items():
+            runs[m].append(_run_once(m, paths, brackets, base / f"{m}-{k}", **dict(kw)))
+    out = []
+    for rs in runs.values():
+        med = statistics.median_low(r["wall"] for r in rs)
+        out.append(next(r for r in rs if r["wall"] == med))
+    return out
+
+
+def run_mode(name: str, paths: list[Path], brackets: bool, base: Path, **kw: Any) -> dict:
+    """One run of one mode."""
+    return _run_once(name, paths, brackets, base / name, **kw)
 
 
 def _run_once(name: str, paths: list[Path], brackets: bool, base: Path, **kw: Any) -> dict:
@@ -263,7 +281,7 @@ def print_table(title: str, rows: list[dict[str, Any]]) -> None:
     print(f"\n{title}")
     print(
         f"{'mode':<10}{'workers':>8}{'tasks':>7}{'wall s':>9}{'ratio':>8}{'busy s':>9}"
-        f"{'ovh/task':>10}{'peak RSS per worker MiB':>26}{'same':>6}"
+        f"{'idle/task':>10}{'peak RSS per worker MiB':>26}{'same':>6}"
     )
     for r in rows:
         same = "yes" if r["exrs"] == serial["exrs"] else "NO"
@@ -431,16 +449,13 @@ def main() -> None:
             addr = client.scheduler.address
             client.run(warm, grid, dirs)
             overhead = noop_overhead(client, 200 if args.quick else 1000)
-            rows_s = [
-                run_mode("serial", [grid], False, base / "s", rep, workers=0),
-                run_mode("serial-1t", [grid], False, base / "s", rep, workers=0, kernel_threads=1),
-                run_mode("cluster", [grid], False, base / "s", rep, scheduler=addr),
-            ]
-            rows_b = [
-                run_mode("serial", dirs, True, base / "b", rep, workers=0),
-                run_mode("serial-1t", dirs, True, base / "b", rep, workers=0, kernel_threads=1),
-                run_mode("cluster", dirs, True, base / "b", rep, scheduler=addr),
-            ]
+            modes = {
+                "serial": {"workers": 0},
+                "serial-1t": {"workers": 0, "kernel_threads": 1},
+                "cluster": {"scheduler": addr},
+            }
+            rows_s = run_modes(modes, [grid], False, base / "s", rep)
+            rows_b = run_modes(modes, dirs, True, base / "b", rep)
         rows_s.append(run_mode("cold", [grid], False, base / "s", workers=args.workers))
         rows_b.append(run_mode("cold", dirs, True, base / "b", workers=args.workers))
         print_table(f"session: {n}x{n} grid, 3 raws per position, {w}x{h}", rows_s)

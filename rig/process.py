@@ -88,21 +88,6 @@ WORKER_BASE_BYTES = 400 << 20
 PROBE_SIZE = (1024, 512)
 #: depths of a light-field focal stack (as :func:`rig.stages.stage_lightfield`)
 LIGHTFIELD_DEPTHS = 16
-BRACKET_EXTS = (
-    ".dng",
-    ".cr2",
-    ".cr3",
-    ".nef",
-    ".arw",
-    ".raf",
-    ".orf",
-    ".rw2",
-    ".jpg",
-    ".jpeg",
-    ".tif",
-    ".tiff",
-    ".png",
-)
 
 
 class SchedulerUnreachable(RigError, ConnectionError):
@@ -406,11 +391,13 @@ def bracket_graph(
 ) -> list[Task]:
     """One merge task per folder of bracketed photos.
 
-    Each folder is one bracket: its image files (JPEG, PNG, TIFF or raw, not mixed), with
+    Each folder is one bracket: its raw files, else its JPEG, PNG or TIFF files, with
     exposure times from the one list file (``*.txt``: ``NAME TIME`` lines) in the
     folder, else from each file's EXIF. ``FOLDER/derived/merged.exr`` is written, or
     ``OUTPUT/<folder name>.exr`` with ``output``.
     """
+    from rig.stages import LDR_EXTS, RAW_EXTS
+
     tasks = []
     seen: dict[str, Path] = {}
     if not folders:
@@ -419,9 +406,11 @@ def bracket_graph(
         d = Path(folder)
         if not d.is_dir():
             raise ConfigError(f"{d}: no such folder of bracketed photos")
-        files = sorted(p for p in d.iterdir() if p.suffix.lower() in BRACKET_EXTS)
+        files = sorted(p for p in d.iterdir() if p.suffix.lower() in RAW_EXTS + LDR_EXTS)
+        raws = [p for p in files if p.suffix.lower() in RAW_EXTS]
+        files = raws or files  # RAW+JPEG pairs: the raws (merged in the mosaic domain)
         if len(files) < 1:
-            raise ConfigError(f"{d} holds no photos ({', '.join(BRACKET_EXTS)})")
+            raise ConfigError(f"{d} holds no photos ({', '.join(RAW_EXTS + LDR_EXTS)})")
         lists = sorted(p for p in d.iterdir() if p.suffix.lower() == ".txt")
         if len(lists) > 1:
             raise ConfigError(
@@ -617,9 +606,6 @@ def _run_bracket(task: Task, staging: Path, upstream: list[TaskResult]) -> tuple
 
     root = Path(task.root)
     paths = [root / n for n in task.params["files"]]
-    kinds = {is_raw(p) for p in paths}
-    if len(kinds) != 1:
-        raise ConfigError(f"{root} mixes raw and non-raw photos: one kind per folder")
     listed = task.params["list"]
     if listed:
         times = resolve_times(paths, root / listed, [None] * len(paths))

@@ -48,11 +48,11 @@ class _Display:
         kind = event["event"]
         if kind == "start":
             where = (
-                "inline (this process)"
+                "inline, in this process"
                 if not event["workers"]
-                else f"{event['workers']} workers at {event['scheduler']}"
+                else f"on {event['workers']} workers at {event['scheduler']}"
             )
-            _console.print(f"{event['tasks']} tasks on {where}", highlight=False)
+            _console.print(f"{event['tasks']} tasks {where}", highlight=False)
             if event.get("dashboard"):
                 _console.print(f"dashboard: {event['dashboard']}", highlight=False)
             self.progress = Progress(

@@ -352,3 +352,26 @@ def test_an_interrupted_run_leaves_no_partial_outputs_and_continues(
     again = process([grid], workers=0, stages=["lightfield"])
     assert again.skipped >= 3
     assert not differing(exr_bytes(sessions["grid-serial"]), exr_bytes(grid))
+
+
+def test_a_folder_of_raw_and_jpeg_pairs_merges_its_raws_like_the_session(
+    sessions: dict[str, Path], tmp_path: Path
+) -> None:
+    import shutil
+
+    folder = tmp_path / "az000"
+    shutil.copytree(sessions["probe"] / "frames" / "az000", folder)
+    assert {p.suffix for p in folder.iterdir()} == {".dng", ".jpg"}
+    result = process([folder], brackets=True, workers=0)  # times from the raws' EXIF
+    (r,) = result.results.values()
+    assert r.info["frames"] == ["0.dng", "1.dng", "2.dng"]
+    assert r.info["times"] == pytest.approx([1 / 2000, 1 / 250, 1 / 30], rel=2e-3)
+    # the session's journal holds the camera's exact times; LibRaw's EXIF times are
+    # float32 (and 1/30 s is written 0.0333): the same merge to that precision
+    from pipeline.io import read_image
+
+    got, _ = read_image(folder / "derived" / "merged.exr")
+    ref, _ = read_image(sessions["probe-serial"] / "derived" / "merged" / "az000.exr")
+    scale = float(ref[..., :3].max())
+    assert got.shape == ref.shape
+    assert float(abs(got[..., :3] - ref[..., :3]).max()) < 2e-3 * scale
