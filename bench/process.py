@@ -1,7 +1,7 @@
 """Processing on Dask against serial: throughput, scheduler overhead, worker memory, scaling.
 
     python bench/process.py            # 16-position session at 640x480, 32 bracket folders
-    python bench/process.py --quick    # 4 positions, 4 folders: a smoke run
+    python bench/process.py --quick    # 4 positions at 96x64, 2 folders: a smoke run
 
 Workloads (the same bytes go through every mode):
 
@@ -37,7 +37,9 @@ The model at the end scales the measured per-task costs to the 17 x 17 x 5 raw g
 (1,445 raws): ``T(W) = sum(merge) / W + sum(chunks) / min(W, chunks) + chains + transfer(W)
 + tasks x overhead / W``, the costs scaled by pixels from the measured frame size, the
 transfer being the bytes each stage reads and writes over the worker's link or the shared
-storage, whichever is slower. Its assumptions are printed with it.
+storage, whichever is slower. The merge cost comes from one 5-raw merge timed on a worker
+at ``--merge-size`` (3000 x 2000; fixed per-task costs weigh little there). Its
+assumptions are printed with it.
 
 This machine is shared: measured under other load, the ratio is not the real figure.
 The header prints ``os.getloadavg()``; re-run on a quiet machine for the real one.
@@ -82,6 +84,17 @@ def shoot_grid(out: Path, n: int, size: tuple[int, int]) -> Path:
             "centre": [150.0, 150.0],
         }
         start(out, spec, camera, rig)
+    return out
+
+
+def shoot_bracket(out: Path, size: tuple[int, int]) -> Path:
+    """One position, five raw exposures at ``size``: the model's merge cost per pixel."""
+    from rig.devices import connect
+    from rig.session import start
+
+    times = ["1/1000", "1/250", "1/60", "1/15", "1/4"]
+    with connect("sim:", time_scale=0.0, scene_hint="bracket", sim_size=size) as (camera, _):
+        start(out, {"name": "bracket", "policy": {"times": times}}, camera)
     return out
 
 
@@ -329,7 +342,12 @@ def model(
     px_bench = size[0] * size[1]
     px = args.model_mp * 1e6
     scale = px / px_bench
-    merge_s = statistics.median(per_task(cl["results"], "merge/")) * scale * 5 / 3
+    if args.big_merge is not None:  # one 5-raw merge measured at a realistic size
+        merge_s = args.big_merge[0] * px / args.big_merge[1]
+        merge_from = f"a 5-raw merge timed on a worker at {args.big_merge[1] / 1e6:.1f} MP"
+    else:
+        merge_s = statistics.median(per_task(cl["results"], "merge/")) * scale * 5 / 3
+        merge_from = "the grid's 3-raw merges"
     chunk_s = statistics.median(per_task(cl["results"], "lightfield/")) * scale * 289 / 16
     chains = sum(per_task(cl["results"], "lightfield-")) * scale * 289 / 16
     previews = sum(per_task(cl["results"], "preview/")) * scale * 292 / 19
@@ -342,7 +360,8 @@ def model(
     tasks = 289 + 1 + chunks + 1 + 292 + 1
     print(
         f"\nmodel: 17 x 17 grid x 5 raw exposures (1,445 raws) at {args.model_mp:g} MP, "
-        f"from the cluster's per-task costs at {size[0]}x{size[1]} scaled by pixels"
+        f"from the cluster's per-task costs at {size[0]}x{size[1]} scaled by pixels "
+        f"(merge: {merge_from})"
     )
     print(
         f"  merge {merge_s:.1f} s per position (x289), focal-stack chunk {chunk_s:.0f} s "
@@ -414,21 +433,22 @@ def memory_table(grid: Path, folders: list[Path]) -> None:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--quick", action="store_true", help="4 positions, 4 folders: smoke run")
+    ap.add_argument("--quick", action="store_true", help="4 positions, 2 folders: smoke run")
     ap.add_argument("--size", default="640x480", help="session frame size WxH")
     ap.add_argument("--folders", type=int, default=32)
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--repeat", type=int, default=3, help="runs per mode (median wall)")
     ap.add_argument("--model-mp", type=float, default=24.0, help="sensor megapixels (model)")
+    ap.add_argument("--merge-size", default="3000x2000", help="frame of the timed 5-raw merge")
     ap.add_argument("--link-gbps", type=float, default=10.0, help="worker link (model)")
     ap.add_argument("--storage-gbs", type=float, default=2.0, help="shared storage (model)")
     ap.add_argument("--worker-gib", type=float, default=64.0, help="worker memory (model)")
     args = ap.parse_args()
     w, h = (int(v) for v in args.size.lower().split("x"))
-    n, folders = (2, 4) if args.quick else (4, args.folders)
+    n, folders = (2, 2) if args.quick else (4, args.folders)
     rep = 1 if args.quick else args.repeat
     if args.quick:
-        w, h = 160, 120
+        w, h = 96, 64
     print(
         f"bench/process.py: load average {os.getloadavg()[0]:.2f} (1 min) on "
         f"{os.cpu_count()} cores; shared machines inflate every wall time"
@@ -456,6 +476,16 @@ def main() -> None:
             }
             rows_s = run_modes(modes, [grid], False, base / "s", rep)
             rows_b = run_modes(modes, dirs, True, base / "b", rep)
+            args.big_merge = None
+            if not args.quick:
+                bw, bh = (int(v) for v in args.merge_size.lower().split("x"))
+                big = shoot_bracket(base / "src" / "big", (bw, bh))
+                secs = []
+                for k in range(2):
+                    copy = fresh([big], base / f"big-{k}", False)
+                    r = process(copy, scheduler=addr, stages=["merge"])
+                    secs += [x.seconds for x in r.results.values() if x.stage == "merge"]
+                args.big_merge = (min(secs), bw * bh)
         rows_s.append(run_mode("cold", [grid], False, base / "s", workers=args.workers))
         rows_b.append(run_mode("cold", dirs, True, base / "b", workers=args.workers))
         print_table(f"session: {n}x{n} grid, 3 raws per position, {w}x{h}", rows_s)

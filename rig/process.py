@@ -229,6 +229,8 @@ def _frame_pixels(paths: Iterable[Path]) -> int:
 #: memory table (the kernels', OpenImageIO's and LibRaw's buffers are not traced)
 MERGE_BYTES_PER_PIXEL_FRAME = 40
 MERGE_BYTES_PER_PIXEL = 120
+#: what any task allocates whatever its size (tables, decoders, temporaries)
+TASK_BASE_BYTES = 64 << 20
 
 
 def merge_memory(pixels: int, frames: int) -> int:
@@ -279,8 +281,8 @@ def session_graph(
     rgb = pixels * 12  # one float32 RGB image
     tasks: list[Task] = []
 
-    def add(name: str, stage: str, label: str, kind: str, **kw: Any) -> Task:
-        t = Task(name, stage, label, kind, root_s, derived, **kw)
+    def add(name: str, stage: str, label: str, kind: str, *, memory: int, **kw: Any) -> Task:
+        t = Task(name, stage, label, kind, root_s, derived, memory=TASK_BASE_BYTES + memory, **kw)
         tasks.append(t)
         return t
 
@@ -442,7 +444,7 @@ def bracket_graph(
                     "list": lists[0].name if lists else None,
                     "output": out_name,
                 },
-                memory=merge_memory(pixels, len(files)),
+                memory=TASK_BASE_BYTES + merge_memory(pixels, len(files)),
             )
         )
     return tasks

@@ -21,7 +21,7 @@ def test_process_bench_quick() -> None:
         [sys.executable, str(ROOT / "bench" / "process.py"), "--quick"],
         capture_output=True,
         text=True,
-        timeout=SUBPROCESS_TIMEOUT,
+        timeout=2 * SUBPROCESS_TIMEOUT,  # two clusters start: minutes on a loaded machine
         cwd=ROOT,
         check=False,
     )

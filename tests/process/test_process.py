@@ -201,8 +201,8 @@ def test_a_task_too_big_for_any_worker_is_refused_up_front(
 ) -> None:
     grid = fresh_copy(sessions["grid"], tmp_path / "grid")
     with pytest.raises(WorkerOutOfMemory, match=r"merge of position r00c00 .* needs about"):
-        # 401 MiB leaves 1 MiB for tasks: less than one merge of the grid needs
-        process([grid], workers=1, memory_per_worker="401MiB", stages=["merge"])
+        # 440 MiB leaves 40 MiB for tasks: less than any task's fixed 64 MiB allowance
+        process([grid], workers=1, memory_per_worker="440MiB", stages=["merge"])
     assert not (grid / "derived" / "merged").exists()
 
 
