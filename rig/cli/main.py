@@ -82,6 +82,7 @@ _FAMILIES: list[str] = [
     "rig.cli.hdr",
     "rig.cli.report",
     "rig.cli.view",
+    "rig.cli.process",
 ]
 
 

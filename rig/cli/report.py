@@ -43,7 +43,10 @@ def report_command(
         None, "-o", "--output", help="Where to write it (default SESSION/derived/report.html)."
     ),
     process: bool = typer.Option(
-        False, "--process", help="Run the processing stages first (merge, probe, previews)."
+        False,
+        "--process",
+        help="Run the processing stages first, as `rig process` does (a local cluster; "
+        "what an earlier run finished is reused).",
     ),
     response: str | None = typer.Option(
         None,
