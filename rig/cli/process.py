@@ -123,6 +123,9 @@ def process_command(
     Each position's merge, each probe view, the fill, the light-field stack in depth
     chunks, the previews and the report are tasks with explicit dependencies; outputs
     are written to a temporary name and renamed, and a rerun skips what is done.
+
+    Example: rig process SHOOT1 SHOOT2 --workers 2 (or --scheduler tcp://HOST:8786;
+    rig process --brackets photos/*/ merges folders of bracketed photos)
     """
     from rig.process import process
 

@@ -25,8 +25,8 @@ from tests.support import SUBPROCESS_TIMEOUT
 
 ROOT = Path(__file__).resolve().parents[2]
 PACKAGES = ("rig", "drivers", "pipeline", "simulators")
-#: other programs whose flags messages quote (gphoto2 for the simulated camera, pip...)
-FOREIGN = ("gphoto2", "pip ", "apt-get", "python ")
+#: other programs whose flags messages quote (gphoto2 for the simulated camera, pip, dask)
+FOREIGN = ("gphoto2", "pip ", "apt-get", "python ", "dask ")
 #: where one alternative of a message ends and the next begins: a flag after one of
 #: these belongs to no command named before it ("rig motion set-origin, or --accept-...")
 CLAUSE = re.compile(r";|, or |\bor\b|\(|\)|: ")
