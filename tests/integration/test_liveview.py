@@ -175,7 +175,9 @@ def test_frame_check_without_a_ball_is_no_go(capsys) -> None:
     assert main(["camera", "frame-check", "--camera", "sim:canon-eos", "--probe"]) == 1
     out = capsys.readouterr().out
     assert "NO-GO" in out and "no mirror ball found" in out
-    assert main(["camera", "frame-check", "--camera", "sim:canon-eos"]) == 2
+    # the ball check is the one check there is: without --probe it runs all the same
+    assert main(["camera", "frame-check", "--camera", "sim:canon-eos"]) == 1
+    assert "no mirror ball found" in capsys.readouterr().out
 
 
 @pytest.mark.slow
