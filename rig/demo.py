@@ -191,7 +191,7 @@ def process(
     on_start: Callable[[str, str], None] | None = None,
     on_step: Callable[[str, str], None] | None = None,
 ) -> DemoResult:
-    """The processing half: every stage, then the viewer page and the report again."""
+    """The processing half: every stage (the viewer page among them), then the report."""
     from rig.stages import run_stages
 
     result.stages = run_stages(
@@ -201,38 +201,7 @@ def process(
         on_start=on_start,
         on_step=on_step,
     )
-    _add_viewer(result, stage_callback, on_start)
     return result
-
-
-def _add_viewer(
-    result: DemoResult,
-    stage_callback: Callable[[StageResult], None] | None,
-    on_start: Callable[[str, str], None] | None = None,
-) -> None:
-    """Write the probe's viewer page, then the report again so that it links the page."""
-    from rig.session import Session
-    from rig.stages import stage_report
-    from rig.viewer.page import stage_viewer
-
-    if on_start is not None:
-        on_start("viewer", "writing the real-time viewer page")
-    viewer = stage_viewer(result.session)
-    if stage_callback is not None:
-        stage_callback(viewer)
-    stages_file = result.session / "derived" / "stages.json"
-    entries = [e for e in json.loads(stages_file.read_text()) if e["name"] != "report"]
-    stages_file.write_text(json.dumps([*entries, viewer.as_json(result.session)], indent=2) + "\n")
-    if on_start is not None:
-        on_start("report", "writing the report again, with a link to the viewer")
-    report = stage_report(Session(result.session))
-    if stage_callback is not None:
-        stage_callback(report)
-    stages_file.write_text(
-        json.dumps([*entries, viewer.as_json(result.session), report.as_json(result.session)],
-                   indent=2) + "\n"
-    )  # fmt: skip
-    result.stages = [s for s in result.stages if s.name != "report"] + [viewer, report]
 
 
 def _records(session: Path) -> list[dict[str, Any]]:

@@ -64,14 +64,15 @@ from typing import Any
 from rig.errors import ConfigError, DataError, RigError, StorageError
 
 #: the stages, in order
-STAGES = ("merge", "probe", "lightfield", "previews", "report")
+STAGES = ("merge", "probe", "lightfield", "previews", "viewer", "report")
 #: what each stage needs first
 _NEEDS = {
     "merge": (),
     "probe": ("merge",),
     "lightfield": ("merge",),
     "previews": ("merge",),
-    "report": ("merge", "probe", "lightfield", "previews"),
+    "viewer": ("probe",),
+    "report": ("merge", "probe", "lightfield", "previews", "viewer"),
 }
 #: file of the task records, in ``derived/``
 RECORDS = "process.jsonl"
@@ -82,6 +83,8 @@ LOCK = "process.lock"
 CONNECT_TIMEOUT_S = 5.0
 #: how long a failed run waits for its tasks still running on workers
 DRAIN_TIMEOUT_S = 60.0
+#: Dask event topic of a worker's first compile of a numerical kernel
+COMPILE_TOPIC = "hdrig-compile"
 #: memory a worker process holds before any task (interpreter, numpy, numba, OpenCV)
 WORKER_BASE_BYTES = 400 << 20
 #: the probe's lat-long size (as :func:`rig.stages.stage_probe`)
@@ -95,7 +98,14 @@ class SchedulerUnreachable(RigError, ConnectionError):
 
 
 class TaskFailed(RigError, RuntimeError):
-    """A processing task failed; the message names its stage, position and session."""
+    """A processing task failed; the message names its stage, position and session.
+
+    ``stage`` and ``derived`` say which stage of which session (when known), so the
+    caller can still write that session's stage table and report.
+    """
+
+    stage: str | None = None
+    derived: str | None = None
 
 
 class WorkerOutOfMemory(TaskFailed, MemoryError):
@@ -142,6 +152,7 @@ class Task:
             "probe": "probe",
             "lightfield": "light field",
             "previews": "preview of",
+            "viewer": "viewer",
             "report": "report",
         }[self.stage]
         label = "" if self.label == self.stage else f" {self.label}"
@@ -182,6 +193,8 @@ def _stages_wanted(
     applies = {"merge", "previews", "report"}
     if plan in ("probe", "lightfield"):
         applies.add(plan)
+    if plan == "probe":
+        applies.add("viewer")
     if requested is None:
         return [s for s in STAGES if s in applies]
     unknown = [s for s in requested if s not in STAGES]
@@ -274,7 +287,19 @@ def session_graph(
         raise ConfigError(f"{path} holds no saved frames yet; run `rig resume {path}` first")
     root_s = str(session.root.resolve())
     derived = str(session.dir.derived.resolve())
-    lens = dict((context or {}).get("lens") or session.info.get("devices", {}).get("lens") or {})
+    from rig.stages import probe_lens
+    from rig.truth import find_truth
+
+    context = context or {}
+    lens = probe_lens(session, context.get("lens"))
+    response = context.get("response") or "auto"
+    response_inputs = {}
+    if response not in ("auto", "linear", "srgb"):  # a curve file: its bytes are an input
+        from rig.journal import sha256_file
+
+        response_inputs = {f"response:{response}": sha256_file(Path(response))}
+    truth = find_truth(session)
+    truth_dir = str(truth.folder.resolve()) if truth is not None and truth.has_environment else None
     first = next(iter(brackets.values()))
     pixels = _frame_pixels(p for f in first for p in f.files)
     raw = all(f.file(*RAW_EXTS) is not None for f in first)
@@ -301,8 +326,8 @@ def session_graph(
                 "merge",
                 pos,
                 "merge",
-                params={"position": pos},
-                inputs=inputs,
+                params={"position": pos, "response": response},
+                inputs={**inputs, **response_inputs},
                 memory=mem,
             )
         )
@@ -326,11 +351,12 @@ def session_graph(
             "probe",
             "fill",
             "probe_fill",
-            params={"positions": list(brackets), "lens": lens, "size": [w, h]},
+            params={"positions": list(brackets), "lens": lens, "size": [w, h], "truth": truth_dir},
             deps=tuple(v.name for v in views),
             memory=len(views) * 4 * rgb + 64 * w * h,
         )
-        for name in ("latlong", "angular", "irradiance"):
+        # the angular map's preview is made from the displayed lat-long (write_preview)
+        for name in ("latlong", "irradiance"):
             made[f"probe/{name}.exr"] = "probe-fill"
     if "lightfield" in wanted:
         grid = len(brackets) * rgb
@@ -376,6 +402,15 @@ def session_graph(
                 deps=(producer,),
                 memory=8 * rgb + (64 * PROBE_SIZE[0] * PROBE_SIZE[1] if "probe" in src else 0),
             )
+    if "viewer" in wanted:
+        add(
+            "viewer",
+            "viewer",
+            "viewer",
+            "viewer",
+            deps=("probe-fill",),
+            memory=16 * PROBE_SIZE[0] * PROBE_SIZE[1] * 4,
+        )
     if "report" in wanted:
         add(
             "report",
@@ -537,7 +572,8 @@ def execute(task: Task, previous: Mapping[str, Any] | None, *upstream: TaskResul
     )
     try:
         staging.mkdir(parents=True)
-        info, value = _KINDS[task.kind](task, staging, list(upstream))
+        with _compile_notices(task):
+            info, value = _KINDS[task.kind](task, staging, list(upstream))
         outputs = _move_into_place(staging, derived)
     except OSError as exc:
         if isinstance(exc, RigError):
@@ -556,6 +592,42 @@ def execute(task: Task, previous: Mapping[str, Any] | None, *upstream: TaskResul
         value,
         worker=f"{socket.gethostname()}:{os.getpid()}",
     )
+
+
+@contextlib.contextmanager
+def _compile_notices(task: Task) -> Iterable[None]:
+    """On a Dask worker: tell the client when a ``pipeline`` kernel starts compiling.
+
+    The first run on a machine compiles the numerical kernels (about a minute); the
+    client shows it on the stage's line (:data:`COMPILE_TOPIC` events). Inline, the
+    client's own compile watch sees it directly.
+    """
+    try:
+        from distributed import get_worker
+
+        worker = get_worker()
+        from numba.core import event
+    except (ImportError, ValueError):  # not on a worker
+        yield
+        return
+
+    class Listener(event.Listener):
+        def on_start(self, ev: Any) -> None:
+            disp = (ev.data or {}).get("dispatcher")
+            module = getattr(getattr(disp, "py_func", None), "__module__", "") or ""
+            if module.startswith("pipeline."):
+                with contextlib.suppress(Exception):
+                    worker.log_event(COMPILE_TOPIC, {"stage": task.stage, "label": task.label})
+
+        def on_end(self, ev: Any) -> None:
+            pass
+
+    listener = Listener()
+    event.register("numba:compile", listener)
+    try:
+        yield
+    finally:
+        event.unregister("numba:compile", listener)
 
 
 def _write_error(exc: OSError, path: Path) -> StorageError:
@@ -583,7 +655,10 @@ def _run_merge(task: Task, staging: Path, upstream: list[TaskResult]) -> tuple[d
     pos = task.params["position"]
     frames = session.brackets()[pos]
     verify_frames(session, frames)
-    return merge_position(pos, frames, staging / "merged"), None
+    from rig.response import session_response
+
+    response = session_response(task.params.get("response"))
+    return merge_position(pos, frames, staging / "merged", response=response), None
 
 
 def _bracket_files(task: Task) -> dict[str, str]:
@@ -645,13 +720,17 @@ def _run_bracket(task: Task, staging: Path, upstream: list[TaskResult]) -> tuple
 
 def _run_probe_view(task: Task, staging: Path, upstream: list[TaskResult]) -> tuple[dict, Any]:
     from pipeline.probe import NoSphereFound, find_sphere
-    from rig.stages import probe_view
+    from rig.stages import ball_advice, probe_view, session_ball_advice
 
-    view = probe_view(_session(task), task.params["position"], task.params["lens"])
+    session = _session(task)
+    view = probe_view(session, task.params["position"], task.params["lens"])
     try:
         fit = find_sphere(view.image)
     except NoSphereFound as exc:
-        raise NoSphereFound(f"view {task.label} (azimuth {view.azimuth_deg:g}): {exc}") from None
+        message = ball_advice(str(exc), session_ball_advice(session))
+        raise NoSphereFound(
+            f"view {task.label} (azimuth {view.azimuth_deg:g}): {message}"
+        ) from None
     return {"radius_px": fit.radius}, fit.as_dict()
 
 
@@ -665,8 +744,20 @@ def _run_probe_fill(task: Task, staging: Path, upstream: list[TaskResult]) -> tu
     fits = {u.label: SphereFit(**u.value) for u in upstream}
     views = [probe_view(session, p, lens, fit=fits[p]) for p in task.params["positions"]]
     result = unwrap_session_probe(session, views, lens, size=size)
-    _, _, sh9 = write_probe(staging / "probe", result, size=size)
-    return {"views": len(views), "sh9": sh9}, None
+    truth_env = None
+    if task.params.get("truth"):
+        from rig.truth import SimTruth
+
+        truth_env = SimTruth(task.params["truth"])
+    _, error, sh9 = write_probe(staging / "probe", result, size=size, truth_env=truth_env)
+    return {"views": len(views), "sh9": sh9, "error": error}, None
+
+
+def _run_viewer(task: Task, staging: Path, upstream: list[TaskResult]) -> tuple[dict, Any]:
+    from rig.viewer.page import build_viewer, default_state
+
+    _, env = build_viewer(task.root, staging / "viewer.html")
+    return {"face_size": env.face_size, "ev": default_state(env).ev, "notes": env.notes}, None
 
 
 def _run_lightfield_depths(
@@ -729,6 +820,7 @@ _KINDS: dict[str, Callable[[Task, Path, list[TaskResult]], tuple[dict, Any]]] = 
     "lightfield_chunk": _run_lightfield_chunk,
     "lightfield_finish": _run_lightfield_finish,
     "preview": _run_preview,
+    "viewer": _run_viewer,
     "report": _run_report,
 }
 
@@ -752,19 +844,41 @@ def stage_results(results: Iterable[TaskResult], derived: Path) -> list[Any]:
             for r in rs:
                 info.update(r.info)
         reused = sum(r.skipped for r in rs)
-        note = f"{len(rs)} tasks" + (f", {reused} reused from an earlier run" if reused else "")
+        note = f"{len(rs)} task{'s' if len(rs) != 1 else ''}"
+        if reused:
+            note += f", {reused} reused from an earlier run"
         if stage == "lightfield" and "method" in info:
             note = f"{info['method']}, {len(info['alphas'])} depths; {note}"
+        error = str(info.pop("error", "") or "") if stage == "probe" else ""
         outputs = [derived / rel for r in rs for rel in r.outputs]
-        out.append(StageResult(stage, sum(r.seconds for r in rs), outputs, note=note, info=info))
+        out.append(
+            StageResult(
+                stage, sum(r.seconds for r in rs), outputs, error=error, note=note, info=info
+            )
+        )
     return out
 
 
-def write_stage_summary(derived: Path, results: Iterable[TaskResult]) -> None:
-    """``derived/stages.json`` from task results (what the report's stage table reads)."""
-    from rig.journal import write_json_atomic
+def write_stage_summary(
+    derived: Path, results: Iterable[TaskResult], *, failed: tuple[str, str] | None = None
+) -> None:
+    """``derived/stages.json`` from task results (what the report's stage table reads).
 
-    rows = [s.as_json(derived.parent) for s in stage_results(results, derived)]
+    ``failed`` is ``(stage, message)`` of a stage that failed: it is listed, marked failed,
+    after what finished (the report shows it).
+    """
+    from rig.journal import write_json_atomic
+    from rig.stages import StageResult
+
+    stages = stage_results(results, derived)
+    if failed is not None:
+        stage, message = failed
+        stages = [s for s in stages if s.name != stage]
+        stages.append(StageResult(stage, 0.0, error=f"failed: {message}",
+                                  info={"failed": True}))  # fmt: skip
+        order = {name: i for i, name in enumerate(STAGES)}
+        stages.sort(key=lambda s: order.get(s.name, len(order)))
+    rows = [s.as_json(derived.parent) for s in stages]
     write_json_atomic(derived / "stages.json", rows)
 
 
@@ -853,17 +967,42 @@ def _check_graph(tasks: Sequence[Task]) -> None:
 
 
 def _run_inline(
-    tasks: Sequence[Task], records: _Records, done: Callable[[Task, TaskResult], None]
+    tasks: Sequence[Task],
+    records: _Records,
+    done: Callable[[Task, TaskResult], None],
+    failures: list[RigError] | None = None,
 ) -> None:
+    """Run ``tasks`` in order in this process.
+
+    With ``failures`` (keep going), a failed task's error is appended there and the
+    tasks that need its output are left out; the others still run.
+    """
     results: dict[tuple[str, str], TaskResult] = {}
+    failed: set[tuple[str, str]] = set()
     for t in tasks:
+        if any((t.derived, d) in failed for d in t.deps):
+            failed.add((t.derived, t.name))
+            continue
         upstream = [results[(t.derived, d)] for d in t.deps]
         try:
             r = execute(t, records.previous.get((t.derived, t.name)), *upstream)
-        except RigError as exc:
-            raise _in_context(exc, t) from exc
+        except Exception as exc:
+            err = _task_error(exc, t)
+            if failures is None:
+                raise err from exc
+            failures.append(err)
+            failed.add((t.derived, t.name))
+            continue
         results[(t.derived, t.name)] = r
         done(t, r)
+
+
+def _task_error(exc: BaseException, t: Task) -> RigError:
+    """A task's failure as a :class:`RigError` naming its stage, position and session."""
+    if isinstance(exc, RigError):
+        return _in_context(exc, t)
+    # as a worker's failure is reported (_run_dask)
+    return _of_task(TaskFailed(f"{t.describe()}: {type(exc).__name__}: {exc}"), t)
 
 
 async def _identity(address: str, timeout: float) -> dict[str, Any]:
@@ -890,7 +1029,14 @@ def _in_context(exc: RigError, task: Task) -> RigError:
         out = type(exc)(f"{task.describe()}: {exc}")
     except TypeError:  # a leaf with its own constructor
         out = TaskFailed(f"{task.describe()}: {exc}")
-    return out
+    return _of_task(out, task)
+
+
+def _of_task(exc: RigError, task: Task) -> RigError:
+    """Mark ``exc`` with the stage and session of ``task`` (see :class:`TaskFailed`)."""
+    exc.stage = task.stage  # type: ignore[attr-defined]
+    exc.derived = task.derived  # type: ignore[attr-defined]
+    return exc
 
 
 def _connect(address: str) -> Any:
@@ -952,14 +1098,22 @@ def _run_dask(
     budget: int | None,
     memory_limit: int | None,
     external: bool,
+    failures: list[RigError] | None = None,
+    emit: EventSink | None = None,
 ) -> None:
     from distributed import as_completed
-    from distributed.client import FutureCancelledError
 
-    try:
-        from distributed import KilledWorker
-    except ImportError:  # older distributed
-        from distributed.scheduler import KilledWorker  # type: ignore[no-redef]
+    if emit is not None:
+        compiling: set[str] = set()
+
+        def on_compile(event: Any) -> None:
+            _, msg = event
+            if isinstance(msg, dict) and msg.get("stage") not in compiling:
+                compiling.add(msg["stage"])
+                emit({"event": "compile", **msg})
+
+        with contextlib.suppress(Exception):
+            client.subscribe_topic(COMPILE_TOPIC, on_compile)
 
     futures: dict[tuple[str, str], Any] = {}
     by_key: dict[str, Task] = {}
@@ -977,35 +1131,56 @@ def _run_dask(
         futures[(t.derived, t.name)] = fut
         by_key[t.key] = t
     pending = as_completed(list(futures.values()), loop=client.loop, with_results=False)
+    erred: dict[tuple[str, str], RigError] = {}
     try:
         for fut in pending:
             t = by_key[fut.key]
             try:
                 r = fut.result()
-            except KilledWorker:
-                limit = f" (limit {_format_bytes(memory_limit)} per worker)" if memory_limit else ""
-                if _out_of_memory(client):
-                    raise WorkerOutOfMemory(
-                        f"{t.describe()}: the worker ran out of memory{limit} on every try; "
-                        "give each worker more with --memory-per-worker, or use fewer "
-                        "workers; nothing was written for it"
-                    ) from None
-                raise TaskFailed(
-                    f"{t.describe()}: the workers running it died on every try (killed or "
-                    "crashed); nothing was written for it"
-                ) from None
-            except FutureCancelledError:
-                raise TaskFailed(f"{t.describe()}: cancelled by the scheduler") from None
-            except RigError as exc:
-                raise _in_context(exc, t) from None
-            except Exception as exc:
-                raise TaskFailed(f"{t.describe()}: {type(exc).__name__}: {exc}") from exc
+            except Exception as exc:  # each kind is named by _dask_error
+                err = _dask_error(client, exc, t, memory_limit)
+                if failures is None:
+                    raise err from exc
+                erred[(t.derived, t.name)] = err
+                continue
             done(t, r)
     except BaseException:
         client.cancel(list(futures.values()), force=True)
         if external:  # a local cluster's workers stop with it
             _drain({t.derived for t in tasks})
         raise
+    if failures is not None:
+        # a task that needs a failed one fails with its error: name only the first cause
+        deps = {(t.derived, t.name): t.deps for t in tasks}
+        failures.extend(
+            err for (d, n), err in erred.items() if not any((d, x) in erred for x in deps[(d, n)])
+        )
+
+
+def _dask_error(client: Any, exc: Exception, t: Task, memory_limit: int | None) -> RigError:
+    """What a future's exception means for the user, naming the task."""
+    from distributed.client import FutureCancelledError
+
+    try:
+        from distributed import KilledWorker
+    except ImportError:  # older distributed
+        from distributed.scheduler import KilledWorker  # type: ignore[no-redef]
+
+    if isinstance(exc, KilledWorker):
+        limit = f" (limit {_format_bytes(memory_limit)} per worker)" if memory_limit else ""
+        if _out_of_memory(client):
+            return _of_task(WorkerOutOfMemory(
+                f"{t.describe()}: the worker ran out of memory{limit} on every try; "
+                "give each worker more with --memory-per-worker, or use fewer "
+                "workers; nothing was written for it"
+            ), t)  # fmt: skip
+        return _of_task(TaskFailed(
+            f"{t.describe()}: the workers running it died on every try (killed or "
+            "crashed); nothing was written for it"
+        ), t)  # fmt: skip
+    if isinstance(exc, FutureCancelledError):
+        return _of_task(TaskFailed(f"{t.describe()}: cancelled by the scheduler"), t)
+    return _task_error(exc, t)
 
 
 def _drain(dirs: Iterable[str], timeout: float = DRAIN_TIMEOUT_S) -> None:
@@ -1096,6 +1271,7 @@ def process(
     memory_per_worker: str | None = None,
     context: Mapping[str, Any] | None = None,
     on_event: EventSink | None = None,
+    keep_going: bool = False,
 ) -> ProcessResult:
     """Process sessions (or bracket folders) as one task graph.
 
@@ -1120,7 +1296,11 @@ def process(
     context : mapping, optional
         ``{"lens": {...}}`` overriding the sessions' recorded lens facts.
     on_event : callable, optional
-        Receives progress events (``start``, ``task``, ``done``) as dicts.
+        Receives progress events (``start``, ``task``, ``compile``, ``done``) as dicts.
+    keep_going : bool
+        When a task fails, still run every task that does not need its output, then
+        write the report of each session (showing the failure) and raise the first
+        failure. Without it the run stops at the first failure.
 
     Raises
     ------
@@ -1167,10 +1347,12 @@ def process(
     _check_graph(tasks)
     records = _Records(t.derived for t in tasks)
     results: dict[str, TaskResult] = {}
+    failures: list[RigError] | None = [] if keep_going else None
 
     def done(t: Task, r: TaskResult) -> None:
         records.record(t, r)
         results[t.key] = r
+        frames = r.info.get("frames") if t.kind == "merge" else None
         emit(
             {
                 "event": "task",
@@ -1181,6 +1363,7 @@ def process(
                 "status": "skipped" if r.skipped else "done",
                 "seconds": round(r.seconds, 4),
                 "worker": r.worker,
+                **({"frames": frames} if frames else {}),
             }
         )
 
@@ -1204,7 +1387,7 @@ def process(
     try:
         if workers == 0:
             start(0, None, None)
-            _run_inline(tasks, records, done)
+            _run_inline(tasks, records, done, failures)
         else:
             with contextlib.ExitStack() as stack:
                 if scheduler is not None:
@@ -1224,13 +1407,36 @@ def process(
                 dashboard = _dashboard(client)
                 start(n_workers, scheduler or client.scheduler.address, dashboard)
                 _run_dask(client, tasks, records, done, budget=budget, memory_limit=memory,
-                          external=scheduler is not None)  # fmt: skip
+                          external=scheduler is not None, failures=failures, emit=emit)  # fmt: skip
+        if failures:
+            emit(
+                {
+                    "event": "failed",
+                    "stages": {
+                        getattr(e, "stage", None) or "process": str(e) for e in reversed(failures)
+                    },
+                }
+            )
+            for seconds in _report_failures(tasks, results, failures, brackets=brackets):
+                emit({"event": "task", "name": "report", "stage": "report", "label": "report",
+                      "status": "done", "seconds": round(seconds, 4)})  # fmt: skip
+            raise failures[0]
         by_dir: dict[str, list[TaskResult]] = {}
         for t in tasks:
             by_dir.setdefault(t.derived, []).append(results[t.key])
         if not brackets:
             for d, rs in by_dir.items():
                 write_stage_summary(Path(d), rs)
+    except RigError as exc:
+        # each session's stage table says what finished and what failed (the report
+        # shows it); then the failure goes up, named with its stage and position
+        if not brackets and not failures:
+            for d in dict.fromkeys(t.derived for t in tasks):
+                finished = [results[t.key] for t in tasks if t.derived == d and t.key in results]
+                stage = getattr(exc, "stage", None)
+                failed = (stage, str(exc)) if stage and getattr(exc, "derived", None) == d else None
+                write_stage_summary(Path(d), finished, failed=failed)
+        raise
     finally:
         records.close()
     out = ProcessResult(results, time.monotonic() - t0, n_workers, dashboard)
@@ -1244,6 +1450,45 @@ def process(
         }
     )
     return out
+
+
+def _report_failures(
+    tasks: Sequence[Task],
+    results: Mapping[str, TaskResult],
+    failures: Sequence[RigError],
+    *,
+    brackets: bool,
+) -> list[float]:
+    """After a keep-going run with failures: each session's stage table and report.
+
+    The report task needs every other task, so it did not run; it is run here on what
+    finished, with the failed stages listed (marked failed) in ``stages.json``.
+    """
+    if brackets:
+        return []
+    from rig.journal import write_json_atomic
+    from rig.report import build_report
+    from rig.stages import StageResult
+
+    took = []
+    for d in dict.fromkeys(t.derived for t in tasks):
+        finished = [results[t.key] for t in tasks if t.derived == d and t.key in results]
+        failed = [
+            (getattr(e, "stage", None) or "process", str(e))
+            for e in failures
+            if getattr(e, "derived", d) == d
+        ]
+        write_stage_summary(Path(d), finished, failed=failed[0] if failed else None)
+        report = next((t for t in tasks if t.derived == d and t.kind == "report"), None)
+        if report is None or report.key in results:
+            continue
+        t0 = time.monotonic()
+        path = build_report(report.root)
+        rows = json.loads((Path(d) / "stages.json").read_text())
+        took.append(time.monotonic() - t0)
+        rows.append(StageResult("report", took[-1], [path]).as_json(Path(d).parent))
+        write_json_atomic(Path(d) / "stages.json", rows)
+    return took
 
 
 def _local_path(p: str) -> str:

@@ -188,6 +188,13 @@ class StageProgress:
         self._progress.update(task, description=text, total=1, completed=1)
         self._progress.stop_task(task)
 
+    def on_compile(self, stage: str | None = None) -> None:
+        """A numerical kernel started compiling (in ``stage``, default the running one)."""
+        if stage is not None:
+            with self._lock:
+                self._current = stage
+        self._on_compile()
+
     def _on_compile(self) -> None:
         with self._lock:
             if self._compiling:
@@ -209,4 +216,100 @@ class StageProgress:
         sys.stdout.flush()
 
 
-__all__ = ["COMPILING", "StageProgress"]
+#: what each stage of the task graph does, for its first line
+_WHAT = {
+    "merge": "merging {n} bracket{s}",
+    "probe": "unwrapping the mirror-ball views into lat-long, cube, angular and irradiance maps",
+    "lightfield": "refocusing the light field ({n} tasks)",
+    "previews": "tone-mapping previews",
+    "viewer": "writing the WebGL viewer of the probe",
+    "report": "writing the report",
+}
+
+
+class GraphProgress:
+    """The events of :func:`rig.process.process` shown as :class:`StageProgress` lines.
+
+    A stage starts when the one before it has finished (or when its first task ends,
+    whichever is first: on a cluster stages overlap), moves on with each finished
+    task (``merge: az090 (2 of 2): 3 frames``) and ends with its last task.
+    """
+
+    def __init__(self, progress: StageProgress) -> None:
+        self.progress = progress
+        self.order: list[str] = []
+        self.total: dict[str, int] = {}
+        self.count: dict[str, int] = {}
+        self.seconds: dict[str, float] = {}
+        self.reused: dict[str, int] = {}
+        self.started: set[str] = set()
+
+    def __call__(self, event: dict[str, Any]) -> None:
+        """Take one event of :func:`rig.process.process`."""
+        kind = event.get("event")
+        if kind == "start":
+            self.order = list(event["stages"])
+            self.total = dict(event["stages"])
+            self._start_next()
+        elif kind == "task":
+            self._task(event)
+        elif kind == "compile":
+            self._begin(event["stage"])
+            self.progress.on_compile(event["stage"])
+        elif kind == "failed":
+            self._failed(event["stages"])
+
+    def _failed(self, failed: dict[str, str]) -> None:
+        """Close every stage left open: failed ones with their error, others cut short."""
+        from rig.stages import StageResult
+
+        for stage in self.order:
+            k, n = self.count.get(stage, 0), self.total[stage]
+            if k >= n or stage == "report":
+                continue
+            secs = self.seconds.get(stage, 0.0)
+            if stage in failed:
+                self._begin(stage)
+                self.progress.on_stage(StageResult(stage, secs, error=f"failed: {failed[stage]}",
+                                                   info={"failed": True}))  # fmt: skip
+            elif stage in self.started:
+                note = f"{k} of {n} done; the rest need a stage that failed"
+                self.progress.on_stage(StageResult(stage, secs, note=note))
+            self.count[stage] = n
+
+    def _begin(self, stage: str) -> None:
+        if stage in self.started:
+            return
+        self.started.add(stage)
+        n = self.total.get(stage, 0)
+        self.progress.on_start(stage, _WHAT.get(stage, stage).format(n=n, s="s" if n != 1 else ""))
+
+    def _start_next(self) -> None:
+        for stage in self.order:
+            if stage not in self.started and self.count.get(stage, 0) < self.total[stage]:
+                self._begin(stage)
+                return
+            if self.count.get(stage, 0) < self.total[stage]:
+                return  # one still running
+
+    def _task(self, event: dict[str, Any]) -> None:
+        from rig.stages import StageResult
+
+        stage = event["stage"]
+        self._begin(stage)
+        k = self.count[stage] = self.count.get(stage, 0) + 1
+        self.seconds[stage] = self.seconds.get(stage, 0.0) + float(event.get("seconds", 0.0))
+        self.reused[stage] = self.reused.get(stage, 0) + (event.get("status") == "skipped")
+        n = self.total.get(stage, k)
+        detail = f": {event['frames']} frames" if event.get("frames") else ""
+        reused = " (reused)" if event.get("status") == "skipped" else ""
+        if n > 1 or detail:
+            self.progress.on_step(stage, f"{event['label']} ({k} of {n}){detail}{reused}")
+        if k >= n:
+            r = self.reused[stage]
+            note = f"{r} of {n} reused from an earlier run" if r else ""
+            self.progress.on_stage(StageResult(stage, self.seconds[stage], note=note))
+            self._start_next()
+
+
+__all__ = ["COMPILING", "GraphProgress", "StageProgress"]

@@ -650,9 +650,10 @@ def run_stages(
             session, response=context.get("response", "auto"), progress=step("merge")
         ),
     )
+    probed = False
     if merged and plan == "probe":
         truth = (context.get("truth") or {}).get("environment")
-        run(
+        probed = run(
             "probe",
             f"unwrapping {len(brackets)} mirror-ball views into a lat-long, cube, angular "
             "and irradiance maps",
@@ -666,6 +667,10 @@ def run_stages(
         )
     if merged:
         run("previews", "tone-mapping previews", lambda: stage_previews(session))
+    if probed:
+        from rig.viewer.page import stage_viewer
+
+        run("viewer", "writing the WebGL viewer of the probe", lambda: stage_viewer(session.root))
     _write_stages(session, results)
     run("report", "writing the report", lambda: stage_report(session))
     _write_stages(session, results)

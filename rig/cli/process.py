@@ -66,6 +66,10 @@ class _Display:
             self.progress.__enter__()
             for stage, n in event["stages"].items():
                 self.bars[stage] = self.progress.add_task(stage, total=n, note="")
+        elif kind == "compile":
+            from rig.progress import COMPILING
+
+            _console.print(f"{event['stage']}: {COMPILING}", highlight=False)
         elif kind == "task" and self.progress is not None:
             bar = self.bars[event["stage"]]
             note = event["label"] + (" (reused)" if event["status"] == "skipped" else "")

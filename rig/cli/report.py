@@ -48,6 +48,13 @@ def report_command(
         help="Run the processing stages first, as `rig process` does (a local cluster; "
         "what an earlier run finished is reused).",
     ),
+    workers: int | None = typer.Option(
+        None,
+        "--workers",
+        help="With --process: worker processes of the local cluster (default one per "
+        "core; 0 runs every stage in this process).",
+        envvar="RIG_WORKERS",
+    ),
     response: str | None = typer.Option(
         None,
         "--response",
@@ -82,6 +89,8 @@ def report_command(
 
     if response is not None and not process:
         raise ConfigError("--response applies to --process (the merge); add --process")
+    if workers is not None and not process:
+        raise ConfigError("--workers applies to --process; add --process")
     if not CaptureDir(session).exists():
         raise ConfigError(
             f"{session} is not a capture session (no session.json); give the directory "
@@ -91,28 +100,39 @@ def report_command(
     results: list[Any] = []
     failure: BaseException | None = None
     if process:
-        from rig.progress import StageProgress
+        from rig.process import process as run_graph
+        from rig.progress import GraphProgress, StageProgress
         from rig.response import session_response
-        from rig.stages import run_stages
 
-        context = {**context, "response": session_response(response)}
+        session_response(response)  # a bad --response fails before any worker starts
+        context = {**context, "response": response}
         progress = StageProgress(as_json=as_json)
-
-        def on_stage(r: Any) -> None:
-            results.append(r)
-            progress.on_stage(r)
-
         with progress:
             try:
-                run_stages(
-                    session,
+                run_graph(
+                    [session],
+                    workers=workers,
                     context=context,
-                    on_stage=on_stage,
-                    on_start=progress.on_start,
-                    on_step=progress.on_step,
+                    on_event=GraphProgress(progress),
+                    keep_going=True,
                 )
             except Exception as exc:  # the report shows it; the CLI reports it after
                 failure = exc
+        from rig.stages import StageResult
+
+        stages_file = session / "derived" / "stages.json"
+        if stages_file.is_file():
+            results = [
+                StageResult(
+                    row["name"],
+                    float(row.get("seconds") or 0.0),
+                    [session / p for p in row.get("outputs", [])],
+                    error=row.get("error") or "",
+                    note=row.get("note") or "",
+                    info=row.get("info") or {},
+                )
+                for row in json.loads(stages_file.read_text())
+            ]
     from rig.report import build_report
 
     report_ran = any(r.name == "report" and not r.info.get("failed") for r in results)
