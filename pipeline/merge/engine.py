@@ -91,20 +91,101 @@ def _channel_arrays(z: np.ndarray, m: FrameModel, c: int) -> tuple[np.ndarray, .
     return value, weight, var, high, low, None
 
 
-def _shift(arr: np.ndarray, dy: float, dx: float, y_off: int, out_rows: int) -> np.ndarray:
-    """Translate a slab: out(y, x) = arr(y + y_off - dy, x - dx), zero outside."""
-    import cv2
+#: per-channel arrays of one frame on a strip: value, weight, var, high, low, finite
+_FILL = (0.0, 0.0, 0.0, False, False, False)
 
-    if arr.dtype == bool:
-        arr = arr.astype(np.uint8)
-    integer = float(dy).is_integer() and float(dx).is_integer()
-    M = np.array([[1.0, 0.0, dx], [0.0, 1.0, dy - y_off]], dtype=np.float64)
-    flags = cv2.INTER_NEAREST if integer else cv2.INTER_LINEAR
-    src = arr if arr.dtype != np.float64 else arr.astype(np.float32)
-    return cv2.warpAffine(
-        src, M, (arr.shape[1], out_rows), flags=flags, borderMode=cv2.BORDER_CONSTANT,
-        borderValue=0,
-    )  # fmt: skip
+
+def _frame_rows(src: FrameSource, m: FrameModel, r0: int, r1: int) -> list[list[np.ndarray]]:
+    """The six per-channel arrays of source rows ``r0:r1``, any range.
+
+    Rows outside the frame hold the fill of :data:`_FILL`: no weight, not finite.
+    """
+    H, W, C = src.shape
+    a, b = max(0, r0), min(H, r1)
+    out = [[np.full((r1 - r0, W), f, np.float32 if k < 3 else bool) for k, f in enumerate(_FILL)]
+           for _ in range(C)]  # fmt: skip
+    if b <= a:
+        return out
+    for c, z in enumerate(src.channels(a, b)):
+        value, weight, var, high, low, finite = _channel_arrays(z, m, c)
+        if finite is None:
+            finite = True
+        for k, arr in enumerate((value, weight, var, high, low, finite)):
+            out[c][k][a - r0 : b - r0] = arr
+    return out
+
+
+def _columns(arr: np.ndarray, dx: int, fill) -> np.ndarray:
+    """``out[:, x] = arr[:, x - dx]``, ``fill`` where ``x - dx`` is outside."""
+    if dx == 0:
+        return arr
+    out = np.full(arr.shape, fill, arr.dtype)
+    W = arr.shape[1]
+    if abs(dx) < W:
+        if dx > 0:
+            out[:, dx:] = arr[:, : W - dx]
+        else:
+            out[:, : W + dx] = arr[:, -dx:]
+    return out
+
+
+def _shifted_arrays(
+    src: FrameSource, m: FrameModel, shift: tuple[float, float], rows: tuple[int, int]
+) -> list[tuple[np.ndarray, ...]]:
+    """Per-channel (value, weight, var, high, low, finite) of a translated frame.
+
+    On output rows ``rows = (y0, y1)``: out(y, x) = frame(y - dy, x - dx), ``shift =
+    (dy, dx)`` in pixels.
+
+    An integer shift moves the frame's own samples (each output sample is one input
+    sample, exactly). A fractional shift interpolates bilinearly in the linear domain:
+    with b_k the bilinear coefficients of the (up to four) neighbours, the value is
+    sum b_k X_k, the variance sum b_k var_k and the weight sum b_k w_k, where every
+    neighbour is usable (w_k > 0); a sample with a clipped, dark or out-of-frame
+    neighbour gets no weight (one-sided extrapolation next to a clipped area would bias
+    it; the other frames cover it). The clipped / dark masks, which only pick fill
+    policies, come from the nearest neighbour. Outside the frame a sample has no weight
+    and is not finite.
+    """
+    (dy, dx), (y0, y1) = shift, rows
+    iy, ix = int(np.floor(dy)), int(np.floor(dx))
+    fy, fx = float(dy) - iy, float(dx) - ix
+    if fy == 0.0 and fx == 0.0:
+        rows = _frame_rows(src, m, y0 - iy, y1 - iy)
+        return [tuple(_columns(a, ix, f) for a, f in zip(ch, _FILL, strict=True)) for ch in rows]
+    h = y1 - y0
+    # Source rows y - iy - 1 .. y - iy for every output row y: one slab, one read.
+    slab = _frame_rows(src, m, y0 - iy - 1, y1 - iy)
+    terms = [(ry, rx, (fy if ry else 1.0 - fy) * (fx if rx else 1.0 - fx))
+             for ry in (0, 1) for rx in (0, 1)]  # fmt: skip
+    terms = [(ry, rx, np.float32(b)) for ry, rx, b in terms if b > 0]
+    ny, nx = int(fy > 0.5), int(fx > 0.5)  # the nearest neighbour (ties: row y - iy)
+    out = []
+    for value, weight, var, high, low, finite in slab:
+
+        def at(arr, ry, rx, fill):
+            # out(y, x) = arr at source (y - iy - ry, x - ix - rx); slab row 0 = y0 - iy - 1
+            return _columns(arr[1 - ry : 1 - ry + h], ix + rx, fill)
+
+        wsum = np.zeros((h, value.shape[1]), np.float32)
+        xsum = np.zeros_like(wsum)
+        vsum = np.zeros_like(wsum)
+        usable = np.ones(wsum.shape, bool)
+        for ry, rx, b in terms:
+            w = at(weight, ry, rx, 0.0)
+            usable &= w > 0
+            wsum += b * w
+            xsum += b * at(value, ry, rx, 0.0)
+            vsum += b * at(var, ry, rx, 0.0)
+        out.append((
+            np.where(usable, xsum, at(value, ny, nx, 0.0)),
+            np.where(usable, wsum, np.float32(0.0)),
+            np.where(usable, vsum, at(var, ny, nx, 0.0)),
+            at(high, ny, nx, False),
+            at(low, ny, nx, False),
+            at(finite, ny, nx, False) | usable,
+        ))  # fmt: skip
+    return out
 
 
 def _lut_tables(
@@ -302,6 +383,7 @@ def merge_strips(
     deghost: DeghostParams | None = None,
     want_variance: bool = True,
     kernel: bool = True,
+    strip_rows: int | None = None,
 ) -> dict[str, np.ndarray]:
     """Merge frames strip by strip.
 
@@ -312,7 +394,10 @@ def merge_strips(
     models : sequence of FrameModel
         The per-frame look-up tables, same order.
     shifts : sequence of (dy, dx), optional
-        Per-frame translations to apply, pixels.
+        Per-frame translations to apply, pixels: frame j contributes
+        frame_j(y - dy, x - dx) at (y, x) (:class:`pipeline.align.ward2003.Alignment`),
+        nothing where that falls outside it; fractional shifts interpolate in the
+        linear domain (see :func:`_shifted_arrays`).
     deghost : DeghostParams, optional
         Consistency-test parameters; None skips the test.
     want_variance : bool
@@ -323,6 +408,9 @@ def merge_strips(
         the consistency test in a second); False forces the general numpy strip path,
         which gives the same values to float32 rounding (the same ghost counts,
         violations and bound-only pixels exactly).
+    strip_rows : int, optional
+        Rows per strip of the numpy path (default: what fits in cache). Results do
+        not depend on it.
 
     Returns
     -------
@@ -349,7 +437,7 @@ def merge_strips(
     variance = np.empty((H, W, C), np.float32)
     flags = np.zeros((H, W), np.uint8)
     ghost = _ghost_outputs(H, W, C) if deghost is not None else {}
-    rows = _strip_rows(W, C)
+    rows = strip_rows or _strip_rows(W, C)
     tiny = np.float32(np.finfo(np.float32).tiny)
     for y0 in range(0, H, rows):
         y1 = min(H, y0 + rows)
@@ -363,27 +451,14 @@ def merge_strips(
         for j, (src, m) in enumerate(zip(sources, models, strict=True)):
             dy, dx = shifts[j] if shifts is not None else (0.0, 0.0)
             if dy or dx:
-                a = int(max(0, np.floor(y0 - dy) - 1))
-                b = int(min(H, np.ceil(y1 - dy) + 2))
-                if b <= a:  # the shift moved this frame entirely off the strip
-                    a, b = 0, 1
-                chans = src.channels(a, b)
+                arrays = _shifted_arrays(src, m, (dy, dx), (y0, y1))
             else:
-                a = y0
-                chans = src.channels(y0, y1)
-            arrays = []
-            for c, z in enumerate(chans):
-                value, weight, var, high, low, finite = _channel_arrays(z, m, c)
-                if finite is None:
-                    finite = np.ones(z.shape, bool)
-                if dy or dx:
-                    value = _shift(value, dy, dx, a - y0, h)
-                    weight = _shift(weight, dy, dx, a - y0, h)
-                    var = _shift(var, dy, dx, a - y0, h)
-                    high = _shift(high, dy, dx, a - y0, h).astype(bool)
-                    low = _shift(low, dy, dx, a - y0, h).astype(bool)
-                    finite = _shift(finite, dy, dx, a - y0, h).astype(bool)
-                arrays.append((value, weight, var, high, low, finite))
+                arrays = []
+                for c, z in enumerate(src.channels(y0, y1)):
+                    value, weight, var, high, low, finite = _channel_arrays(z, m, c)
+                    if finite is None:
+                        finite = np.ones(z.shape, bool)
+                    arrays.append((value, weight, var, high, low, finite))
             per_frame.append(arrays)
             for c, (value, weight, var, _, _, finite) in enumerate(arrays):
                 num[c] += weight * value
