@@ -50,3 +50,29 @@ def halve(img, out):  # pragma: no cover - compiled
             s += img[2 * y, 2 * x + 1]
             s += img[2 * y + 1, 2 * x + 1]
             out[y, x] = q * s
+
+
+@compiled
+def xor_counts(tb_r, eb_r, tb, eb, shifts):  # pragma: no cover - compiled
+    """:func:`xor_count` of every ``shifts[k] = (dy, dx)``, in one call (int64 per shift).
+
+    One call per pyramid level instead of one per candidate: on small levels the
+    thread start of a parallel call costs more than the count itself. Parallel over
+    the shifts; each count is the serial loop of :func:`xor_count`.
+    """
+    h, w = tb.shape
+    n = shifts.shape[0]
+    out = np.zeros(n, np.int64)
+    for k in nb.prange(n):
+        dy, dx = shifts[k, 0], shifts[k, 1]
+        y0, y1 = min(max(dy, 0), h), max(h + min(dy, 0), 0)
+        x0, x1 = min(max(dx, 0), w), max(w + min(dx, 0), 0)
+        total = 0
+        m = x1 - x0
+        for y in range(y0, y1):
+            a, b = tb_r[y, x0:x1], eb_r[y, x0:x1]
+            c, d = tb[y - dy, x0 - dx : x1 - dx], eb[y - dy, x0 - dx : x1 - dx]
+            for i in range(m):
+                total += (a[i] ^ c[i]) & b[i] & d[i]
+        out[k] = total
+    return out

@@ -12,6 +12,13 @@ through the error at the best shift and its two neighbours on each axis gives th
 fractional offset. A shift is reported as *detected* only when its magnitude reaches
 ``min_shift`` pixels; a rig-mounted bracket thus comes back as "no shift" and is never
 resampled.
+
+Beyond the paper, for brackets whose ends are mostly clipped (see
+:func:`estimate_shifts`): each pair is thresholded at a common quantile of both
+histograms where both frames are unclipped (the median when it is), and a frame that
+shares little with the reference is registered to the registered frame it shares most
+with, the shifts adding up; the coarsest level is searched over the whole reach, so a
+small image whose pyramid stops early still finds large shifts.
 """
 
 from __future__ import annotations
@@ -37,11 +44,19 @@ class Alignment:
     reference: int
 
 
-def mtb(grey: np.ndarray, tolerance: float) -> tuple[np.ndarray, np.ndarray]:
-    """Median threshold bitmap and exclusion bitmap of a grey image (Sec. 2)."""
-    lo, med, hi = (float(v) for v in np.percentile(grey, [2, 50, 98]))  # one partition
-    if med <= lo or med >= hi:  # mostly clipped frame: threshold mid-way instead
-        med = 0.5 * (lo + hi)
+def mtb(
+    grey: np.ndarray, tolerance: float, threshold: float | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """Median threshold bitmap and exclusion bitmap of a grey image (Sec. 2).
+
+    ``threshold`` replaces the median (a value in ``grey``'s units): two frames of one
+    scene thresholded at the same quantile of their histograms see the same contour.
+    """
+    med = threshold
+    if med is None:
+        lo, med, hi = (float(v) for v in np.percentile(grey, [2, 50, 98]))  # one partition
+        if med <= lo or med >= hi:  # mostly clipped frame: threshold mid-way instead
+            med = 0.5 * (lo + hi)
     return grey > med, np.abs(grey - med) > tolerance
 
 
@@ -66,6 +81,13 @@ def _error(tb_r, eb_r, tb, eb, shift: tuple[int, int]) -> int:
     return int(_kernels.xor_count(*bits, int(shift[0]), int(shift[1])))
 
 
+def _errors(tb_r, eb_r, tb, eb, shifts: list[tuple[int, int]]) -> dict[tuple[int, int], int]:
+    """:func:`_error` of several shifts in one compiled call: {shift: count}."""
+    bits = (np.asarray(b, bool).view(np.uint8) for b in (tb_r, eb_r, tb, eb))
+    counts = _kernels.xor_counts(*bits, np.asarray(shifts, np.int64).reshape(-1, 2))
+    return {s: int(c) for s, c in zip(shifts, counts, strict=True)}
+
+
 def _pyramid(grey: np.ndarray, levels: int) -> list[np.ndarray]:
     pyr = [grey]
     for _ in range(levels):
@@ -87,10 +109,12 @@ def _levels(shape: tuple[int, ...], max_shift: int) -> int:
     return levels
 
 
-def _level_bitmaps(grey: np.ndarray, tolerance: float, levels: int) -> list[tuple]:
+def _level_bitmaps(
+    grey: np.ndarray, tolerance: float, levels: int, threshold: float | None = None
+) -> list[tuple]:
     """:func:`mtb` of every pyramid level, finest first (tolerance halved per level)."""
     pyr = _pyramid(grey, levels)
-    return [mtb(pyr[lev], tolerance / 2**lev) for lev in range(levels + 1)]
+    return [mtb(pyr[lev], tolerance / 2**lev, threshold) for lev in range(levels + 1)]
 
 
 def shift_between(
@@ -104,6 +128,7 @@ def shift_between(
     radius: int = 1,
     significance: bool = True,
     ref_bitmaps: list[tuple] | None = None,
+    thresholds: tuple[float, float] | None = None,
 ) -> tuple[float, float]:
     """Translation (dy, dx) that registers grey ``img`` to grey ``ref`` (Sec. 3).
 
@@ -115,11 +140,13 @@ def shift_between(
     the best shift without the significance tests (a coarse guess to be refined).
     ``ref_bitmaps`` are ``ref``'s own bitmaps, from :func:`_level_bitmaps` with the same
     tolerance (one level with ``start``), when several images are registered to it.
+    ``thresholds`` (for ``ref``, for ``img``) replace the two medians (see :func:`mtb`).
     """
     tol_r, tol_i = (tolerance, tolerance) if np.isscalar(tolerance) else tolerance
+    thr_r, thr_i = thresholds if thresholds is not None else (None, None)
     if start is not None:
-        tb_r, eb_r = ref_bitmaps[0] if ref_bitmaps else mtb(ref, tol_r)
-        tb, eb = mtb(img, tol_i)
+        tb_r, eb_r = ref_bitmaps[0] if ref_bitmaps else mtb(ref, tol_r, thr_r)
+        tb, eb = mtb(img, tol_i, thr_i)
         sy, sx = int(start[0]), int(start[1])
         window = range(-radius, radius + 1)
         errors = {(sy + a, sx + b): _error(tb_r, eb_r, tb, eb, (sy + a, sx + b))
@@ -127,22 +154,11 @@ def shift_between(
         dy, dx = min(errors, key=lambda k: (errors[k], abs(k[0]) + abs(k[1])))
         return _subpixel(tb_r, eb_r, tb, eb, dy, dx, errors, min_gain, significance)
     levels = _levels(ref.shape, max_shift)
-    bits_r = ref_bitmaps or _level_bitmaps(ref, tol_r, levels)
-    bits_i = _level_bitmaps(img, tol_i, levels)
-    dy = dx = 0
-    errors = {}
-    for lev in range(levels, -1, -1):
-        tb_r, eb_r = bits_r[lev]
-        tb, eb = bits_i[lev]
-        dy, dx = dy * 2, dx * 2
-        errors = {
-            (dy + a, dx + b): _error(tb_r, eb_r, tb, eb, (dy + a, dx + b))
-            for a in (-1, 0, 1)
-            for b in (-1, 0, 1)
-        }
-        dy, dx = min(errors, key=lambda k: (errors[k], abs(k[0]) + abs(k[1])))
-    # Sub-pixel: parabola through the neighbours at the finest level (the loop ends there).
-    return _subpixel(tb_r, eb_r, tb, eb, dy, dx, errors, min_gain, significance)
+    bits_r = ref_bitmaps or _level_bitmaps(ref, tol_r, levels, thr_r)
+    bits_i = _level_bitmaps(img, tol_i, levels, thr_i)
+    dy, dx, _ = _search(bits_r, bits_i, levels, reach=max_shift, min_gain=min_gain,
+                        significance=significance)  # fmt: skip
+    return dy, dx
 
 
 def _subpixel(  # noqa: PLR0917
@@ -190,17 +206,49 @@ def _central_crop(grey: np.ndarray, max_pixels: int) -> np.ndarray:
     return g[max(0, y0) : y0 + h, max(0, x0) : x0 + w]
 
 
+def _common_quantile(a: tuple[float, float], b: tuple[float, float]) -> tuple[float, float]:
+    """The histogram quantile at which to threshold two frames, and the usable band.
+
+    ``a`` and ``b`` are each frame's (dark, bright) fractions: pixels within the
+    exclusion band of its floor or its top. Quantiles between the larger dark fraction
+    and one minus the larger bright fraction are unclipped in both frames (the band);
+    the median is used when it lies well inside the band, else the nearest quantile
+    that does (a short exposure's few unclipped highlights are then its contours).
+    """
+    lo, hi = max(a[0], b[0]), 1.0 - max(a[1], b[1])
+    width = hi - lo
+    return float(np.clip(0.5, lo + 0.25 * width, hi - 0.25 * width)), float(width)
+
+
+#: Smallest fraction of pixels two frames must both see unclipped to be registered.
+MIN_COMMON = 0.05
+
+#: A frame is registered to the reference directly when they share this band (else to
+#: the registered frame it shares the widest band with).
+DIRECT_COMMON = 0.1
+
+
 def estimate_shifts(
     greys: Sequence[np.ndarray],
     reference: int,
     *,
+    times: Sequence[float] | None = None,
     max_shift: int = 64,
     min_shift: float = 0.5,
     tolerance: float | None = None,
     max_pixels: int = 2_000_000,
-    max_clipped: float = 0.5,
 ) -> Alignment:
     """Shifts of every grey frame to ``greys[reference]``.
+
+    Each frame is registered to the reference (Ward 2003 Sec. 4) when the two share a
+    wide band of unclipped pixels (:data:`DIRECT_COMMON`), else to the frame already
+    registered that it shares the widest band with, and the shifts add up: frames are
+    taken in order of exposure distance from the reference, so a short exposure that
+    sees only the highlights is registered to its neighbour, which sees them too. Each
+    pair is thresholded at one common quantile of both histograms, the median unless
+    a frame is clipped there (:func:`_common_quantile`). A frame that shares fewer than
+    :data:`MIN_COMMON` unclipped pixels with every registered frame cannot be measured:
+    it takes the shift of the registered frame nearest in exposure.
 
     Parameters
     ----------
@@ -208,18 +256,18 @@ def estimate_shifts(
         Grey images (any scale; codes or linear), all one shape.
     reference : int
         Index of the reference frame.
+    times : sequence of float, optional
+        Exposure times, seconds (the chain order); default: order by mean grey.
     max_shift : int
-        Largest shift searched, pixels.
+        Largest shift searched per link of the chain, pixels.
     min_shift : float
-        A shift below this magnitude is "not detected" (reported as 0).
+        A total shift below this magnitude is "not detected" (reported as 0).
     tolerance : float, optional
-        Exclusion band around the median; default 1.5% of the grey range.
+        Exclusion band around the threshold; default 1.5% of the reference's grey range
+        (each frame's band also covers 3 sigma of its own noise).
     max_pixels : int
         The search runs on a 2^k downsampled copy at most this big; shifts are scaled
-        back (sub-pixel refinement keeps the precision).
-    max_clipped : float
-        Frames with more than this fraction of pixels at their darkest or brightest
-        value (within the tolerance) are left unshifted: their bitmaps are unreliable.
+        back (refined at full resolution on a central crop of this many pixels).
     """
     ref = np.asarray(greys[reference], np.float32)
     scale = 1
@@ -234,48 +282,116 @@ def estimate_shifts(
             s //= 2
         return g
 
-    r = prep(ref)
-    tol = tolerance if tolerance is not None else 0.015 * float(np.ptp(r) or 1.0)
+    small = [prep(g) for g in greys]
+    tol = tolerance if tolerance is not None else 0.015 * float(np.ptp(small[reference]) or 1.0)
     # Each bitmap also excludes what its own noise can flip (3 sigma): a dark, noisy
     # frame must not produce a confident but random shift.
-    tol_r = max(tol, 3.0 * noise_sigma(r))
+    tols = [max(tol, 3.0 * noise_sigma(g)) for g in small]
+    clipped = []
+    for g in small:
+        # The floor and top from percentiles, not min / max: film fog and grain, or a
+        # few hot pixels, put the extremes far outside where the clipped pixels sit.
+        # Within two bands of either counts as clipped: a threshold closer would put
+        # one side of its exclusion band in the floor's noise (film fog ranks pixels
+        # at random). The band here is the range-based one only: a noise estimate from
+        # neighbour differences also counts texture and would call a flat image clipped.
+        lo_v, hi_v = (float(v) for v in np.percentile(g, [0.1, 99.9]))
+        clipped.append((float(np.mean(g <= lo_v + 2 * tol)), float(np.mean(g >= hi_v - 2 * tol))))
     search = max(1, max_shift // scale)
-    bits_r = _level_bitmaps(r, tol_r, _levels(r.shape, search))  # once, for every frame
-    if scale > 1:  # the reference's full-resolution crop, once for every frame
-        fr = _central_crop(ref, max_pixels)
-        t_r = max(tol, 3.0 * noise_sigma(fr))
-        bits_fr = [mtb(fr, t_r)]
-    shifts: list[tuple[float, float]] = []
-    for j, g in enumerate(greys):
-        if j == reference:
-            shifts.append((0.0, 0.0))
+    levels = _levels(small[reference].shape, search)
+    pyramids: dict[int, list[np.ndarray]] = {}
+
+    def pyramid(j: int) -> list[np.ndarray]:
+        if j not in pyramids:
+            pyramids[j] = _pyramid(small[j], levels)
+        return pyramids[j]
+
+    key = np.log(np.asarray(times, np.float64)) if times is not None else \
+        np.log(np.maximum([float(g.mean()) for g in small], 1e-30))  # fmt: skip
+    by_distance = np.argsort(np.abs(key - key[reference]), kind="stable")
+    total: dict[int, tuple[float, float]] = {reference: (0.0, 0.0)}
+    for j in (int(i) for i in by_distance if i != reference):
+        bands = {k: _common_quantile(clipped[k], clipped[j]) for k in total}
+        k = reference
+        if bands[k][1] < DIRECT_COMMON:
+            k = max(bands, key=lambda i: (bands[i][1], -abs(key[i] - key[j])))
+        q, width = bands[k]
+        if width < MIN_COMMON:  # nothing both frames see: the nearest frame's shift
+            nearest = min(total, key=lambda i: abs(key[i] - key[j]))
+            total[j] = total[nearest]
             continue
-        gi = prep(g)
-        lo_v, hi_v = float(gi.min()), float(gi.max())
-        clipped = np.mean((gi <= lo_v + tol) | (gi >= hi_v - tol))
-        if clipped > max_clipped:  # a mostly clipped frame has no reliable bitmap
-            shifts.append((0.0, 0.0))
-            continue
-        tol_i = max(tol, 3.0 * noise_sigma(gi))
-        dy, dx = shift_between(
-            r, gi, max_shift=search, tolerance=(tol_r, tol_i), significance=scale == 1,
-            ref_bitmaps=bits_r,
-        )  # fmt: skip
+        thr = (float(np.quantile(small[k], q)), float(np.quantile(small[j], q)))
+        bits_k = [mtb(p, tols[k] / 2**lev, thr[0]) for lev, p in enumerate(pyramid(k))]
+        bits_j = [mtb(p, tols[j] / 2**lev, thr[1]) for lev, p in enumerate(pyramid(j))]
+        dy, dx, cost = _search(bits_k, bits_j, levels, reach=search, significance=scale == 1)
+        if k != reference:
+            # Registered to another frame: also search around "j where the reference
+            # is" (hand-held frames scatter about one position, so two frames can be
+            # further apart than either is from the reference); keep the better fit.
+            centre = (-total[k][0] / scale, -total[k][1] / scale)
+            other = _search(bits_k, bits_j, levels, reach=search, significance=scale == 1,
+                            centre=centre)  # fmt: skip
+            if other[2] < cost:
+                dy, dx, cost = other
         if scale > 1:
             # A sub-pixel offset on the downsampled copy is `scale` pixels of guess:
             # refine at full resolution on a central crop of at most max_pixels.
-            fi = _central_crop(g, max_pixels)
-            t_i = max(tol, 3.0 * noise_sigma(fi))
+            fk, fj = _central_crop(greys[k], max_pixels), _central_crop(greys[j], max_pixels)
+            t_k = max(tol, 3.0 * noise_sigma(fk))
+            t_j = max(tol, 3.0 * noise_sigma(fj))
             start = (round(dy * scale), round(dx * scale))
-            dy, dx = shift_between(fr, fi, tolerance=(t_r, t_i), start=start, radius=scale,
-                                   ref_bitmaps=bits_fr)  # fmt: skip
-        else:
-            dy, dx = dy * scale, dx * scale
+            dy, dx = shift_between(fk, fj, tolerance=(t_k, t_j), start=start, radius=scale,
+                                   thresholds=thr)  # fmt: skip
+        total[j] = (total[k][0] + dy, total[k][1] + dx)
+    shifts: list[tuple[float, float]] = []
+    for j in range(len(greys)):
+        dy, dx = total[j]
         if np.hypot(dy, dx) < min_shift:
             dy = dx = 0.0
         shifts.append((float(dy), float(dx)))
     detected = any(s != (0.0, 0.0) for s in shifts)
     return Alignment(shifts=shifts, detected=detected, reference=reference)
+
+
+def _search(
+    bits_r: list[tuple],
+    bits_i: list[tuple],
+    levels: int,
+    *,
+    reach: int,
+    significance: bool,
+    min_gain: float = 0.15,
+    centre: tuple[float, float] = (0.0, 0.0),
+) -> tuple[float, float, int]:
+    """Coarse to fine on level bitmaps (finest first), around ``centre`` (Sec. 3).
+
+    The coarsest level is searched over every shift within ``reach`` pixels (of the
+    finest level; at least the 3x3 neighbourhood), each finer level over the 3x3
+    neighbours of the doubled shift: a small image, whose pyramid must stop early,
+    still reaches ``reach``. Returns the shift (after the significance and sub-pixel
+    steps of :func:`_subpixel`) and the XOR count at its integer part.
+    """
+    top = max(1, min(-(-int(reach) // 2**levels), 8))
+    ry = rx = 0  # the search's offset from the centre, at the current level's scale
+    errors: dict = {}
+    dy = dx = 0
+    for lev in range(levels, -1, -1):
+        tb_r, eb_r = bits_r[lev]
+        tb, eb = bits_i[lev]
+        cy, cx = round(centre[0] / 2**lev), round(centre[1] / 2**lev)
+        ry, rx = ry * 2, rx * 2
+        window = range(-top, top + 1) if lev == levels else (-1, 0, 1)
+        errors = _errors(tb_r, eb_r, tb, eb,
+                         [(cy + ry + a, cx + rx + b) for a in window for b in window])  # fmt: skip
+        dy, dx = min(errors, key=lambda k: (errors[k], abs(k[0]) + abs(k[1])))
+        ry, rx = dy - cy, dx - cx
+    tb_r, eb_r = bits_r[0]
+    tb, eb = bits_i[0]
+    fy, fx = _subpixel(tb_r, eb_r, tb, eb, dy, dx, errors, min_gain, significance)
+    cost = errors.get((int(np.floor(fy + 0.5)), int(np.floor(fx + 0.5))))
+    if cost is None:
+        cost = _error(tb_r, eb_r, tb, eb, (int(np.floor(fy + 0.5)), int(np.floor(fx + 0.5))))
+    return fy, fx, int(cost)
 
 
 __all__ = ["Alignment", "estimate_shifts", "mtb", "noise_sigma", "shift_between"]

@@ -230,7 +230,7 @@ def merge(
     ref = _reference(t)
     shifts = [(0.0, 0.0)] * len(sources)
     if align == "auto" and len(sources) > 1:
-        alignment = estimate_shifts([_grey(s) for s in sources], ref)
+        alignment = estimate_shifts([_grey(s) for s in sources], ref, times=t)
         info["align_detected"] = alignment.detected
         if alignment.detected:
             shifts = alignment.shifts
@@ -414,7 +414,7 @@ def merge_raw(
                          + np.asarray(s.channels(0, s.shape[0])[g2], np.float32))
                   for s in sources
                   for g, g2 in [_green_sites(cfa)]]  # fmt: skip
-        alignment = estimate_shifts(greens, ref)
+        alignment = estimate_shifts(greens, ref, times=t)
         info["align_detected"] = alignment.detected
         if alignment.detected:
             shifts = alignment.shifts

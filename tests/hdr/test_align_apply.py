@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from pipeline.deghost.consistency import DeghostParams
-from pipeline.merge import INVALID, ArraySource, MosaicSource
+from pipeline.merge import INVALID, ArraySource, MosaicSource, merge
 from pipeline.merge.engine import merge_strips
 from pipeline.merge.weights import float_model, ldr_model, raw_model
 from pipeline.response import ResponseCurve
@@ -220,3 +220,25 @@ def test_memorial_translated_by_hand_merges_like_the_frames_in_place(memorial_cr
                            want_variance=False, strip_rows=strip_rows)  # fmt: skip
     by_hand = merge_strips([ArraySource(f) for f in still], models, want_variance=False)
     _assert_equal_within_rounding(aligned, by_hand, overlap(shifts, *moved[0].shape[:2]))
+
+
+def test_memorial_translated_by_hand_is_found_and_applied_by_merge(memorial_crops):
+    """merge(align="auto") recovers the shifts (to the MTB's sub-pixel precision) and no
+    row of the overlap, strip boundaries included, departs from the in-place merge by
+    more than a 0.3 px misregistration of real texture can (a row read from the wrong
+    offset was 0.5 stops, 29%, off; a missing one 100%)."""
+    from pipeline.response import recover_response
+
+    moved, still, times, shifts = memorial_crops
+    curve = recover_response(still, times)
+    aligned = merge(moved, times, response=curve, deghost="off")
+    for got, true in zip(aligned.shifts, shifts, strict=True):
+        assert abs(got[0] - true[0]) < 0.3 and abs(got[1] - true[1]) < 0.3, (got, true)
+    by_hand = merge(still, times, response=curve, align="off", deghost="off")
+    ys, xs = overlap(shifts, *moved[0].shape[:2])
+    a, b = aligned.radiance[ys, xs], by_hand.radiance[ys, xs]
+    ok = (b > 0).all(2)
+    rel = np.where(ok[..., None], np.abs(a / np.where(b > 0, b, 1) - 1), 0)
+    per_row = np.median(rel.reshape(rel.shape[0], -1), axis=1)
+    assert np.median(rel) < 0.03 and per_row.max() < 0.08, (np.median(rel), per_row.max())
+    assert (aligned.confidence[ys, xs] > 0).mean() > 0.99

@@ -204,3 +204,44 @@ def test_compiled_halving_gives_numpy_bits(shape):
     np.testing.assert_array_equal(got.view(np.uint32), want.view(np.uint32))
     wide = img.astype(np.float64)
     assert ward2003._downsample(wide).dtype == np.float64
+
+
+@pytest.fixture(scope="module")
+def memorial_greys():
+    """Debevec's 16 Memorial frames (full size) as grey images, with their times."""
+    from pipeline.io import match_exposure_list, read_codes, read_exposure_list
+    from tests.support import shared_dir
+
+    root = shared_dir("memorial")
+    files = sorted(root.glob("*.png"))
+    times = match_exposure_list(read_exposure_list(root / "memorial.hdr_image_list.txt"), files)
+    return [read_codes(f)[0].mean(axis=2, dtype=np.float32) for f in files], list(times)
+
+
+def test_memorial_static_bracket_is_never_resampled(memorial_greys):
+    """Real film frames on a tripod (registered to 0.15 px by phase correlation): no
+    frame is shifted, the darkest (a few % of unclipped pixels) included."""
+    greys, times = memorial_greys
+    a = estimate_shifts([g[20:-20, 20:-20] for g in greys], 8, times=times)
+    assert not a.detected, a.shifts
+
+
+def test_memorial_translated_by_hand_is_registered_frame_by_frame(memorial_greys):
+    """Each real frame cropped at its own offset (up to 12 px): every frame that shares
+    a band of unclipped pixels with another (down to 1/16 s here) gets its offset back;
+    the darker ones, with too few, take the offset of the nearest registered frame."""
+    greys, times = memorial_greys
+    rng = np.random.default_rng(0)
+    true = [tuple(int(v) for v in s) for s in rng.integers(-12, 13, (16, 2))]
+    true[8] = (0, 0)
+    h, w = greys[0].shape[0] - 40, greys[0].shape[1] - 40
+    crops = [
+        g[20 + dy : 20 + dy + h, 20 + dx : 20 + dx + w]
+        for g, (dy, dx) in zip(greys, true, strict=True)
+    ]
+    a = estimate_shifts(crops, 8, times=times)
+    measured = [j for j in range(16) if times[j] >= 1 / 16]
+    for j in measured:
+        assert np.hypot(a.shifts[j][0] - true[j][0], a.shifts[j][1] - true[j][1]) < 0.4, j
+    for j in set(range(16)) - set(measured):
+        assert a.shifts[j] == a.shifts[9], (j, a.shifts[j])
