@@ -342,6 +342,8 @@ def estimate_shifts(
             start = (round(dy * scale), round(dx * scale))
             dy, dx = shift_between(fk, fj, tolerance=(t_k, t_j), start=start, radius=scale,
                                    thresholds=thr)  # fmt: skip
+        if np.hypot(dy, dx) < min_shift:  # each link as a shift of its own: a chain
+            dy = dx = 0.0  # of sub-pixel noise must not add up to a "detected" shift
         total[j] = (total[k][0] + dy, total[k][1] + dx)
     shifts: list[tuple[float, float]] = []
     for j in range(len(greys)):
