@@ -50,6 +50,7 @@ class DeghostParams:
     bound_factor: float = 0.5  # a frame below this x a clipped reference's bound is a ghost
     bound_open_px: int = 7  # bound violations must survive an opening this wide
     min_excess: float = 3.0  # median disagreement / tolerance a rejected region needs
+    well_exposed: float = 1 / 16  # a stand-in reference's weight / the best frame's, at least
 
 
 def noise_scales(
@@ -160,16 +161,25 @@ def consistency_test(
                 bad |= ok & (value < lower[c] * params.bound_factor - k)
                 bad |= ok & (value > upper[c] / params.bound_factor + k)
         violates.append(bad)
-    # The reference, or where it is clipped or dark the valid frame nearest to it in
-    # exposure time that does not contradict its bound.
+    # The reference, or where it is clipped, dark or poorly exposed the frame nearest to
+    # it in exposure time that is well exposed there (its weight, in every channel, at
+    # least ``well_exposed`` times the best weight any frame not contradicting the
+    # bounds has) and does not contradict the bounds itself.
     order = np.argsort(np.abs(np.log(times) - np.log(times[r])), kind="stable")
+    best = np.zeros((C, h, W), np.float32)
+    for j in range(len(per_frame)):
+        for c in range(C):
+            np.maximum(best[c], np.where(violates[j], np.float32(0.0), per_frame[j][c][1]),
+                       out=best[c])  # fmt: skip
+    enough = best * np.float32(params.well_exposed)
     ref_v = np.zeros((C, h, W), np.float32)
     ref_var = np.zeros((C, h, W), np.float32)
     have = np.zeros((h, W), bool)
     for j in order:
         valid_all = np.ones((h, W), bool)
         for c in range(C):
-            valid_all &= per_frame[j][c][1] > 0
+            w = per_frame[j][c][1]
+            valid_all &= (w > 0) & (w >= enough[c])
         take = valid_all & ~have & ~violates[j]
         if take.any():
             for c in range(C):

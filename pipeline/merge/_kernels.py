@@ -152,6 +152,75 @@ def merge_lut_rgb(frames, wl, ql, out, var, flags, tiny):  # noqa: PLR0917  # pr
     return counts.sum()
 
 
+@nb.njit(inline="always")
+def _store_sums(orow, vrow, x, c, n, q, d, tiny):  # noqa: PLR0917  # pragma: no cover
+    """Write X = n / d and var = q / d^2 (cleaned); returns the empty-channel bit."""
+    orow[x, c], vrow[x, c] = _clean(n / max(d, tiny), q / max(d * d, tiny))
+    return 1 if d <= 0 else 0
+
+
+@_compiled
+def merge_lut_shared(frames, tab, out, var, flags, tiny):  # noqa: PLR0917  # pragma: no cover
+    """Merge (h, W, 3) frames with one weight per frame and pixel for all channels.
+
+    ``tab`` (J, 3, K, 4) float32 holds each frame's (X, w, var, -) per channel and code.
+    Frame j's weight at a pixel is the smallest of its channels' weights, so a frame
+    clipped or dark in any channel gives nothing there, and the channels of a pixel
+    come from the same frames in the same proportions (a colour is not mixed from
+    different exposures, channel by channel; OpenCV's MergeDebevec shares one weight
+    too, the mean over channels). X_c = sum w X_c / sum w, var_c = sum w^2 var_c /
+    (sum w)^2. Where no frame is valid in every channel, each channel falls back to its
+    own weights (a saturated colour); a channel still empty gets ``EMPTY_BIT << c``.
+    Returns the number of flagged pixels.
+    """
+    J = len(frames)
+    h, W, _ = out.shape
+    zero = np.float32(0.0)
+    counts = np.zeros(h, np.int64)
+    for y in nb.prange(h):
+        n_flag = 0
+        orow = out[y]
+        vrow = var[y]
+        for x in range(W):
+            d = zero
+            n0 = n1 = n2 = q0 = q1 = q2 = zero
+            for j in range(J):
+                px = frames[j][y, x]
+                a, b, c = px[0], px[1], px[2]
+                w = min(tab[j, 0, a, 1], tab[j, 1, b, 1], tab[j, 2, c, 1])
+                if w > 0:
+                    ww = w * w
+                    d += w
+                    n0 += w * tab[j, 0, a, 0]
+                    n1 += w * tab[j, 1, b, 0]
+                    n2 += w * tab[j, 2, c, 0]
+                    q0 += ww * tab[j, 0, a, 2]
+                    q1 += ww * tab[j, 1, b, 2]
+                    q2 += ww * tab[j, 2, c, 2]
+            if d > 0:
+                _store_sums(orow, vrow, x, 0, n0, q0, d, tiny)
+                _store_sums(orow, vrow, x, 1, n1, q1, d, tiny)
+                _store_sums(orow, vrow, x, 2, n2, q2, d, tiny)
+                flags[y, x] = np.uint8(0)
+                continue
+            f = 0
+            for ch in range(3):
+                dc = zero
+                nc = zero
+                qc = zero
+                for j in range(J):
+                    z = frames[j][y, x, ch]
+                    w = tab[j, ch, z, 1]
+                    dc += w
+                    nc += w * tab[j, ch, z, 0]
+                    qc += w * w * tab[j, ch, z, 2]
+                f |= _store_sums(orow, vrow, x, ch, nc, qc, dc, tiny) << ch
+            flags[y, x] = np.uint8(f * EMPTY_BIT)
+            n_flag += f != 0
+        counts[y] = n_flag
+    return counts.sum()
+
+
 @_compiled
 def merge_lut_mosaic(mosaics, wl, ql, out, var, flags, tiny):  # noqa: PLR0917  # pragma: no cover
     """:func:`merge_lut` for 2x2 CFA mosaics (2h, 2w) read as four site planes.
@@ -418,7 +487,7 @@ def _consist_px(codes, tab, ref_hl, upper_c, r, order, ksig, p, scratch):  # noq
     ``r`` is the reference frame. ``scratch`` (C, 6) float32 receives lower, upper,
     ref_v, ref_var, num, den per channel. ``ksig`` (J,) float32 is k_sigma * scale_j;
     ``p`` float32 is (bound_factor, rel_tol, 1e-30, tiny, 1 if some frame has a
-    negative valid value else 0): without a bound (lower 0, upper inf) a frame
+    negative valid value else 0, well_exposed): without a bound (lower 0, upper inf) a frame
     violates only where X_j < -k sigma_j, so the bound test is skipped when no frame
     can. Returns (count, excess, violation, any lower bound > 0).
     """
@@ -439,7 +508,9 @@ def _consist_px(codes, tab, ref_hl, upper_c, r, order, ksig, p, scratch):  # noq
         any_lower |= lower > 0
         bounded |= hl != 0
     # Bound violations per frame (bit j), then the stand-in reference: the first frame
-    # in time order valid in every channel that does not contradict the bounds.
+    # in time order well exposed in every channel (weight > 0 and at least well_exposed
+    # times the best weight of a frame not contradicting the bounds) that does not
+    # contradict the bounds.
     viol_bits = 0
     for j in range(J):
         if j == r or not (bounded or p[4] > 0):
@@ -449,6 +520,14 @@ def _consist_px(codes, tab, ref_hl, upper_c, r, order, ksig, p, scratch):  # noq
             bad |= _bound_bad(tab, j, c, codes[j, c], scratch[c, 0], scratch[c, 1], bf, ksig[j])
         if bad:
             viol_bits |= 1 << j
+    # scratch[c, 4] holds the best weight of a frame not contradicting the bounds, times
+    # well_exposed, until the sums below reuse it
+    for c in range(C):
+        best = np.float32(0.0)
+        for j in range(J):
+            if not (viol_bits >> j & 1):
+                best = max(best, tab[j, c, codes[j, c], 1])
+        scratch[c, 4] = best * p[5]
     have = False
     for i in range(J):
         j = order[i]
@@ -456,7 +535,8 @@ def _consist_px(codes, tab, ref_hl, upper_c, r, order, ksig, p, scratch):  # noq
             continue
         valid_all = True
         for c in range(C):
-            valid_all &= tab[j, c, codes[j, c], 1] > 0
+            w = tab[j, c, codes[j, c], 1]
+            valid_all &= (w > 0) & (w >= scratch[c, 4])
         if valid_all:
             for c in range(C):
                 z = codes[j, c]
@@ -464,6 +544,8 @@ def _consist_px(codes, tab, ref_hl, upper_c, r, order, ksig, p, scratch):  # noq
                 scratch[c, 3] = tab[j, c, z, 2]
             have = True
             break
+    for c in range(C):
+        scratch[c, 4] = np.float32(0.0)
     count = 0
     excess = np.float32(0.0)
     for j in range(J):
@@ -527,7 +609,7 @@ def consistency_lut(  # noqa: PLR0917  # pragma: no cover
     reference's value at the first code above its dark codes (inf if none); ``ref``
     the reference frame, ``order`` the frames by |log t_j - log t_r| (stable);
     ``ksig`` (J,) k_sigma times each frame's noise scale; ``p`` (bound_factor, rel_tol,
-    1e-30, tiny, negative values possible) float32.
+    1e-30, tiny, negative values possible, well_exposed) float32.
     ``out`` (h, W, C) is the merge of all frames. Writes ``cons`` (h, W, C) float32,
     ``count`` uint8, ``excess`` float32, ``viol``/``bound`` bool, all (h, W).
     """
@@ -566,6 +648,7 @@ def consistency_lut_rgb(  # noqa: PLR0917  # pragma: no cover
     floor = p[2]
     tiny = p[3]
     negative = p[4] > 0
+    well = p[5]
     inf = np.float32(np.inf)
     zero = np.float32(0.0)
     for y in nb.prange(h):
@@ -596,6 +679,13 @@ def consistency_lut_rgb(  # noqa: PLR0917  # pragma: no cover
                     bad |= _bound_bad(tab, j, 2, codes[j, 2], lo2, up2, bf, ks)
                     if bad:
                         viol_bits |= 1 << j
+            b0 = b1 = b2 = zero
+            for j in range(J):
+                if not (viol_bits >> j & 1):
+                    b0 = max(b0, tab[j, 0, codes[j, 0], 1])
+                    b1 = max(b1, tab[j, 1, codes[j, 1], 1])
+                    b2 = max(b2, tab[j, 2, codes[j, 2], 1])
+            b0, b1, b2 = b0 * well, b1 * well, b2 * well
             have = False
             rv0 = rv1 = rv2 = rq0 = rq1 = rq2 = zero
             for i in range(J):
@@ -603,7 +693,8 @@ def consistency_lut_rgb(  # noqa: PLR0917  # pragma: no cover
                 if viol_bits >> j & 1:
                     continue
                 a, b, c = codes[j, 0], codes[j, 1], codes[j, 2]
-                if (tab[j, 0, a, 1] > 0) & (tab[j, 1, b, 1] > 0) & (tab[j, 2, c, 1] > 0):
+                wa, wb, wc = tab[j, 0, a, 1], tab[j, 1, b, 1], tab[j, 2, c, 1]
+                if (wa > 0) & (wb > 0) & (wc > 0) & (wa >= b0) & (wb >= b1) & (wc >= b2):
                     rv0, rq0 = tab[j, 0, a, 0], tab[j, 0, a, 2]
                     rv1, rq1 = tab[j, 1, b, 0], tab[j, 1, b, 2]
                     rv2, rq2 = tab[j, 2, c, 0], tab[j, 2, c, 2]

@@ -156,6 +156,7 @@ def merge(
     deghost: str = "auto",
     white: float | None = None,
     sigma_codes: float = 1.0,
+    shared_weights: bool = True,
 ) -> MergeResult:
     """Merge an LDR (8/16-bit) or linear float bracket into relative radiance.
 
@@ -182,6 +183,13 @@ def merge(
         for float, i.e. the frames are already HDR; use 1.0 for normalised LDR floats).
     sigma_codes : float
         Noise of one code value, in codes (LDR variance scale).
+    shared_weights : bool
+        RGB integer frames: weigh the three channels of a pixel alike, by the smallest
+        channel weight, so a frame clipped or dark in one channel gives that pixel
+        nothing and a colour is never mixed from different exposures channel by
+        channel (as OpenCV's MergeDebevec shares one weight); where no frame is valid
+        in every channel, each channel falls back to its own weights. False weighs
+        each channel on its own.
 
     Returns
     -------
@@ -225,7 +233,13 @@ def merge(
                 for name in ("value", "weight", "weighted", "wvar", "var", "high", "low"):
                     setattr(m, name, getattr(m, name) * sources[0].shape[2])
                 m.sat_value = np.repeat(m.sat_value, sources[0].shape[2])
-        info["response"] = curve.method
+        for m in models:
+            m.shared = shared_weights
+        info["response"] = curve.method + (
+            " (one curve for every channel)" if curve.info.get("channels") == "shared" else ""
+        )
+        if curve.info.get("fallback"):
+            info["response_fallback"] = curve.info["fallback"]
         info["curve"] = curve
     ref = _reference(t)
     shifts = [(0.0, 0.0)] * len(sources)

@@ -41,7 +41,9 @@ class FrameModel:
     ``wvar`` w_j(z)^2 var_j(z); ``var`` var_j(z). ``high``/``low`` mark codes at or
     beyond the clipping points (saturated / dark), as bool. For float frames the
     tables are None and ``float_noise=(a, b)`` gives var(v) = a v + b of the value
-    v, with ``white`` the saturation value.
+    v, with ``white`` the saturation value. ``shared``: three-channel frames weigh
+    every channel of a pixel alike, by the smallest of the channels' weights (see
+    :func:`pipeline.merge._kernels.merge_lut_shared`).
     """
 
     time: float
@@ -56,6 +58,7 @@ class FrameModel:
     float_noise: tuple[float, float] = (0.0, 1.0)
     white: float = np.inf
     noise_weights: bool = True
+    shared: bool = False  # one weight per pixel for all channels (see merge_lut_shared)
 
 
 def _strip_rows(width: int, channels: int) -> int:
@@ -219,6 +222,24 @@ def _kernel_blocks(sources: Sequence[FrameSource], y0: int, y1: int, mosaic: boo
     return tuple(out)
 
 
+def _value_tables(models, channels: int) -> np.ndarray:
+    """(X, w, var, sqrt var) of every frame, channel and code: (J, C, K, 4) float32."""
+    K = len(models[0].value[0])
+    tab = np.empty((len(models), channels, K, 4), np.float32)
+    for j, m in enumerate(models):
+        for c in range(channels):
+            tab[j, c, :, 0] = m.value[c]
+            tab[j, c, :, 1] = m.weight[c]
+            tab[j, c, :, 2] = m.var[c]
+            tab[j, c, :, 3] = np.sqrt(tab[j, c, :, 2])  # float32, as numpy's sqrt(var)
+    return tab
+
+
+def _shared(models, channels: int) -> bool:
+    """Whether the merge weighs every channel of a pixel alike (three-channel frames)."""
+    return channels == 3 and all(m.shared and m.value is not None for m in models)
+
+
 def _consistency_tables(models, params: DeghostParams, channels: int) -> tuple:
     """Arguments of ``_kernels.consistency_lut`` after the frames, the merge and outputs.
 
@@ -227,17 +248,11 @@ def _consistency_tables(models, params: DeghostParams, channels: int) -> tuple:
     code after its last dark code, as :func:`consistency_test`; inf if none), the
     reference, the frames by |log t_j - log t_r| (stable), k_sigma times each frame's
     noise scale (float32, as numpy rounds the product), and (bound_factor, rel_tol,
-    1e-30, tiny, 1 if another frame has a valid negative value) float32.
+    1e-30, tiny, 1 if another frame has a valid negative value, well_exposed) float32.
     """
-    K = len(models[0].value[0])
     J = len(models)
-    tab = np.empty((J, channels, K, 4), np.float32)
-    for j, m in enumerate(models):
-        for c in range(channels):
-            tab[j, c, :, 0] = m.value[c]
-            tab[j, c, :, 1] = m.weight[c]
-            tab[j, c, :, 2] = m.var[c]
-            tab[j, c, :, 3] = np.sqrt(tab[j, c, :, 2])  # float32, as numpy's sqrt(var)
+    tab = _value_tables(models, channels)
+    K = tab.shape[2]
     r = params.reference
     mr = models[r]
     ref_hl = np.empty((channels, K), np.uint8)
@@ -254,7 +269,7 @@ def _consistency_tables(models, params: DeghostParams, channels: int) -> tuple:
     others = np.arange(J) != r
     negative = bool(((tab[others, ..., 0] < 0) & (tab[others, ..., 1] > 0)).any())
     p = np.array([params.bound_factor, params.rel_tol, 1e-30, np.finfo(np.float32).tiny,
-                  float(negative)], np.float32)  # fmt: skip
+                  float(negative), params.well_exposed], np.float32)  # fmt: skip
     return tab, ref_hl, upper, np.int64(r), order, ksig, p
 
 
@@ -292,7 +307,11 @@ def _merge_kernel(
     mosaic = all(isinstance(s, MosaicSource) for s in sources)
     if mosaic and C != 4:
         return None
-    wl, ql = _lut_tables(models, C, want_variance)
+    shared = not mosaic and _shared(models, C)
+    if shared:
+        tab = _value_tables(models, C)
+    else:
+        wl, ql = _lut_tables(models, C, want_variance)
     radiance = np.empty((H, W, C), np.float32)
     variance = np.empty((H, W, C), np.float32)
     flags = np.empty((H, W), np.uint8)
@@ -322,7 +341,9 @@ def _merge_kernel(
         y1 = min(H, y0 + rows)
         blocks = _kernel_blocks(sources, y0, y1, mosaic)
         out, var, f = radiance[y0:y1], variance[y0:y1], flags[y0:y1]
-        if kernel(blocks, wl, ql, out, var, f, tiny):
+        flagged = (_kernels.merge_lut_shared(blocks, tab, out, var, f, tiny) if shared
+                   else kernel(blocks, wl, ql, out, var, f, tiny))  # fmt: skip
+        if flagged:
             _fill_flagged(out, var, f, blocks, models, ends=ends, mosaic=mosaic)
         if deghost is not None:
             test(blocks, *tables, out, *(g[y0:y1] for g in ghost.values()))
@@ -439,12 +460,17 @@ def merge_strips(
     ghost = _ghost_outputs(H, W, C) if deghost is not None else {}
     rows = strip_rows or _strip_rows(W, C)
     tiny = np.float32(np.finfo(np.float32).tiny)
+    shared = _shared(models, C)
     for y0 in range(0, H, rows):
         y1 = min(H, y0 + rows)
         h = y1 - y0
         num = np.zeros((C, h, W), np.float32)
         den = np.zeros((C, h, W), np.float32)
-        q = np.zeros((C, h, W), np.float32) if want_variance else None
+        q = np.zeros((C, h, W), np.float32) if (want_variance or shared) else None
+        if shared:  # sums with one weight per frame and pixel (merge_lut_shared)
+            s_num = np.zeros((C, h, W), np.float32)
+            s_q = np.zeros((C, h, W), np.float32)
+            s_den = np.zeros((h, W), np.float32)
         any_finite = np.zeros((C, h, W), bool)
         edge: dict[int, list[np.ndarray]] = {}
         per_frame = []
@@ -466,8 +492,20 @@ def merge_strips(
                 if q is not None:
                     q[c] += weight * weight * var
                 any_finite[c] |= finite
+            if shared:
+                w = np.minimum(np.minimum(arrays[0][1], arrays[1][1]), arrays[2][1])
+                w = np.where(w > 0, w, np.float32(0.0))
+                ww = w * w
+                s_den += w
+                for c, (value, _, var, *_rest) in enumerate(arrays):
+                    s_num[c] += w * value
+                    s_q[c] += ww * var
         out = num / np.maximum(den, tiny)
         var_out = q / np.maximum(den * den, tiny) if q is not None else 1.0 / np.maximum(den, tiny)
+        if shared:
+            some = s_den > 0
+            out = np.where(some, s_num / np.maximum(s_den, tiny), out)
+            var_out = np.where(some, s_q / np.maximum(s_den * s_den, tiny), var_out)
         f = np.zeros((h, W), np.uint8)
         empty = den <= 0
         if empty.any():

@@ -6,9 +6,21 @@
 * ``"robertson2003"``: Robertson, Borman & Stevenson 2003, iterative;
 * ``"mitsunaga1999"``: Mitsunaga & Nayar 1999 polynomial, 2-4 parameters, for scarce
   data (few frames, small images);
-* ``"auto"``: fit every candidate on half of the samples and keep the one with the
-  lowest leave-one-frame-out re-exposure error on the other half
-  (:func:`heldout_error`).
+* ``"auto"``: fit every candidate (and the fixed sRGB curve) on half of the samples
+  and keep the one with the lowest leave-one-frame-out re-exposure error on the other
+  half (:func:`heldout_error`).
+
+A bracket that shows few distinct unclipped code levels in some channel (dark or
+flat frames, two exposures close together) cannot constrain a 256-level curve: the
+solvers then extrapolate, and each channel's scale is fixed only by extrapolation
+(red 13x low on a dark two-frame bracket). Such brackets are detected by counting
+levels (:func:`level_counts`): below :data:`MIN_LEVELS_FULL` only the low-parameter
+polynomial and sRGB compete, below :data:`MIN_LEVELS_ANY` the sRGB curve is used;
+``curve.info["fallback"]`` says why. Whatever ran, the channels' relative scale is then
+set where the data is (:func:`anchor_channels`). Camera JPEGs apply one tone curve to
+every channel: candidates include one curve shared by all channels, preferred unless
+per-channel curves predict held-out frames :data:`SHARED_MARGIN` times better, so a
+neutral (equal codes) merges to equal radiance in every channel.
 
 Samples are, by default, quantile-matched virtual pixels (``sampling="histogram"``,
 Grossberg & Nayar 2003, :func:`pipeline.response.samples.histogram_frames`): they need
@@ -32,6 +44,7 @@ from pipeline.response.curve import (
     linear_response,
     load_response,
     save_response,
+    srgb_response,
 )
 from pipeline.response.samples import DEFAULT_QUANTILES, histogram_frames
 
@@ -162,20 +175,150 @@ def recover_response(
             "robertson2003": {"pixels": quantiles},
             "mitsunaga1999": {"samples": quantiles},
         }
+    counts = level_counts(frames, valid)
+    seen = _seen(counts)
+    levels = seen.sum(axis=0)
+    allowed = ("debevec1997", "robertson2003", "mitsunaga1999", "srgb")
+    fallback = ""
+    worst = int(np.argmin(levels))
+    name = "RGBA"[worst] if counts.shape[1] <= 4 else str(worst)
+    if levels.min() < MIN_LEVELS_ANY:
+        allowed = ("srgb",)
+        fallback = (f"only {int(levels.min())} unclipped code levels in channel {name}: too "
+                    "few to fit a response; the sRGB curve was used")  # fmt: skip
+    elif levels.min() < MIN_LEVELS_FULL:
+        allowed = ("mitsunaga1999", "srgb")
+        fallback = (f"only {int(levels.min())} unclipped code levels in channel {name}: a "
+                    "full curve would be extrapolated; low-parameter models only")  # fmt: skip
     if method != "auto":
         per_method = {method: {**per_method[method], **options}}
-    curve = _recover(frames, t, method, valid, per_method)
+        if method not in allowed:
+            fallback += f" (asked for {method})"
+            method = "auto"
+    curve = _recover(frames, t, method, valid, per_method, allowed=allowed)
+    if curve.method != "srgb":
+        curve = anchor_channels(curve, counts * seen)
+    if fallback:
+        curve.info["fallback"] = fallback.strip()
+    curve.info["levels"] = [int(n) for n in levels]
     curve.info["sampling"] = sampling
     return curve
 
+
+#: A channel showing fewer unclipped code levels than this gets low-parameter models.
+MIN_LEVELS_FULL = 48
+
+#: Fewer than this and the bracket says too little: the sRGB curve is used.
+MIN_LEVELS_ANY = 8
+
+
+def level_counts(frames: Sequence[np.ndarray], valid: np.ndarray | None = None) -> np.ndarray:
+    """How often each code level occurs in each channel over the bracket: (L, C) int64.
+
+    Levels are the solvers' (codes of 16-bit frames binned to at most 1024 levels).
+    """
+    levels, _, code_max, shift, v = as_code_stack(frames, np.ones(len(frames)), valid)
+    L = (code_max >> shift) + 1
+    C = levels.shape[3]
+    out = np.zeros((L, C), np.int64)
+    for c in range(C):
+        ch = levels[..., c]
+        out[:, c] = np.bincount((ch if v is None else ch[v]).ravel(), minlength=L)
+    return out
+
+
+def _seen(counts: np.ndarray) -> np.ndarray:
+    """Levels observed, unclipped, often enough to constrain a curve: (L, C) bool."""
+    from pipeline.merge.weights import DARK_FRACTION, SATURATED_FRACTION
+
+    L = counts.shape[0]
+    z = np.arange(L)
+    unclipped = (z > DARK_FRACTION * (L - 1)) & (z < SATURATED_FRACTION * (L - 1))
+    floor = np.maximum(2, 1e-4 * counts.sum(axis=0))
+    return (counts >= floor) & unclipped[:, None]
+
+
+def anchor_channels(curve: ResponseCurve, weight: np.ndarray) -> ResponseCurve:
+    """Set the channels' relative scale where the data is.
+
+    Debevec & Malik 1997 (Sec. 2.3) fix each channel's scale at the middle code Z_mid,
+    so a pixel at Z_mid in every channel is neutral; the solvers here do the same. When
+    no data reaches Z_mid (a dark bracket) that scale is extrapolated and colour is
+    lost. Here the anchor is the level nearest Z_mid that every channel observed
+    (``weight`` > 0 in every channel), and the channels are scaled to agree on average
+    over the levels within :data:`ANCHOR_BAND` of it (weighted by the smallest count),
+    keeping the geometric mean over channels. For curves that agree (a camera JPEG,
+    one tone curve after white balance) a pixel with equal codes in every channel then
+    merges to equal radiance in every channel. ``weight`` is (L, C), the curve's
+    levels by channel; with no level common to all channels the curve is returned as
+    it was.
+    """
+    if curve.channels < 2:
+        return curve
+    common = np.min(weight, axis=1).astype(np.float64)
+    if curve.constrained is not None:
+        common = np.where(curve.constrained.all(axis=1), common, 0.0)
+    if common.sum() <= 0:
+        curve.info["anchor"] = "none (no code level seen in every channel)"
+        return curve
+    L = common.size
+    levels = np.flatnonzero(common > 0)
+    centre = levels[np.argmin(np.abs(levels - L // 2))]
+    near = np.abs(np.arange(L) - centre) <= max(1, round(ANCHOR_BAND * (L - 1)))
+    w = np.where(near, common, 0.0)
+    log_e = np.log(np.maximum(curve.exposure, 1e-300))
+    offsets = (w[:, None] * log_e).sum(axis=0) / w.sum()
+    scale = np.exp(offsets.mean() - offsets)
+    out = ResponseCurve(curve.codes, curve.exposure * scale[None, :], curve.code_max,
+                        curve.method, curve.constrained, dict(curve.info))  # fmt: skip
+    out.info["anchor"] = float(curve.codes[centre])
+    return out
+
+
+#: Half-width of the band of levels the channels are anchored over (fraction of range).
+ANCHOR_BAND = 1 / 32
 
 #: Relative smoothness of Debevec's curve on quantile samples (pixel samples: 10).
 HISTOGRAM_SMOOTHNESS = 3.0
 
 
-def _recover(frames, t, method, valid, per_method: dict[str, dict]) -> ResponseCurve:
+def _fit(name: str, frames, t, valid, per_method: dict[str, dict]) -> ResponseCurve:
+    """Fit candidate ``name``.
+
+    A method, ``"srgb"``, or ``"<method> shared"``: one curve for every channel,
+    fitted to all channels' samples together.
+    """
+    first = np.asarray(frames[0])
+    channels = first.shape[2] if first.ndim == 3 else 1
+    if name == "srgb":
+        return srgb_response(255 if first.dtype == np.uint8 else 65535, channels)
+    method, _, shared = name.partition(" ")
+    if not shared or channels == 1:
+        return METHODS[method](frames, t, valid=valid, **per_method.get(method, {}))
+    h, w = first.shape[:2]
+    flat = [np.asarray(f).reshape(h, w * channels, 1) for f in frames]
+    v = None if valid is None else np.repeat(np.asarray(valid, bool), channels, axis=2)
+    one = METHODS[method](flat, t, valid=v, **per_method.get(method, {}))
+    info = {**one.info, "channels": "shared"}
+    cons = None if one.constrained is None else np.repeat(one.constrained, channels, 1)
+    return ResponseCurve(one.codes, np.repeat(one.exposure, channels, 1), one.code_max,
+                         one.method, cons, info)  # fmt: skip
+
+
+#: Factor by which a per-channel curve's held-out error must beat the shared curve of its
+#: method: three curves where one explains the data lose colour for nothing. Camera
+#: JPEGs (one tone curve after white balance) come out within 1.45x of the shared
+#: curve, from a per-channel fit that memorises each channel's noise; channels that
+#: truly differ (film scans: Memorial 5-6x, per-channel gammas 2.05-2.4: 2.6-17x) win
+#: by far more (bench/merge.py).
+SHARED_MARGIN = 1.5
+
+
+def _recover(frames, t, method, valid, per_method, *, allowed) -> ResponseCurve:
     if method != "auto":
-        return METHODS[method](frames, t, valid=valid, **per_method[method])
+        return _fit(method, frames, t, valid, per_method)
+    if allowed == ("srgb",):
+        return _fit("srgb", frames, t, valid, per_method)
     H, W = np.asarray(frames[0]).shape[:2]
     # Held-out split: alternate 16-pixel column bands.
     cols = (np.arange(W) // 16) % 2
@@ -186,9 +329,10 @@ def _recover(frames, t, method, valid, per_method: dict[str, dict]) -> ResponseC
     as_code_stack(frames, t, valid)  # bad input (sizes, dtype) fails here, clearly
     candidates = {}
     failures = []
-    for name in ("debevec1997", "robertson2003", "mitsunaga1999"):
+    names = [n for a in allowed for n in ((a,) if a == "srgb" else (a, f"{a} shared"))]
+    for name in names:
         try:
-            curve = METHODS[name](frames, t, valid=tv, **per_method[name])
+            curve = _fit(name, frames, t, tv, per_method)
         except (ResponseError, np.linalg.LinAlgError) as exc:
             failures.append(f"{name}: {exc}")
             continue
@@ -197,8 +341,13 @@ def _recover(frames, t, method, valid, per_method: dict[str, dict]) -> ResponseC
         raise ResponseError(
             "no response method could fit this bracket (" + "; ".join(failures) + ")"
         )
-    best = min(candidates, key=candidates.get)
-    curve = METHODS[best](frames, t, valid=valid, **per_method[best])
+
+    def score(name: str) -> float:
+        err = candidates[name]
+        return err if name.endswith(" shared") or name == "srgb" else err * SHARED_MARGIN
+
+    best = min(candidates, key=score)
+    curve = _fit(best, frames, t, valid, per_method)
     curve.info["heldout_error"] = candidates
     return curve
 
@@ -206,11 +355,16 @@ def _recover(frames, t, method, valid, per_method: dict[str, dict]) -> ResponseC
 __all__ = [
     "HISTOGRAM_SMOOTHNESS",
     "METHODS",
+    "MIN_LEVELS_ANY",
+    "MIN_LEVELS_FULL",
     "ResponseCurve",
     "ResponseError",
+    "anchor_channels",
     "heldout_error",
+    "level_counts",
     "linear_response",
     "load_response",
     "recover_response",
     "save_response",
+    "srgb_response",
 ]

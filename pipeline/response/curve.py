@@ -120,6 +120,18 @@ def linear_response(code_max: int = 255, channels: int = 3, black: float = 0.0) 
     return ResponseCurve(codes, np.repeat(exp[:, None], channels, 1), code_max, "linear")
 
 
+def srgb_response(code_max: int = 255, channels: int = 3) -> ResponseCurve:
+    """The sRGB decoding curve (IEC 61966-2-1) as an inverse response, 1 at the top code.
+
+    The fallback when a bracket cannot constrain a curve of its own: most cameras'
+    JPEGs are close to it, and it is the same in every channel (neutral stays neutral).
+    """
+    codes = np.arange(code_max + 1, dtype=np.float64)
+    v = codes / code_max
+    exp = np.where(v <= 0.04045, v / 12.92, ((v + 0.055) / 1.055) ** 2.4)
+    return ResponseCurve(codes, np.repeat(exp[:, None], channels, 1), code_max, "srgb")
+
+
 def save_response(path: str | os.PathLike[str], curve: ResponseCurve) -> Path:
     """Write a curve as CSV: ``code,R,G,B`` rows (see the module docstring)."""
     path = Path(path)
@@ -185,4 +197,11 @@ def load_response(path: str | os.PathLike[str]) -> ResponseCurve:
         raise ResponseError(f"{path}: {exc}") from None
 
 
-__all__ = ["ResponseCurve", "ResponseError", "linear_response", "load_response", "save_response"]
+__all__ = [
+    "ResponseCurve",
+    "ResponseError",
+    "linear_response",
+    "load_response",
+    "save_response",
+    "srgb_response",
+]

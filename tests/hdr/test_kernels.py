@@ -277,3 +277,45 @@ def test_no_writable_cache_compiles_without_a_warning(tmp_path):
     r = subprocess.run([sys.executable, "-c", code], check=False, capture_output=True,
                        text=True, timeout=110, env=env, cwd=tmp_path)  # fmt: skip
     assert r.returncode == 0 and r.stdout.strip() == "ok", r.stderr
+
+
+@pytest.mark.parametrize("weights", ["noise", "hat"])
+@pytest.mark.parametrize("kind", ["mixed", "saturated", "black"])
+@pytest.mark.parametrize("dtype", [np.uint8, np.uint16])
+def test_shared_weight_kernel_equals_numpy_path(weights, kind, dtype):
+    """merge_lut_shared (one weight per frame and pixel for all three channels) against
+    the numpy strip path with the same rule: flags exactly, values to float32 rounding."""
+    top = int(np.iinfo(dtype).max)
+    curve = gamma_curve() if dtype == np.uint8 else _curve16()
+    frames = _ldr_frames(kind, 4, dtype=dtype)
+    models = [ldr_model(curve, t, weights=weights) for t in TIMES_G[:4]]
+    for m in models:
+        m.shared = True
+    fused, ref = _both([ArraySource(f) for f in frames], models, weights == "hat")
+    _assert_same(fused, ref)
+    assert top > 0
+
+
+def _curve16() -> ResponseCurve:
+    z = np.arange(65536, dtype=np.float64)
+    e = (z / 65535.0) ** 2.2
+    return ResponseCurve(z, np.repeat(e[:, None], 3, 1), 65535, "gamma16")
+
+
+def test_shared_weights_take_a_pixel_from_the_frames_valid_in_every_channel():
+    """A frame clipped in one channel gives none of the pixel's channels (no colour mixed
+    from different exposures); where no frame is valid in all, channels go their own way."""
+    curve = gamma_curve()
+    times = [1 / 4, 1.0]
+    rad = np.array([[[0.5, 0.2, 0.1], [3.0, 0.05, 0.05]]], np.float32)  # 2nd: red clips at 1 s
+    frames = [np.round(255 * np.clip(rad * t, 0, 1) ** (1 / 2.2)).astype(np.uint8) for t in times]
+    models = [ldr_model(curve, t) for t in times]
+    for m in models:
+        m.shared = True
+    got = merge_strips([ArraySource(f) for f in frames], models, want_variance=False)
+    # Pixel 1: red is clipped in the 1 s frame, so green and blue come from 1/4 s alone.
+    want = np.array([curve.lut(c)[frames[0][0, 1, c]] / times[0] for c in range(3)])
+    np.testing.assert_allclose(got["radiance"][0, 1], want, rtol=1e-5)
+    separate = merge_strips([ArraySource(f) for f in frames],
+                            [ldr_model(curve, t) for t in times], want_variance=False)  # fmt: skip
+    assert not np.allclose(separate["radiance"][0, 1, 1:], want[1:], rtol=1e-3)

@@ -44,10 +44,18 @@ def test_recovers_the_simulator_response(jpeg_codes, sky_bracket, method, tol, w
 
 
 def test_auto_picks_by_heldout_error(jpeg_codes):
+    """Every method, per channel and shared, and the fixed sRGB curve compete; a
+    per-channel curve must win by SHARED_MARGIN."""
+    from pipeline.response import SHARED_MARGIN
+
     curve = recover_response(jpeg_codes, TIMES)
     scores = curve.info["heldout_error"]
-    assert set(scores) == set(METHODS)
-    assert curve.method == min(scores, key=scores.get)
+    assert set(scores) == {*METHODS, *(f"{m} shared" for m in METHODS), "srgb"}
+    penalised = {k: v * (1 if k.endswith("shared") or k == "srgb" else SHARED_MARGIN)
+                 for k, v in scores.items()}  # fmt: skip
+    best = min(penalised, key=penalised.get)
+    assert curve.method == best.split()[0]
+    assert (curve.info.get("channels") == "shared") == best.endswith("shared")
     assert heldout_error(curve, jpeg_codes, TIMES) < 3.0
 
 
