@@ -1,8 +1,8 @@
 """Ghost detection by noise-aware consistency with a reference exposure.
 
 Each frame's radiance estimate X_j = f^-1(z_j) / t_j is compared, per pixel, with
-the reference frame's X_r (the middle exposure, or where it is clipped the valid frame
-nearest to it in exposure time). Frame j is rejected at a pixel when
+the reference frame's X_r (the middle exposure, or where it is clipped or poorly exposed
+the well-exposed frame nearest to it in exposure time). Frame j is rejected at a pixel when
 
     |X_j - X_r| > k sqrt(var_j + var_r) + rel X_r        (any channel),
 
@@ -26,7 +26,13 @@ opening by a disc ``bound_open_px`` wide (film halation and blooming leave thin
 violating lines inside clipped areas, a moving object leaves a blob), and regions of
 tolerance rejections must disagree by a median of ``min_excess`` times the tolerance
 (grain, residual misregistration and response error exceed it marginally, motion by
-far).
+far: 4 keeps the hand-registered Memorial frames under 0.5% flagged with the recall
+of the simulator's moving disc unchanged, bench/merge.py).
+
+Where the reference is poorly exposed (its weight below ``well_exposed`` times the
+best frame's: codes in the toe or shoulder of the response), the stand-in is the
+frame nearest it in exposure that is well exposed there, so a dark reference region
+of few code values is neither the yardstick nor the fill.
 """
 
 from __future__ import annotations
@@ -49,7 +55,7 @@ class DeghostParams:
     scales: tuple[float, ...] | None = None  # per-frame noise scale (see noise_scales)
     bound_factor: float = 0.5  # a frame below this x a clipped reference's bound is a ghost
     bound_open_px: int = 7  # bound violations must survive an opening this wide
-    min_excess: float = 3.0  # median disagreement / tolerance a rejected region needs
+    min_excess: float = 4.0  # median disagreement / tolerance a rejected region needs
     well_exposed: float = 1 / 16  # a stand-in reference's weight / the best frame's, at least
 
 
