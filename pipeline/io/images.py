@@ -158,6 +158,12 @@ def _meta_from_spec(spec: Any, path: str) -> ImageMeta:
     )
 
 
+def _one_line(message: str) -> str:
+    """A decoder's message on one line (libpng and libtiff report over several)."""
+    parts = [p.strip() for p in str(message).splitlines() if p.strip()]
+    return "; ".join(dict.fromkeys(parts))
+
+
 def _open_input(path: Path):
     oiio = _oiio()
     if not path.is_file():
@@ -176,7 +182,7 @@ _TRUNCATED = ("premature end", "truncat", "unexpected end", "read error", "short
 
 def _check_decoder_complaints(path: Path, message: str) -> None:
     """Refuse a truncated image; warn about a decodable one the decoder complained of."""
-    text = message.strip()
+    text = _one_line(message)
     if not text:
         return
     if any(key in text.lower() for key in _TRUNCATED):
@@ -195,13 +201,18 @@ def _read_raw_pixels(path: Path, fmt: str) -> tuple[np.ndarray, ImageMeta]:
             return read_repaired(path, _read_raw_pixels, fmt)
     inp, message = _open_input(path)
     if inp is None:
-        raise ImageReadError(f"{path}: cannot open as an image ({message.strip()})")
+        raise ImageReadError(f"{path}: cannot open as an image ({_one_line(message)})")
     try:
         spec = inp.spec()
         meta = _meta_from_spec(spec, str(path))
         pixels = inp.read_image(0, 0, 0, spec.nchannels, fmt)
         if pixels is None:
-            raise ImageReadError(f"{path}: truncated or corrupt image ({inp.geterror()})")
+            text = _one_line(inp.geterror())
+            if any(key in text.lower() for key in (*_TRUNCATED, "end of file")):
+                raise ImageReadError(
+                    f"{path}: the file is truncated ({text}); copy it again from the card or camera"
+                )
+            raise ImageReadError(f"{path}: corrupt image ({text})")
         _check_decoder_complaints(path, inp.geterror())
     finally:
         inp.close()
@@ -249,7 +260,7 @@ def read_codes(path: str | os.PathLike[str]) -> tuple[np.ndarray, ImageMeta]:
     path = Path(path)
     inp, message = _open_input(path)
     if inp is None:
-        raise ImageReadError(f"{path}: cannot open as an image ({message.strip()})")
+        raise ImageReadError(f"{path}: cannot open as an image ({_one_line(message)})")
     inp.close()
     pixels, meta = _read_raw_pixels(path, "")
     if meta.is_float:

@@ -102,7 +102,8 @@ class FileSource:
     def _open(self) -> None:
         inp = self._oiio.ImageInput.open(str(self.path))
         if inp is None:
-            raise ImageReadError(f"{self.path}: cannot open ({self._oiio.geterror().strip()})")
+            text = "; ".join(p.strip() for p in self._oiio.geterror().splitlines() if p.strip())
+            raise ImageReadError(f"{self.path}: cannot open ({text})")
         self._inp = inp
         self._next = 0
 
@@ -114,7 +115,10 @@ class FileSource:
             self._read(self._next, y0)
         rows = self._inp.read_scanlines(0, 0, y0, y1, 0, 0, self.shape[2], self._fmt)
         if rows is None:
-            raise ImageReadError(f"{self.path}: truncated at row {y0} ({self._inp.geterror()})")
+            text = "; ".join(p.strip() for p in self._inp.geterror().splitlines() if p.strip())
+            raise ImageReadError(
+                f"{self.path}: truncated at row {y0} ({text}); copy it again from the card"
+            )
         self._next = y1
         rows = np.asarray(rows, dtype=self.dtype)
         return rows.reshape(y1 - y0, self.shape[1], self.shape[2])

@@ -12,6 +12,12 @@ from typing import Annotated
 
 import typer
 
+from rig.cli.outputs import (
+    check_display_output,
+    check_hdr_output,
+    check_writable_dir,
+    tone_mapped,
+)
 from rig.errors import ConfigError, DataError
 
 
@@ -24,6 +30,7 @@ def _merge_session(
     deghost: str,
     half: bool,
     confidence: bool,
+    preview: Path | None = None,
 ) -> None:
     """Merge every bracket of a capture session; exposures come from its journal.
 
@@ -47,8 +54,15 @@ def _merge_session(
         exr = path.suffix.lower() in (".exr", ".tif", ".tiff")
         write_image(path, result.radiance, half=half,
                     confidence=result.confidence if confidence and exr else None)  # fmt: skip
+        if preview is not None:
+            shown = preview if len(brackets) == 1 else preview.with_name(
+                f"{preview.stem}_{position}{preview.suffix}")  # fmt: skip
+            write_image(shown, tone_mapped(result.radiance))
         times = ", ".join(format_time(f.exposure.exposure_time) for f in frames)
         typer.echo(f"{position}: merged {len(frames)} frames ({times} s) -> {path}")
+        if result.info.get("response_fallback"):
+            typer.echo(f"warning: {position}: response: {result.info['response_fallback']}",
+                       err=True)  # fmt: skip
 
 
 def _bracket_inputs(images: list[Path], times: str | None) -> tuple[list[Path], list[float]]:
@@ -110,7 +124,10 @@ def merge_command(
         list[Path],
         typer.Argument(help="Bracketed frames (JPEG/PNG/TIFF or raw), or one capture session."),
     ],
-    output: Annotated[Path, typer.Option("-o", "--output", help="Output .exr, .hdr or .tif.")],
+    output: Annotated[
+        Path,
+        typer.Option("-o", "--output", help="Output HDR image: .exr, .hdr or .tif (float)."),
+    ],
     times: Annotated[
         str | None,
         typer.Option("--times", help="Exposure list file, or times like '1/250,1/60,1/15'."),
@@ -129,11 +146,22 @@ def merge_command(
     ghost_mask: Annotated[
         Path | None, typer.Option("--ghost-mask", help="Also write the ghost mask (PNG).")
     ] = None,
+    preview: Annotated[
+        Path | None,
+        typer.Option("--preview", help="Also write a tone-mapped preview (PNG or JPEG)."),
+    ] = None,
 ) -> None:
     """Merge a bracket into one HDR image."""
+    _check_sampling(sampling)
+    check_hdr_output(output, "-o", preview="--preview")
+    check_writable_dir(output, "-o")
+    if preview is not None:
+        check_display_output(preview, "--preview")
+        check_writable_dir(preview, "--preview")
+    if ghost_mask is not None:
+        check_writable_dir(ghost_mask, "--ghost-mask")
     import numpy as np
 
-    _check_sampling(sampling)
     from pipeline.io import ImageMeta, read_raw, write_image
     from pipeline.io.raw import is_raw
     from pipeline.merge import FLAG_NAMES, merge, merge_raw
@@ -141,7 +169,7 @@ def merge_command(
 
     if len(images) == 1 and (images[0] / "session.json").is_file():
         _merge_session(images[0], output, weights=weights, align=align, deghost=deghost,
-                       half=half, confidence=confidence)  # fmt: skip
+                       half=half, confidence=confidence, preview=preview)  # fmt: skip
         return
     paths, t = _bracket_inputs(list(images), times)
     raw_flags = {is_raw(p) for p in paths}
@@ -178,11 +206,18 @@ def merge_command(
                 src.close()
         m0 = metas[0]
         meta = ImageMeta(make=m0.make, model=m0.model, iso=m0.iso, f_number=m0.f_number)
+    if not np.isfinite(result.radiance).all():  # defensive: the merge guarantees this
+        raise DataError("merge produced non-finite values")
+    # Everything is computed and checked first; each file goes to a temporary name and
+    # is renamed into place complete (write_image).
+    shown = tone_mapped(result.radiance) if preview is not None else None
     write_image(output, result.radiance, meta=meta, half=half,
                 confidence=result.confidence if confidence and output.suffix.lower() in (
                     ".exr", ".tif", ".tiff") else None)  # fmt: skip
     if ghost_mask is not None:
         write_image(ghost_mask, result.ghost_mask)
+    if shown is not None:
+        write_image(preview, shown)
     counts = ", ".join(f"{name} {result.count(bit)}" for bit, name in FLAG_NAMES.items())
     moved = [f"{dy:+.2f},{dx:+.2f}" for dy, dx in result.shifts if (dy, dx) != (0.0, 0.0)]
     space = {"rec709": ", Rec. 709 primaries", "camera": ", camera RGB primaries"}.get(
@@ -197,8 +232,10 @@ def merge_command(
         "alignment: " + (f"applied ({'; '.join(moved)})" if moved else "no shift detected")
         + "; motion: " + ("found" if result.info.get("motion_found") else "none")
     )  # fmt: skip
-    if not np.isfinite(result.radiance).all():  # defensive: the merge guarantees this
-        raise DataError("merge produced non-finite values")
+    if result.info.get("response_fallback"):
+        typer.echo(f"warning: response: {result.info['response_fallback']}", err=True)
+    if preview is not None:
+        typer.echo(f"preview (tone-mapped, reinhard-global) -> {preview}")
 
 
 def response_command(
@@ -227,10 +264,13 @@ def response_command(
     curve = recover_response(frames, t, method=method, sampling=sampling)
     save_response(output, curve)
     err = heldout_error(curve, frames, t)
+    shared = " (one curve for every channel)" if curve.info.get("channels") == "shared" else ""
     typer.echo(
-        f"{curve.method}: {curve.codes.size} codes x {curve.channels} channels -> {output}; "
-        f"re-exposure error {err:.2f} codes"
+        f"{curve.method}{shared}: {curve.codes.size} codes x {curve.channels} channels -> "
+        f"{output}; re-exposure error {err:.2f} codes"
     )
+    if curve.info.get("fallback"):
+        typer.echo(f"warning: {curve.info['fallback']}", err=True)
     if plot is not None:
         import matplotlib
 
@@ -244,8 +284,15 @@ def response_command(
         ax.set_ylabel("code value")
         ax.set_title(f"{curve.method} response")
         fig.tight_layout()
-        fig.savefig(plot, dpi=100)
-        plt.close(fig)
+        import os
+
+        tmp = plot.with_name(f".{plot.name}.tmp{plot.suffix}")
+        try:
+            fig.savefig(tmp, dpi=100)
+            os.replace(tmp, plot)
+        finally:
+            plt.close(fig)
+            tmp.unlink(missing_ok=True)
 
 
 def register(app: typer.Typer, sim: typer.Typer) -> None:

@@ -393,6 +393,7 @@ def convert_cmd(
     if layout is not None and layout not in CUBE_LAYOUTS:
         raise ConfigError(f"--layout {layout!r}: expected one of {', '.join(CUBE_LAYOUTS)}")
     image, kind = _read_map(source, src_kind, src_layout)
+    _check_display_range(target, image)
     sz = _parse_size(size)
     if sz is not None and to != "latlong" and not isinstance(sz, int):
         raise ConfigError(f"--size for a {to} map is one number (face or disc size)")
@@ -404,6 +405,24 @@ def convert_cmd(
         return
     _write(target, out)
     typer.echo(f"wrote {target} ({out.shape[1]}x{out.shape[0]} {to})")
+
+
+def _check_display_range(target: Path, image: Any) -> None:
+    """Refuse a PNG/JPEG target for a map with values above 1 (it would be clipped)."""
+    import numpy as np
+
+    from rig.cli.outputs import DISPLAY_EXTENSIONS, HDR_EXTENSIONS
+
+    ext = target.suffix.lower()
+    if ext not in DISPLAY_EXTENSIONS:
+        return
+    top = float(np.nanmax(image)) if np.size(image) else 0.0
+    if top > 1.0:
+        raise ConfigError(
+            f"{target}: {ext[1:].upper()} stores display values in [0, 1] and would clip this "
+            f"HDR map (max {top:.4g}); write {', '.join(HDR_EXTENSIONS)}, or tone-map it "
+            "(rig tonemap)"
+        )
 
 
 @pano_app.command("irradiance")
