@@ -11,6 +11,7 @@ devices only.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import io
 import math
 from collections.abc import Iterator, Mapping
@@ -184,7 +185,7 @@ class MotionRig:
         info = self.motion.info
         return {
             "port": self.motion.port,
-            "controller": repr(info) if info is not None else None,
+            "controller": dataclasses.asdict(info) if info is not None else None,
             "profile": self.profile.to_dict(),
         }
 

@@ -101,6 +101,46 @@ def build_plan(spec: Mapping[str, Any]) -> Plan:
     raise ConfigError(f"unknown plan {name!r}: expected bracket, probe, lightfield or python")
 
 
+def exposure_time_json(t: Fraction | float) -> dict[str, Any]:
+    """An exposure time for JSON: seconds (a number), the exact fraction and the display."""
+    from rig.exposure import format_time
+
+    f = Fraction(t).limit_denominator(1_000_000)
+    return {"seconds": float(f), "exact": str(f), "display": format_time(f)}
+
+
+def jsonable(value: Any) -> Any:
+    """``value`` as JSON data: no repr strings, no NaN.
+
+    Dataclasses become objects of their fields, fractions the :func:`exposure_time_json`
+    form (the only fractions hdrig keeps are exposure times), numpy scalars and arrays
+    numbers and lists, paths strings, tuples and sets lists; non-finite floats become
+    null (JSON has no NaN). Anything else that is not JSON already is a bug of the
+    caller and raises TypeError rather than being written as its repr.
+    """
+    import dataclasses
+    import math
+
+    if value is None or isinstance(value, (bool, str, int)):
+        return value
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, Fraction):
+        return exposure_time_json(value)
+    if isinstance(value, Path):
+        return str(value)
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        return {f.name: jsonable(getattr(value, f.name)) for f in dataclasses.fields(value)}
+    if isinstance(value, Mapping):
+        return {str(k): jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple, set, frozenset)):
+        return [jsonable(v) for v in value]
+    module = type(value).__module__
+    if module == "numpy" or module.startswith("numpy."):
+        return jsonable(value.tolist())
+    raise TypeError(f"{type(value).__name__} has no JSON form: {value!r:.80}")
+
+
 def _software() -> dict[str, str]:
     versions = {
         "hdrig": __version__,
@@ -146,7 +186,7 @@ def start(
     """
     d = CaptureDir(Path(out))
     build_plan(spec)  # a bad spec fails before the directory is made
-    session = {
+    session = jsonable({
         "plan": dict(spec),
         "devices": {
             **(dict(devices) if devices else {}),
@@ -154,7 +194,7 @@ def start(
             "rig": rig.describe() if rig is not None else None,
         },
         "software": _software(),
-    }
+    })  # fmt: skip
     d.create(session)
     return resume(
         d.root,

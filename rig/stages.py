@@ -29,7 +29,7 @@ from typing import Any
 import numpy as np
 
 from rig.errors import DataError
-from rig.session import Frame, Session
+from rig.session import Frame, Session, exposure_time_json, jsonable
 
 RAW_EXTS = (".dng", ".cr2", ".cr3", ".nef", ".arw", ".raf", ".orf", ".rw2")
 LDR_EXTS = (".jpg", ".jpeg", ".tif", ".tiff", ".png")
@@ -105,8 +105,13 @@ def verify_frames(session: Session) -> None:
 
 
 def stage_merge(session: Session) -> StageResult:
-    """Merge every position's bracket to ``derived/merged/<position>.exr``."""
+    """Merge every position's bracket to ``derived/merged/<position>.exr``.
+
+    Beside each EXR: ``<position>.json`` (how it was merged, as data) and, for LDR
+    brackets, ``<position>_response.csv`` (the response curve the merge used).
+    """
     from pipeline.io import ImageMeta, write_image
+    from pipeline.merge import SATURATED
 
     t0 = time.monotonic()
     verify_frames(session)
@@ -121,16 +126,48 @@ def stage_merge(session: Session) -> StageResult:
         write_image(path, result.radiance, confidence=result.confidence,
                     meta=ImageMeta(chromaticities=chroma) if chroma else None)  # fmt: skip
         outputs.append(path)
+        times = [exposure_time_json(f.exposure.exposure_time) for f in frames]
         info[position] = {
             "frames": len(frames),
-            "times": [str(f.exposure.exposure_time) for f in frames],
-            "saturated_px": int(result.info.get("saturated", 0) or 0),
-            "method": result.info.get("method", ""),
+            "times": times,
+            "saturated_px": result.count(SATURATED),
+            "response": result.info.get("response", ""),
         }
-        (out_dir / f"{position}.json").write_text(
-            json.dumps(result.info, indent=2, default=_json_default) + "\n"
-        )
+        record = merge_record(result.info, out_dir / f"{position}_response.csv")
+        record["times"] = times
+        _write_json(out_dir / f"{position}.json", record)
     return StageResult("merge", time.monotonic() - t0, outputs, info=info)
+
+
+def merge_record(info: Mapping[str, Any], curve_csv: Path) -> dict[str, Any]:
+    """A merge's ``info`` as JSON data; its response curve goes to ``curve_csv``.
+
+    The curve is written in the CSV layout of :func:`pipeline.response.save_response`
+    and referred to by file name, with its method and fit summary.
+    """
+    from pipeline.response import save_response
+
+    record = {k: v for k, v in info.items() if k != "curve"}
+    curve = info.get("curve")
+    if curve is not None:
+        save_response(curve_csv, curve)
+        record["curve"] = {
+            "file": curve_csv.name,
+            "method": curve.method,
+            "code_max": curve.code_max,
+            "channels": curve.channels,
+            "info": curve.info,
+        }
+    return jsonable(record)
+
+
+def _write_json(path: Path, data: Any) -> None:
+    """JSON data (no NaN, no repr strings) to a temporary name, renamed into place."""
+    import os
+
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(json.dumps(jsonable(data), indent=2, allow_nan=False) + "\n")
+    os.replace(tmp, path)
 
 
 def _json_default(v: Any) -> Any:
@@ -387,7 +424,4 @@ def stage_report(session: Session) -> StageResult:
 
 
 def _write_stages(session: Session, results: list[StageResult]) -> None:
-    (session.dir.derived / "stages.json").write_text(
-        json.dumps([r.as_json(session.root) for r in results], indent=2, default=_json_default)
-        + "\n"
-    )
+    _write_json(session.dir.derived / "stages.json", [r.as_json(session.root) for r in results])
