@@ -25,6 +25,7 @@ from pipeline.io.images import (
     ImageMeta,
     read_codes,
     read_image,
+    read_meta,
     write_image,
 )
 from pipeline.io.raw import RAW_EXTENSIONS, RawFrame, is_raw, read_raw
@@ -47,6 +48,7 @@ __all__ = [
     "read_codes",
     "read_exposure_list",
     "read_image",
+    "read_meta",
     "read_raw",
     "resolve_times",
     "write_image",

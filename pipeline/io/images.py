@@ -8,7 +8,7 @@ solvers use. Float files (OpenEXR, Radiance RGBE, float TIFF) are returned as st
 Writers choose the file format from the extension:
 
 ========================  ===============================================
-``.exr``                  OpenEXR, half (``half=True``) or float, ZIP
+``.exr``                  OpenEXR, half (``half=True``) or float, ZIP (zlib level 1)
 ``.hdr`` / ``.rgbe``      Radiance RGBE (run-length encoded)
 ``.tif`` / ``.tiff``      32-bit float TIFF (or 8/16-bit with ``bits=``)
 ``.png``                  8- or 16-bit (``bits=16``), values clipped to [0, 1]
@@ -249,6 +249,24 @@ def read_image(path: str | os.PathLike[str]) -> tuple[np.ndarray, ImageMeta]:
     return image, meta
 
 
+def read_meta(path: str | os.PathLike[str]) -> ImageMeta:
+    """An image's metadata from its header, without decoding its pixels.
+
+    Raises
+    ------
+    ImageReadError
+        If the file is missing or not an image.
+    """
+    path = Path(path)
+    inp, message = _open_input(path)
+    if inp is None:
+        raise ImageReadError(f"{path}: cannot open as an image ({_one_line(message)})")
+    try:
+        return _meta_from_spec(inp.spec(), str(path))
+    finally:
+        inp.close()
+
+
 def read_codes(path: str | os.PathLike[str]) -> tuple[np.ndarray, ImageMeta]:
     """Read an integer image as its stored code values (uint8 or uint16, ``H x W x C``).
 
@@ -335,7 +353,8 @@ def write_image(
         EXR only: store half floats. Finite values beyond +-65504 are clamped with a
         :class:`HalfOverflowWarning` (half would turn them into Inf).
     confidence : ndarray, shape (H, W), optional
-        EXR (and float TIFF) only: appended as an extra channel named ``confidence``.
+        EXR (and float TIFF) only: appended as an extra channel named ``confidence``
+        (stored as half in a float EXR: a weight in [0, 1] needs no more).
     bits : {8, 16, 32}, optional
         Sample size for PNG (8/16) and TIFF (8/16/32); default 8 for PNG/JPEG, 32 TIFF.
     quality : int
@@ -424,7 +443,10 @@ def write_image(
     if "A" in names:
         spec.alpha_channel = names.index("A")
     if ext == ".exr":
-        spec.attribute("compression", "zip")
+        # zlib level 1: files 1% larger than level 6, written about twice as fast
+        spec.attribute("compression", "zip:1")
+        if confidence is not None and fmt == "float":  # a weight in [0, 1]: half is plenty
+            spec.channelformats = tuple([oiio.FLOAT] * (len(names) - 1) + [oiio.HALF])
     if ext in (".jpg", ".jpeg"):
         spec.attribute("Compression", f"jpeg:{int(quality)}")
     _apply_meta(spec, meta, oiio, exr=ext == ".exr")
@@ -480,5 +502,6 @@ __all__ = [
     "ImageMeta",
     "read_codes",
     "read_image",
+    "read_meta",
     "write_image",
 ]

@@ -272,7 +272,8 @@ def _resolve_response(response, sources, t, code_max) -> ResponseCurve:
                 "pass --response FILE (or 'linear' for linear data)"
             )
         H = sources[0].shape[0]
-        frames = [np.stack(s.channels(0, H), axis=-1) for s in sources]
+        frames = [s.array if isinstance(s, ArraySource) else np.stack(s.channels(0, H), axis=-1)
+                  for s in sources]  # fmt: skip
         return recover_response(frames, t)
     raise ResponseError(f"response must be a ResponseCurve, 'auto' or 'linear', not {response!r}")
 

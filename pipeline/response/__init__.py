@@ -37,7 +37,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from pipeline.response import debevec1997, mitsunaga1999, robertson2003
-from pipeline.response._stack import as_code_stack
+from pipeline.response._stack import as_code_stack, check_frames
 from pipeline.response.curve import (
     ResponseCurve,
     ResponseError,
@@ -165,7 +165,7 @@ def recover_response(
         raise ResponseError(f"unknown response method {method!r}; one of {sorted(METHODS)}")
     per_method: dict[str, dict] = {name: {} for name in METHODS}
     if sampling == "histogram":
-        as_code_stack(frames, t, valid)  # bad input (sizes, dtype) fails here, clearly
+        check_frames(frames, t, valid)  # bad input (sizes, dtype) fails here, clearly
         frames = histogram_frames(list(frames), valid, quantiles=quantiles)
         valid = None
         # every virtual pixel is used; their noise is averaged over a whole frame, so
@@ -217,14 +217,25 @@ def level_counts(frames: Sequence[np.ndarray], valid: np.ndarray | None = None) 
 
     Levels are the solvers' (codes of 16-bit frames binned to at most 1024 levels).
     """
-    levels, _, code_max, shift, v = as_code_stack(frames, np.ones(len(frames)), valid)
+    from pipeline.response._kernels import channel_histograms
+    from pipeline.response._stack import MAX_LEVELS
+
+    check_frames(frames, np.ones(len(frames)), valid)
+    arrs = [np.asarray(f) if np.ndim(f) == 3 else np.asarray(f)[:, :, None] for f in frames]
+    H, W, C = arrs[0].shape
+    code_max = int(np.iinfo(arrs[0].dtype).max)
+    shift = 0
+    while (code_max + 1) >> shift > MAX_LEVELS:
+        shift += 1
+    masks = None if valid is None else np.asarray(valid, bool).reshape(len(arrs), H, W)
+    total = np.zeros((C, code_max + 1), np.int64)
+    hist = np.empty_like(total)
+    for j, f in enumerate(arrs):
+        mask = np.zeros((0, 0), np.uint8) if masks is None else masks[j].astype(np.uint8)
+        channel_histograms(np.ascontiguousarray(f), mask, hist)
+        total += hist
     L = (code_max >> shift) + 1
-    C = levels.shape[3]
-    out = np.zeros((L, C), np.int64)
-    for c in range(C):
-        ch = levels[..., c]
-        out[:, c] = np.bincount((ch if v is None else ch[v]).ravel(), minlength=L)
-    return out
+    return total.reshape(C, L, 1 << shift).sum(axis=2).T.copy()
 
 
 def _seen(counts: np.ndarray) -> np.ndarray:
@@ -326,7 +337,7 @@ def _recover(frames, t, method, valid, per_method, *, allowed) -> ResponseCurve:
     test_idx = np.flatnonzero(~train)[:: max(1, (H * W) // 400_000)]
     tv = train[None] if valid is None else (np.asarray(valid, bool) & train[None])
     tv = np.broadcast_to(tv, (len(frames), H, W))
-    as_code_stack(frames, t, valid)  # bad input (sizes, dtype) fails here, clearly
+    check_frames(frames, t, valid)  # bad input (sizes, dtype) fails here, clearly
     candidates = {}
     failures = []
     names = [n for a in allowed for n in ((a,) if a == "srgb" else (a, f"{a} shared"))]

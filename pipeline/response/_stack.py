@@ -12,6 +12,33 @@ from pipeline.response.curve import ResponseError
 MAX_LEVELS = 1024
 
 
+def check_frames(
+    frames: Sequence[np.ndarray] | np.ndarray,
+    times: Sequence[float],
+    valid: Sequence[np.ndarray] | np.ndarray | None = None,
+) -> None:
+    """The checks of :func:`as_code_stack`, with the same messages, without the stack."""
+    frames = [np.asarray(f) for f in frames]
+    if not frames:
+        raise ResponseError("no frames given")
+    shapes = {f.shape for f in frames}
+    if len(shapes) != 1:
+        raise ResponseError(f"frames differ in size: {sorted(shapes)}")
+    t = np.asarray(times, dtype=np.float64)
+    if t.shape != (len(frames),):
+        raise ResponseError(f"{t.size} exposure times for {len(frames)} frames")
+    if not np.all(np.isfinite(t)) or np.any(t <= 0):
+        raise ResponseError("exposure times must be finite and positive")
+    if frames[0].dtype not in (np.uint8, np.uint16) or len({f.dtype for f in frames}) != 1:
+        raise ResponseError(
+            f"response recovery needs 8- or 16-bit code values, not {frames[0].dtype}; float "
+            "frames are linear: use the linear response"
+        )
+    if valid is not None and np.asarray(valid).size != len(frames) * int(
+            np.prod(frames[0].shape[:2])):  # fmt: skip
+        raise ResponseError("the valid mask must be (frames, height, width)")
+
+
 def as_code_stack(
     frames: Sequence[np.ndarray] | np.ndarray,
     times: Sequence[float],

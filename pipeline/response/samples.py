@@ -154,13 +154,16 @@ def histogram_frames(
     common = None if valid is None else np.asarray(valid, bool).reshape(-1, H, W).all(0)
     code_max = int(np.iinfo(arrs[0].dtype).max)
     q = (np.arange(quantiles, dtype=np.float64) + 0.5) / quantiles
+    from pipeline.response._kernels import channel_histograms
+
+    mask = np.zeros((0, 0), np.uint8) if common is None else common.astype(np.uint8)
     out = []
     for f in arrs:
         virtual = np.zeros((1, quantiles, C), f.dtype)
+        hists = np.empty((C, code_max + 1), np.int64)
+        channel_histograms(np.ascontiguousarray(f), mask, hists)
         for c in range(C):
-            ch = f[:, :, c] if common is None else f[:, :, c][common]
-            hist = np.bincount(np.ravel(ch), minlength=code_max + 1)
-            cdf = np.cumsum(hist, dtype=np.int64)
+            cdf = np.cumsum(hists[c], dtype=np.int64)
             if cdf[-1] == 0:
                 continue
             virtual[0, :, c] = np.searchsorted(cdf, q * cdf[-1], side="left")

@@ -8,7 +8,7 @@ directory (frames plus exposures from its journal) plugs in there as another res
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
 
@@ -65,9 +65,16 @@ def _merge_session(
                        err=True)  # fmt: skip
 
 
-def _bracket_inputs(images: list[Path], times: str | None) -> tuple[list[Path], list[float]]:
-    """Frame paths and exposure times from the arguments (EXIF, list file or --times)."""
-    from pipeline.io import read_image, read_raw, resolve_times
+def _bracket_inputs(
+    images: list[Path], times: str | None
+) -> tuple[list[Path], list[float], list[Any]]:
+    """Frame paths, exposure times (EXIF, list file or --times) and what was read.
+
+    Nothing is decoded twice: LDR and float frames give their metadata from the file
+    header (``pipeline.io.read_meta``); raw frames are read once here and returned
+    (the third list holds an ``ImageMeta`` or a ``RawFrame`` per frame).
+    """
+    from pipeline.io import read_meta, read_raw, resolve_times
     from pipeline.io.raw import is_raw
 
     if not images:
@@ -80,13 +87,30 @@ def _bracket_inputs(images: list[Path], times: str | None) -> tuple[list[Path], 
             )
         if not p.is_file():
             raise ConfigError(f"{p}: no such file")
-    exif: list[float | None] = []
-    for p in images:
-        if is_raw(p):
-            exif.append(read_raw(p).exposure_time)
-        else:
-            exif.append(read_image(p)[1].exposure_time)
-    return images, resolve_times(images, times, exif)
+    read = [read_raw(p) if is_raw(p) else read_meta(p) for p in images]
+    exif = [r.exposure_time for r in read]
+    return images, resolve_times(images, times, exif), read
+
+
+def _decode_all(paths: list[Path], metas: list[Any]) -> list[Any]:
+    """Every frame's samples, decoded once, two at a time where there are two cores.
+
+    Integer files give their code values (uint8 / uint16), float files linear values.
+    """
+    import os
+    from concurrent.futures import ThreadPoolExecutor
+
+    from pipeline.io import read_codes, read_image
+
+    def one(item):
+        path, meta = item
+        return read_image(path)[0] if meta.is_float else read_codes(path)[0]
+
+    workers = max(1, min(len(paths), os.cpu_count() or 1))
+    if workers == 1:
+        return [one(item) for item in zip(paths, metas, strict=True)]
+    with ThreadPoolExecutor(workers) as pool:  # the decoders release the GIL
+        return list(pool.map(one, zip(paths, metas, strict=True)))
 
 
 def _load_ldr(paths: list[Path]):
@@ -162,7 +186,7 @@ def merge_command(
         check_writable_dir(ghost_mask, "--ghost-mask")
     import numpy as np
 
-    from pipeline.io import ImageMeta, read_raw, write_image
+    from pipeline.io import ImageMeta, write_image
     from pipeline.io.raw import is_raw
     from pipeline.merge import FLAG_NAMES, merge, merge_raw
     from pipeline.response import load_response
@@ -171,40 +195,29 @@ def merge_command(
         _merge_session(images[0], output, weights=weights, align=align, deghost=deghost,
                        half=half, confidence=confidence, preview=preview)  # fmt: skip
         return
-    paths, t = _bracket_inputs(list(images), times)
+    paths, t, read = _bracket_inputs(list(images), times)
     raw_flags = {is_raw(p) for p in paths}
     if len(raw_flags) != 1:
         raise ConfigError("mix of raw and non-raw frames: merge one kind at a time")
     if raw_flags == {True}:
-        raws = [read_raw(p) for p in paths]
-        result = merge_raw(raws, t, weights=weights, align=align, deghost=deghost)
-        meta = ImageMeta(make=raws[0].make, model=raws[0].model, iso=raws[0].iso,
-                         f_number=raws[0].f_number,
+        result = merge_raw(read, t, weights=weights, align=align, deghost=deghost)
+        meta = ImageMeta(make=read[0].make, model=read[0].model, iso=read[0].iso,
+                         f_number=read[0].f_number,
                          chromaticities=result.info.get("chromaticities"))  # fmt: skip
     else:
-        from pipeline.io import read_image as _read
-        from pipeline.merge import FileSource
-        from pipeline.response import recover_response
+        if len({m.is_float for m in read}) != 1:
+            raise ConfigError("mix of float (HDR) and integer frames: merge one kind at a time")
+        frames = _decode_all(paths, read)
+        curve = response if response in ("auto", "linear") else load_response(response)
+        if curve == "auto" and not read[0].is_float and sampling != "histogram":
+            from pipeline.response import recover_response
 
-        metas = [_read(p)[1] for p in paths]
-        if response == "auto" and not metas[0].is_float:
-            # The response needs samples, not whole frames: recover it from a 2x
-            # decimated copy, then stream the full-resolution merge from the files.
-            # (Histogram samples are counted over every pixel: no decimation needed.)
-            frames, _ = _load_ldr(paths)
-            step = 1 if sampling == "histogram" else 2
-            curve = recover_response([f[::step, ::step] for f in frames], t, sampling=sampling)
-            del frames
-        else:
-            curve = response if response in ("auto", "linear") else load_response(response)
-        sources = [FileSource(p) for p in paths]
-        try:
-            result = merge(sources, t, response=curve, weights=weights, align=align,
-                           deghost=deghost)  # fmt: skip
-        finally:
-            for src in sources:
-                src.close()
-        m0 = metas[0]
+            # Pixel samples need no full resolution: a 2x decimated copy is enough.
+            curve = recover_response([f[::2, ::2] for f in frames], t, sampling=sampling)
+        result = merge(frames, t, response=curve, weights=weights, align=align,
+                       deghost=deghost)  # fmt: skip
+        del frames
+        m0 = read[0]
         meta = ImageMeta(make=m0.make, model=m0.model, iso=m0.iso, f_number=m0.f_number)
     if not np.isfinite(result.radiance).all():  # defensive: the merge guarantees this
         raise DataError("merge produced non-finite values")
@@ -257,7 +270,7 @@ def response_command(
     _check_sampling(sampling)
     from pipeline.response import heldout_error, recover_response, save_response
 
-    paths, t = _bracket_inputs(list(images), times)
+    paths, t, _ = _bracket_inputs(list(images), times)
     frames, metas = _load_ldr(paths)
     if any(m.is_float for m in metas):
         raise ConfigError("response recovery needs 8- or 16-bit frames (float data is linear)")

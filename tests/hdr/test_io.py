@@ -34,7 +34,8 @@ def test_exr_float_round_trip_keeps_metadata_and_confidence(tmp_path):
     assert back.shape == (6, 9, 4)
     assert m.channels == ("R", "G", "B", "confidence")
     np.testing.assert_array_equal(back[..., :3], img)
-    np.testing.assert_array_equal(back[..., 3], conf)
+    # the confidence channel is stored as half: a weight in [0, 1] to 1e-3
+    np.testing.assert_array_equal(back[..., 3], conf.astype(np.float16).astype(np.float32))
     assert m.exposure_time == pytest.approx(1 / 250)
     assert m.f_number == 8.0
     assert m.iso == 200
