@@ -96,9 +96,23 @@ def _pyramid(grey: np.ndarray, levels: int) -> list[np.ndarray]:
 
 
 def noise_sigma(grey: np.ndarray) -> float:
-    """Robust per-pixel noise estimate: MAD of horizontal neighbour differences / sqrt 2."""
-    d = np.diff(grey[:, ::1], axis=1).ravel()
+    """Robust per-pixel noise estimate: MAD of horizontal neighbour differences / sqrt 2.
+
+    From at most :data:`STAT_SAMPLES` differences (whole rows, evenly spaced).
+    """
+    step = max(1, grey.size // STAT_SAMPLES)
+    d = np.diff(grey[::step], axis=1).ravel()
     return float(1.4826 * np.median(np.abs(d - np.median(d))) / np.sqrt(2.0))
+
+
+#: Samples the robust statistics (noise, percentiles, thresholds) of a frame use.
+STAT_SAMPLES = 1 << 16
+
+
+def _sample(g: np.ndarray) -> np.ndarray:
+    """At most about :data:`STAT_SAMPLES` pixels of ``g``, evenly spread, for statistics."""
+    flat = g.reshape(-1)
+    return flat[:: max(1, flat.size // STAT_SAMPLES)]
 
 
 def _levels(shape: tuple[int, ...], max_shift: int) -> int:
@@ -149,8 +163,7 @@ def shift_between(
         tb, eb = mtb(img, tol_i, thr_i)
         sy, sx = int(start[0]), int(start[1])
         window = range(-radius, radius + 1)
-        errors = {(sy + a, sx + b): _error(tb_r, eb_r, tb, eb, (sy + a, sx + b))
-                  for a in window for b in window}  # fmt: skip
+        errors = _errors(tb_r, eb_r, tb, eb, [(sy + a, sx + b) for a in window for b in window])
         dy, dx = min(errors, key=lambda k: (errors[k], abs(k[0]) + abs(k[1])))
         return _subpixel(tb_r, eb_r, tb, eb, dy, dx, errors, min_gain, significance)
     levels = _levels(ref.shape, max_shift)
@@ -197,13 +210,18 @@ def _subpixel(  # noqa: PLR0917
     return dy + fy, dx + fx
 
 
-def _central_crop(grey: np.ndarray, max_pixels: int) -> np.ndarray:
-    g = np.asarray(grey, np.float32)
-    H, W = g.shape
+def central_window(shape: tuple[int, int], max_pixels: int) -> tuple[slice, slice]:
+    """Rows and columns of the central crop of at most ``max_pixels`` (at least 32 a side)."""
+    H, W = shape[:2]
     f = min(1.0, float(np.sqrt(max_pixels / max(H * W, 1))))
     h, w = max(32, int(H * f)), max(32, int(W * f))
     y0, x0 = (H - h) // 2, (W - w) // 2
-    return g[max(0, y0) : y0 + h, max(0, x0) : x0 + w]
+    return slice(max(0, y0), y0 + h), slice(max(0, x0), x0 + w)
+
+
+def _central_crop(grey: np.ndarray, max_pixels: int) -> np.ndarray:
+    g = np.asarray(grey, np.float32)
+    return g[central_window(g.shape, max_pixels)]
 
 
 def _common_quantile(a: tuple[float, float], b: tuple[float, float]) -> tuple[float, float]:
@@ -237,6 +255,7 @@ def estimate_shifts(
     min_shift: float = 0.5,
     tolerance: float | None = None,
     max_pixels: int = 2_000_000,
+    refine_pixels: int = 500_000,
 ) -> Alignment:
     """Shifts of every grey frame to ``greys[reference]``.
 
@@ -267,12 +286,12 @@ def estimate_shifts(
         (each frame's band also covers 3 sigma of its own noise).
     max_pixels : int
         The search runs on a 2^k downsampled copy at most this big; shifts are scaled
-        back (refined at full resolution on a central crop of this many pixels).
+        back and refined at full resolution on a central crop of ``refine_pixels``.
+    refine_pixels : int
+        Size of that crop.
     """
     ref = np.asarray(greys[reference], np.float32)
-    scale = 1
-    while ref.size / (scale * scale) > max_pixels:
-        scale *= 2
+    scale = search_scale(ref.shape, max_pixels)
 
     def prep(g: np.ndarray) -> np.ndarray:
         g = np.asarray(g, np.float32)
@@ -282,13 +301,52 @@ def estimate_shifts(
             s //= 2
         return g
 
-    small = [prep(g) for g in greys]
+    window = central_window(ref.shape, refine_pixels)
+    return register(
+        [prep(g) for g in greys],
+        [np.asarray(g, np.float32)[window] for g in greys] if scale > 1 else None,
+        scale,
+        reference,
+        times=times,
+        max_shift=max_shift,
+        min_shift=min_shift,
+        tolerance=tolerance,
+    )
+
+
+def search_scale(shape: tuple[int, ...], max_pixels: int) -> int:
+    """The power of two a frame of ``shape`` is downsampled by for the search."""
+    scale = 1
+    while shape[0] * shape[1] / (scale * scale) > max_pixels:
+        scale *= 2
+    return scale
+
+
+def register(
+    small: Sequence[np.ndarray],
+    crops: Sequence[np.ndarray] | None,
+    scale: int,
+    reference: int,
+    *,
+    times: Sequence[float] | None = None,
+    max_shift: int = 64,
+    min_shift: float = 0.5,
+    tolerance: float | None = None,
+) -> Alignment:
+    """:func:`estimate_shifts` from the frames already downsampled by ``scale``.
+
+    ``small`` are the greys halved ``log2(scale)`` times (as :func:`_downsample`
+    does), ``crops`` the full-resolution greys of one central window (None when
+    ``scale`` is 1): callers that can produce both in one pass over the frames skip
+    the full-size grey images.
+    """
+    stats = [_sample(g) for g in small]
     tol = tolerance if tolerance is not None else 0.015 * float(np.ptp(small[reference]) or 1.0)
     # Each bitmap also excludes what its own noise can flip (3 sigma): a dark, noisy
     # frame must not produce a confident but random shift.
     tols = [max(tol, 3.0 * noise_sigma(g)) for g in small]
     clipped = []
-    for g in small:
+    for g in stats:
         # The floor and top from percentiles, not min / max: film fog and grain, or a
         # few hot pixels, put the extremes far outside where the clipped pixels sit.
         # Within two bands of either counts as clipped: a threshold closer would put
@@ -307,7 +365,7 @@ def estimate_shifts(
         return pyramids[j]
 
     key = np.log(np.asarray(times, np.float64)) if times is not None else \
-        np.log(np.maximum([float(g.mean()) for g in small], 1e-30))  # fmt: skip
+        np.log(np.maximum([float(g.mean()) for g in stats], 1e-30))  # fmt: skip
     by_distance = np.argsort(np.abs(key - key[reference]), kind="stable")
     total: dict[int, tuple[float, float]] = {reference: (0.0, 0.0)}
     for j in (int(i) for i in by_distance if i != reference):
@@ -320,7 +378,7 @@ def estimate_shifts(
             nearest = min(total, key=lambda i: abs(key[i] - key[j]))
             total[j] = total[nearest]
             continue
-        thr = (float(np.quantile(small[k], q)), float(np.quantile(small[j], q)))
+        thr = (float(np.quantile(stats[k], q)), float(np.quantile(stats[j], q)))
         bits_k = [mtb(p, tols[k] / 2**lev, thr[0]) for lev, p in enumerate(pyramid(k))]
         bits_j = [mtb(p, tols[j] / 2**lev, thr[1]) for lev, p in enumerate(pyramid(j))]
         dy, dx, cost = _search(bits_k, bits_j, levels, reach=search, significance=scale == 1)
@@ -334,19 +392,19 @@ def estimate_shifts(
             if other[2] < cost:
                 dy, dx, cost = other
         if scale > 1:
-            # A sub-pixel offset on the downsampled copy is `scale` pixels of guess:
-            # refine at full resolution on a central crop of at most max_pixels.
-            fk, fj = _central_crop(greys[k], max_pixels), _central_crop(greys[j], max_pixels)
+            # The downsampled search's sub-pixel offset is good to about half a coarse
+            # pixel: refine within scale / 2 + 1 pixels at full resolution, on the crop.
+            fk, fj = crops[k], crops[j]
             t_k = max(tol, 3.0 * noise_sigma(fk))
             t_j = max(tol, 3.0 * noise_sigma(fj))
             start = (round(dy * scale), round(dx * scale))
-            dy, dx = shift_between(fk, fj, tolerance=(t_k, t_j), start=start, radius=scale,
-                                   thresholds=thr)  # fmt: skip
+            dy, dx = shift_between(fk, fj, tolerance=(t_k, t_j), start=start,
+                                   radius=max(1, scale // 2), thresholds=thr)  # fmt: skip
         if np.hypot(dy, dx) < min_shift:  # each link as a shift of its own: a chain
             dy = dx = 0.0  # of sub-pixel noise must not add up to a "detected" shift
         total[j] = (total[k][0] + dy, total[k][1] + dx)
     shifts: list[tuple[float, float]] = []
-    for j in range(len(greys)):
+    for j in range(len(small)):
         dy, dx = total[j]
         if np.hypot(dy, dx) < min_shift:
             dy = dx = 0.0
@@ -396,4 +454,13 @@ def _search(
     return fy, fx, int(cost)
 
 
-__all__ = ["Alignment", "estimate_shifts", "mtb", "noise_sigma", "shift_between"]
+__all__ = [
+    "Alignment",
+    "central_window",
+    "estimate_shifts",
+    "mtb",
+    "noise_sigma",
+    "register",
+    "search_scale",
+    "shift_between",
+]

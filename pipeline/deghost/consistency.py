@@ -13,11 +13,13 @@ HDR reconstruction", SIGGRAPH Asia 2013 (Sec. 4), reduced to a single reference.
 
 A clipped (or dark) reference sample is a censored observation, not a missing one: it
 says the radiance at the reference's instant was at least (at most) the value of the
-clipping code. A frame whose estimate lies below ``bound_factor`` times that lower
-bound (above ``1 / bound_factor`` times the upper one), beyond its noise, saw
-something else there: a bright object that moved in front of the background is
-found even though the reference itself cannot measure it. Where every valid frame
-contradicts the bound, the consistent value is the bound itself (flagged saturated).
+clipping code; a dark sample counts as a bound only where every channel of the
+reference is dark (a dim channel beside lit ones is noise pushed to zero). A frame
+whose estimate lies below ``bound_factor`` times that lower bound (above
+``1 / bound_factor`` times the upper one), beyond its noise, saw something else
+there: a bright object that moved in front of the background is found even though
+the reference itself cannot measure it. Where every valid frame contradicts the
+bound, the consistent value is the bound itself (flagged saturated).
 
 The per-strip test (:func:`consistency_test`) runs inside the merge
 (:mod:`pipeline.merge.engine`), which has every frame at hand; :func:`find_ghosts`
@@ -145,13 +147,19 @@ def consistency_test(
     lower = np.zeros((C, h, W), np.float32)
     upper = np.full((C, h, W), np.inf, np.float32)
     mr = models[r]
+    # A dark sample bounds the radiance from above only where the reference is dark in
+    # every channel: one channel at its floor beside lit ones is a dim colour that
+    # noise pushed to zero, not a bound.
+    all_dark = np.ones((h, W), bool)
     for c in range(C):
-        value, _w, _v, high, low, _f = per_frame[r][c]
+        all_dark &= per_frame[r][c][4]
+    for c in range(C):
+        value, _w, _v, high, _low, _f = per_frame[r][c]
         lower[c] = np.where(high, value, 0.0)
         if mr.low is not None and mr.value is not None:
             dark_codes = np.flatnonzero(mr.low[c])
             if dark_codes.size and dark_codes[-1] + 1 < len(mr.value[c]):
-                upper[c] = np.where(low, mr.value[c][dark_codes[-1] + 1], np.inf)
+                upper[c] = np.where(all_dark, mr.value[c][dark_codes[-1] + 1], np.inf)
 
     def scale(j: int) -> float:
         return params.scales[j] if params.scales is not None else 1.0

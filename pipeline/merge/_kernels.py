@@ -497,16 +497,19 @@ def _consist_px(codes, tab, ref_hl, upper_c, r, order, ksig, p, scratch):  # noq
     floor = p[2]
     any_lower = False
     bounded = False
+    all_dark = True  # a dark bound holds only where every channel is dark
+    for c in range(C):
+        all_dark &= (ref_hl[c, codes[r, c]] & 2) != 0
     for c in range(C):
         z = codes[r, c]
         hl = ref_hl[c, z]
         lower = tab[r, c, z, 0] if hl & 1 else np.float32(0.0)
         scratch[c, 0] = lower
-        scratch[c, 1] = upper_c[c] if hl & 2 else np.float32(np.inf)
+        scratch[c, 1] = upper_c[c] if all_dark else np.float32(np.inf)
         scratch[c, 4] = np.float32(0.0)
         scratch[c, 5] = np.float32(0.0)
         any_lower |= lower > 0
-        bounded |= hl != 0
+        bounded |= (hl & 1) != 0 or all_dark
     # Bound violations per frame (bit j), then the stand-in reference: the first frame
     # in time order well exposed in every channel (weight > 0 and at least well_exposed
     # times the best weight of a frame not contradicting the bounds) that does not
@@ -664,9 +667,10 @@ def consistency_lut_rgb(  # noqa: PLR0917  # pragma: no cover
             lo0 = tab[ref, 0, z0, 0] if h0 & 1 else zero
             lo1 = tab[ref, 1, z1, 0] if h1 & 1 else zero
             lo2 = tab[ref, 2, z2, 0] if h2 & 1 else zero
-            up0 = upper[0] if h0 & 2 else inf
-            up1 = upper[1] if h1 & 2 else inf
-            up2 = upper[2] if h2 & 2 else inf
+            dark3 = ((h0 & 2) != 0) & ((h1 & 2) != 0) & ((h2 & 2) != 0)
+            up0 = upper[0] if dark3 else inf
+            up1 = upper[1] if dark3 else inf
+            up2 = upper[2] if dark3 else inf
             any_lower = (lo0 > 0) | (lo1 > 0) | (lo2 > 0)
             viol_bits = 0
             if (h0 != 0) | (h1 != 0) | (h2 != 0) | negative:
@@ -781,3 +785,40 @@ def consistency_lut_mosaic(  # noqa: PLR0917  # pragma: no cover
 
 #: False when no cache location was usable: the kernels then compile in each process.
 CACHED = _jit.CACHED
+
+
+@_compiled
+def grey_downsampled(chans, k, out):  # pragma: no cover - compiled
+    """:func:`grey_mean` halved ``k`` times, in one pass, to the bit.
+
+    The grey image of :func:`grey_mean`, then ``k`` times the 2x2 mean of
+    :func:`pipeline.align._kernels.halve` (``0.25 * (((a + b) + c) + d)`` in float32, an
+    odd last row or column dropped), without the full-size grey image: each output row
+    computes its ``2^k`` input rows of grey in a small buffer and halves them in place.
+    ``out`` is (H >> k, W >> k) float32.
+    """
+    s = 1 << k
+    hs, ws = out.shape
+    W = chans[0].shape[1]
+    n = np.float32(len(chans))
+    q = np.float32(0.25)
+    for Y in nb.prange(hs):
+        buf = np.empty((s, W), np.float32)
+        for r in range(s):
+            y = Y * s + r
+            for x in range(W):
+                acc = np.float32(0.0)
+                for c in range(len(chans)):
+                    acc += np.float32(chans[c][y, x])
+                buf[r, x] = acc / n
+        rows, cols = s, W
+        for _ in range(k):
+            rows, cols = rows // 2, cols // 2
+            for r in range(rows):
+                for x in range(cols):
+                    t = buf[2 * r, 2 * x] + buf[2 * r + 1, 2 * x]
+                    t += buf[2 * r, 2 * x + 1]
+                    t += buf[2 * r + 1, 2 * x + 1]
+                    buf[r, x] = q * t
+        for x in range(ws):
+            out[Y, x] = buf[0, x]

@@ -7,7 +7,12 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from pipeline.align.ward2003 import estimate_shifts
+from pipeline.align.ward2003 import (
+    central_window,
+    estimate_shifts,
+    register,
+    search_scale,
+)
 from pipeline.deghost.consistency import (
     DeghostParams,
     feather,
@@ -82,6 +87,40 @@ def _grey(source: FrameSource) -> np.ndarray:
     return g / max(1, len(use))
 
 
+#: The alignment search runs on a copy downsampled to at most this many pixels.
+ALIGN_PIXELS = 2_000_000
+#: ... and refines at full resolution on a central crop of this many.
+REFINE_PIXELS = 500_000
+
+
+def _align(sources: Sequence[FrameSource], ref: int, t: np.ndarray):
+    """Ward 2003 shifts of the frames' grey images (:mod:`pipeline.align.ward2003`).
+
+    Integer frames go through one compiled pass per frame that makes the downsampled
+    grey image the search runs on (and the central crop it refines on), to the bit
+    what :func:`estimate_shifts` computes from full-size grey images, without them.
+    """
+    H, W, C = sources[0].shape
+    if np.dtype(sources[0].dtype).kind not in "ui":
+        return estimate_shifts([_grey(s) for s in sources], ref, times=t)
+    scale = search_scale((H, W), ALIGN_PIXELS)
+    k = scale.bit_length() - 1
+    window = central_window((H, W), REFINE_PIXELS)
+    small, crops = [], []
+    for src in sources:
+        chans = src.channels(0, H)
+        use = tuple(np.asarray(ch) for ch in (chans[: min(C, 3)] if C != 4 else chans))
+        g = np.empty((H >> k, W >> k), np.float32)
+        _kernels.grey_downsampled(use, k, g)
+        small.append(g)
+        if scale > 1:
+            crop = np.empty((window[0].stop - window[0].start, window[1].stop - window[1].start),
+                            np.float32)  # fmt: skip
+            _kernels.grey_mean(tuple(ch[window] for ch in use), crop)
+            crops.append(crop)
+    return register(small, crops if scale > 1 else None, scale, ref, times=t)
+
+
 def _finish(
     parts: dict,
     *,
@@ -93,11 +132,17 @@ def _finish(
     radiance = parts["radiance"]
     flags = parts["flags"]
     ghost_alpha = np.zeros(flags.shape, np.float32)
+    blended = False
     if params is not None:
-        mask = find_ghosts(parts["ghost_count"], params, excess=parts.get("ghost_excess"),
-                           violation=parts.get("ghost_violation"))  # fmt: skip
+        if parts.get("ghost_skipped"):  # the subgrid test left no chance of motion
+            mask = None
+            info["deghost_test"] = "subgrid only (no candidates)"
+        else:
+            mask = find_ghosts(parts["ghost_count"], params, excess=parts.get("ghost_excess"),
+                               violation=parts.get("ghost_violation"))  # fmt: skip
         info["motion_found"] = mask is not None
         if mask is not None:
+            blended = True
             ghost_alpha = feather(mask, params.feather_px)
             a = ghost_alpha[:, :, None]
             radiance = radiance + a * (parts["consistent"] - radiance)
@@ -107,7 +152,7 @@ def _finish(
                 flags = flags | np.where(mask & bound, SATURATED, 0).astype(np.uint8)
     info["deghost"] = deghost
     variance = parts["variance"]
-    if not (parts.get("finite") and params is None):
+    if not (parts.get("finite") and not blended):
         # The numpy engine keeps values finite; this guards the contract cheaply
         # (isfinite is one pass, nan_to_num several). The fused kernel guarantees it
         # already (and no deghost blend ran), so its output skips these passes.
@@ -244,7 +289,7 @@ def merge(
     ref = _reference(t)
     shifts = [(0.0, 0.0)] * len(sources)
     if align == "auto" and len(sources) > 1:
-        alignment = estimate_shifts([_grey(s) for s in sources], ref, times=t)
+        alignment = _align(sources, ref, t)
         info["align_detected"] = alignment.detected
         if alignment.detected:
             shifts = alignment.shifts

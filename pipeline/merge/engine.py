@@ -335,6 +335,8 @@ def _merge_kernel(
         else:
             test = _kernels.consistency_lut_rgb if C == 3 else _kernels.consistency_lut
         tables = _consistency_tables(models, deghost, C)
+    prefilter = deghost is not None and whole and not mosaic and H * W >= PREFILTER_PIXELS
+    if deghost is not None and not prefilter:
         ghost = _ghost_outputs(H, W, C)
         result.update(ghost)
     for y0 in range(0, H, rows):
@@ -345,9 +347,57 @@ def _merge_kernel(
                    else kernel(blocks, wl, ql, out, var, f, tiny))  # fmt: skip
         if flagged:
             _fill_flagged(out, var, f, blocks, models, ends=ends, mosaic=mosaic)
-        if deghost is not None:
+        if deghost is not None and not prefilter:
             test(blocks, *tables, out, *(g[y0:y1] for g in ghost.values()))
+    if prefilter:
+        if not _motion_candidates(test, blocks, tables, radiance, deghost):
+            result["ghost_skipped"] = True  # nothing on the subgrid: no motion
+            return result
+        ghost = _ghost_outputs(H, W, C)
+        result.update(ghost)
+        test(blocks, *tables, radiance, *ghost.values())
     return result
+
+
+#: In-memory brackets of at least this many pixels are first tested on a subgrid.
+PREFILTER_PIXELS = 1 << 20
+#: The subgrid's step, pixels, on each axis.
+PREFILTER_STEP = 4
+
+
+def _motion_candidates(test, blocks, tables, out, params: DeghostParams) -> bool:
+    """Whether the consistency test on a ``PREFILTER_STEP`` subgrid leaves a chance of motion.
+
+    That is, of :func:`pipeline.deghost.consistency.find_ghosts` finding a mask, whose
+    rules are applied here to the subgrid, each one weaker than at full resolution:
+    regions of tolerance rejections (8-connected on the subgrid, no opening, no least
+    area) kept when at least half their samples reach ``min_excess``; bound violations
+    kept when a neighbouring sample violates too (a violation must survive an opening
+    ``bound_open_px`` wide, which an isolated sample 4 px from the next cannot). What
+    is kept, were it a mask, must reach a quarter of ``min_fraction`` (the mask needs
+    all of it at full resolution); else there is no motion and the full-resolution
+    test, the ghost masks and their morphology are skipped.
+    """
+    import cv2
+
+    k = PREFILTER_STEP
+    sub = tuple(b[::k, ::k] for b in blocks)
+    o = np.ascontiguousarray(out[::k, ::k])
+    h, w, c = o.shape
+    ghost = _ghost_outputs(h, w, c)
+    test(sub, *tables, o, *ghost.values())
+    rejected = (ghost["ghost_count"] > 0).astype(np.uint8)
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(rejected, connectivity=8)
+    high = np.bincount(labels[ghost["ghost_excess"] >= params.min_excess], minlength=n)
+    keep = 2 * high >= stats[:, cv2.CC_STAT_AREA]
+    keep[0] = False
+    kept = int(stats[keep, cv2.CC_STAT_AREA].sum())
+    viol = ghost["ghost_violation"].astype(np.uint8)
+    if viol.any():
+        around = cv2.filter2D(viol, -1, np.ones((3, 3), np.float32),
+                              borderType=cv2.BORDER_CONSTANT)  # fmt: skip
+        kept += int(np.count_nonzero(viol & (around >= 2)))
+    return kept >= 0.25 * params.min_fraction * h * w
 
 
 #: :func:`consistency_test` output -> merge_strips result key (also the kernel's order)

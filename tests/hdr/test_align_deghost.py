@@ -245,3 +245,47 @@ def test_memorial_translated_by_hand_is_registered_frame_by_frame(memorial_greys
         assert np.hypot(a.shifts[j][0] - true[j][0], a.shifts[j][1] - true[j][1]) < 0.4, j
     for j in set(range(16)) - set(measured):
         assert a.shifts[j] == a.shifts[9], (j, a.shifts[j])
+
+
+@pytest.mark.parametrize("k", [0, 1, 2, 3])
+@pytest.mark.parametrize("shape", [(37, 53, 3), (64, 40, 3), (33, 70, 4)])
+def test_downsampled_grey_in_one_pass_gives_the_bits_of_grey_then_halving(k, shape):
+    from pipeline.align import ward2003
+    from pipeline.merge import ArraySource, _kernels
+    from pipeline.merge.bracket import _grey
+
+    rng = np.random.default_rng(k)
+    frame = rng.integers(0, 256, shape).astype(np.uint8)
+    want = _grey(ArraySource(frame))
+    for _ in range(k):
+        want = ward2003._downsample(want)
+    chans = tuple(frame[..., c] for c in range(shape[2] if shape[2] == 4 else 3))
+    got = np.empty((shape[0] >> k, shape[1] >> k), np.float32)
+    _kernels.grey_downsampled(chans, k, got)
+    np.testing.assert_array_equal(got.view(np.uint32), want.view(np.uint32))
+
+
+def test_merge_alignment_from_one_pass_equals_estimate_shifts_on_full_greys():
+    """merge() registers from grey images made in one pass at the search scale; the
+    shifts are those estimate_shifts finds from full-size grey images (search on a 4x
+    downsampled copy, refinement on the central crop)."""
+    import cv2
+
+    from pipeline.merge import ArraySource
+    from pipeline.merge.bracket import _align, _grey
+
+    rng = np.random.default_rng(2)
+    h, w = 1700, 2400  # 4 MP: searched at half size
+    field = cv2.resize(rng.random((h // 16, w // 16, 3)).astype(np.float32), (w + 40, h + 40))
+    times = [1 / 4, 1 / 2, 1.0]
+    shifts = [(3, -5), (0, 0), (-4, 2)]
+    frames = []
+    for (dy, dx), t in zip(shifts, times, strict=True):
+        crop = field[20 + dy : 20 + dy + h, 20 + dx : 20 + dx + w]
+        frames.append(np.clip(crop * 255 * t * 1.5, 0, 255).astype(np.uint8))
+    sources = [ArraySource(f) for f in frames]
+    got = _align(sources, 1, np.array(times))
+    want = estimate_shifts([_grey(s) for s in sources], 1, times=times)
+    assert got.shifts == want.shifts and got.detected
+    for (dy, dx), (gy, gx) in zip(shifts, got.shifts, strict=True):
+        assert abs(gy - dy) <= 0.6 and abs(gx - dx) <= 0.6

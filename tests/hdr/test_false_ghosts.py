@@ -150,3 +150,29 @@ def test_moving_disc_is_still_caught(velocity, path):
     near = cv2.dilate(moved.astype(np.uint8), np.ones((13, 13), np.uint8)).astype(bool)
     assert ghost[moved & ~masks[2]].mean() > 0.6
     assert ghost[~near].mean() < 0.02
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("scene", ["static", "moving"])
+def test_subgrid_prefilter_changes_nothing_but_the_time(scene, monkeypatch):
+    """Brackets of a megapixel or more are first tested on a 4 px subgrid: a static one
+    then skips the full test (same result as running it), a moving one runs it (same
+    mask as without the prefilter)."""
+    from pipeline.merge import engine
+    from simulators.scenes import SkyEnvironment
+    from simulators.scenes.variation import Moving
+    from simulators.shoot import shoot_bracket
+
+    times = [1 / 1000, 1 / 250, 1 / 60, 1 / 15, 1 / 4]
+    sky = SkyEnvironment(seed=0)
+    world = sky if scene == "static" else Moving(sky, velocity=(0.15, 0.0))
+    b = shoot_bracket(world, times, width=1280, height=854, seed=1, formats=("jpeg",))
+    frames = [f.rgb8 for f in b.frames]
+    assert frames[0].shape[0] * frames[0].shape[1] >= engine.PREFILTER_PIXELS
+    fast = merge(frames, times, align="off")
+    monkeypatch.setattr(engine, "PREFILTER_PIXELS", 1 << 40)
+    full = merge(frames, times, align="off")
+    np.testing.assert_array_equal(fast.flags, full.flags)
+    np.testing.assert_array_equal(fast.radiance, full.radiance)
+    assert fast.info["motion_found"] is (scene == "moving")
+    assert ("deghost_test" in fast.info) is (scene == "static")
