@@ -10,7 +10,7 @@ image pyramid, testing the 9 neighbours of the doubled shift at each level (Sec.
 Sub-pixel refinement (not in the paper): at the finest level, an equiangular (V) fit
 through the error at the best shift and its two neighbours on each axis gives the
 fractional offset. A shift is reported as *detected* only when its magnitude reaches
-``min_shift`` pixels; a rig-mounted bracket thus comes back as "no shift" and is never
+``min_shift`` pixels on an axis; a rig-mounted bracket thus comes back as "no shift" and is never
 resampled.
 
 Beyond the paper, for brackets whose ends are mostly clipped (see
@@ -280,7 +280,8 @@ def estimate_shifts(
     max_shift : int
         Largest shift searched per link of the chain, pixels.
     min_shift : float
-        A total shift below this magnitude is "not detected" (reported as 0).
+        A shift below this on both axes is "not detected" (reported as 0), for each
+        link of the chain and for the total.
     tolerance : float, optional
         Exclusion band around the threshold; default 1.5% of the reference's grey range
         (each frame's band also covers 3 sigma of its own noise).
@@ -400,13 +401,13 @@ def register(
             start = (round(dy * scale), round(dx * scale))
             dy, dx = shift_between(fk, fj, tolerance=(t_k, t_j), start=start,
                                    radius=max(1, scale // 2), thresholds=thr)  # fmt: skip
-        if np.hypot(dy, dx) < min_shift:  # each link as a shift of its own: a chain
+        if max(abs(dy), abs(dx)) < min_shift:  # each link a shift of its own: a chain
             dy = dx = 0.0  # of sub-pixel noise must not add up to a "detected" shift
         total[j] = (total[k][0] + dy, total[k][1] + dx)
     shifts: list[tuple[float, float]] = []
     for j in range(len(small)):
         dy, dx = total[j]
-        if np.hypot(dy, dx) < min_shift:
+        if max(abs(dy), abs(dx)) < min_shift:
             dy = dx = 0.0
         shifts.append((float(dy), float(dx)))
     detected = any(s != (0.0, 0.0) for s in shifts)
