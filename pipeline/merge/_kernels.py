@@ -176,6 +176,9 @@ def merge_lut_shared(frames, tab, out, var, flags, tiny):  # noqa: PLR0917  # pr
     J = len(frames)
     h, W, _ = out.shape
     zero = np.float32(0.0)
+    t0 = tab[:, 0]
+    t1 = tab[:, 1]
+    t2 = tab[:, 2]
     counts = np.zeros(h, np.int64)
     for y in nb.prange(h):
         n_flag = 0
@@ -187,16 +190,17 @@ def merge_lut_shared(frames, tab, out, var, flags, tiny):  # noqa: PLR0917  # pr
             for j in range(J):
                 px = frames[j][y, x]
                 a, b, c = px[0], px[1], px[2]
-                w = min(tab[j, 0, a, 1], tab[j, 1, b, 1], tab[j, 2, c, 1])
-                if w > 0:
-                    ww = w * w
-                    d += w
-                    n0 += w * tab[j, 0, a, 0]
-                    n1 += w * tab[j, 1, b, 0]
-                    n2 += w * tab[j, 2, c, 0]
-                    q0 += ww * tab[j, 0, a, 2]
-                    q1 += ww * tab[j, 1, b, 2]
-                    q2 += ww * tab[j, 2, c, 2]
+                # branch-free: a frame with a weightless channel adds w = 0 (its values
+                # are finite), so the sums are those over the frames valid in all three
+                w = min(t0[j, a, 1], t1[j, b, 1], t2[j, c, 1])
+                ww = w * w
+                d += w
+                n0 += w * t0[j, a, 0]
+                n1 += w * t1[j, b, 0]
+                n2 += w * t2[j, c, 0]
+                q0 += ww * t0[j, a, 2]
+                q1 += ww * t1[j, b, 2]
+                q2 += ww * t2[j, c, 2]
             if d > 0:
                 _store_sums(orow, vrow, x, 0, n0, q0, d, tiny)
                 _store_sums(orow, vrow, x, 1, n1, q1, d, tiny)

@@ -544,7 +544,6 @@ def merge_strips(
                 any_finite[c] |= finite
             if shared:
                 w = np.minimum(np.minimum(arrays[0][1], arrays[1][1]), arrays[2][1])
-                w = np.where(w > 0, w, np.float32(0.0))
                 ww = w * w
                 s_den += w
                 for c, (value, _, var, *_rest) in enumerate(arrays):
