@@ -1,7 +1,9 @@
 """HDR merge: accuracy and speed against OpenCV and colour-hdri, same data, same run.
 
-    python bench/merge.py            # full: 384x256 accuracy, 12 and 24 MP speed, Memorial
+    python bench/merge.py            # every table (about 20 minutes on 2 cores)
     python bench/merge.py --quick    # small sizes, 4 Memorial folds (smoke test)
+    python bench/merge.py --only endtoend   # one table: accuracy, speed, memorial,
+                                            # endtoend, ghosts or colour
 
 Rows (one table):
 
@@ -25,7 +27,18 @@ Rows (one table):
   call of the process (loading them), the median includes it as one of the runs.
 * ``memorial``: leave-one-out re-exposure error on Debevec's Memorial Church (16 film
   frames), 8-bit levels on pixels 8..247 (blue border markers excluded), ours beside
-  OpenCV CalibrateDebevec defaults and (samples=1000, lambda=10), + MergeDebevec.
+  OpenCV CalibrateDebevec defaults and (samples=1000, lambda=10), + MergeDebevec; the
+  first row is ``rig merge``'s full defaults (automatic response, align, deghost).
+* ``endtoend``: whole-process ``rig merge`` with its defaults against a plain OpenCV
+  script (read, MTB align, CalibrateDebevec, MergeDebevec, write EXR) on 7 JPEGs at 1,
+  6 and 24 MP, median of 3 in the same run, wall and CPU seconds; the decode and EXR
+  write both pay, and the start-up of each process, measured beside them.
+* ``ghosts``: static brackets (Memorial subsets, brackets rendered from the Memorial
+  radiance through steep curves and 4:2:0 JPEG, the simulator's sky through three
+  curves): fraction of pixels flagged as ghosts (goal < 0.5%); the simulator's moving
+  disc: recall and false flags away from its path.
+* ``colour``: JPEG-only neutral wedges (worst channel deviation, goal 2%) and colour
+  speckle in the darkest quarter against OpenCV on the same brackets.
 """
 
 from __future__ import annotations
@@ -649,7 +662,15 @@ def memorial(step: int, folds) -> None:
 
         return fit
 
+    def defaults(st, tt, vv):
+        # What `rig merge` does: the automatic response choice, align and deghost auto
+        # (only the marker pixels are kept out of the response, as in every row).
+        curve = recover_response(list(st), tt, valid=vv)
+        res = merge(list(st), tt, response=curve)
+        return res.radiance, curve.to_codes
+
     variants = [
+        ("hdrig full defaults (auto response, align, deghost)", defaults),
         ("hdrig Debevec (defaults: histogram samples)", ours()),
         ("hdrig Debevec smoothness 1", ours(smoothness=1.0)),
         ("hdrig Debevec smoothness 10", ours(smoothness=10.0)),
@@ -668,6 +689,321 @@ def memorial(step: int, folds) -> None:
         per_frame, pooled = loo(fit)
         add("memorial leave-one-out", name, size, (time.perf_counter() - t0) / len(folds), None,
             per_frame, f"levels (frame mean); pooled {pooled:.2f}; {len(folds)} folds")  # fmt: skip
+
+
+# ----------------------------------------------------------------------------- end to end
+
+#: The peer of ``rig merge`` with its defaults: a plain OpenCV script (read, MTB align,
+#: CalibrateDebevec, MergeDebevec, write EXR; EXR through OpenImageIO, ZIP, as this
+#: OpenCV build has no EXR writer).
+OPENCV_SCRIPT = r"""
+import sys
+import cv2
+import numpy as np
+import OpenImageIO as oiio
+*files, times, out = sys.argv[1:]
+t = np.array([float(eval(x)) for x in times.split(",")], np.float32)
+imgs = [cv2.imread(f) for f in files]
+cv2.createAlignMTB().process(imgs, imgs)
+resp = cv2.createCalibrateDebevec().process(imgs, t)
+hdr = cv2.createMergeDebevec().process(imgs, t, resp)
+rgb = np.ascontiguousarray(hdr[..., ::-1])
+spec = oiio.ImageSpec(rgb.shape[1], rgb.shape[0], 3, "float")
+spec.attribute("compression", "zip")
+o = oiio.ImageOutput.create(out)
+o.open(out, spec)
+o.write_image(rgb)
+o.close()
+"""
+
+
+def _run(cmd) -> tuple[float, float]:
+    """(wall seconds, CPU seconds of the child: user + system) of one process."""
+    import resource
+    import subprocess
+
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    t0 = time.perf_counter()
+    r = subprocess.run(cmd, capture_output=True, text=True, check=False)
+    wall = time.perf_counter() - t0
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    if r.returncode != 0:
+        raise RuntimeError(f"{cmd[0]} failed: {r.stderr[-500:]}")
+    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    return wall, cpu
+
+
+def _exr(path) -> np.ndarray:
+    import OpenImageIO as oiio  # noqa: N813 - the library's own short name
+
+    inp = oiio.ImageInput.open(str(path))
+    img = inp.read_image(0, 0, 0, 3, "float")
+    inp.close()
+    return np.asarray(img, np.float64)
+
+
+def _write_exr(path, image) -> None:
+    from pipeline.io import write_image
+
+    write_image(path, image)
+
+
+def end_to_end(sizes_mp, runs: int) -> None:
+    """Whole-process ``rig merge`` with its defaults against the OpenCV script.
+
+    7 JPEG frames (quality 95) of the synthetic 1e4:1 scene, 2 stops apart, times
+    given on the command line; both read the files, register, recover a response,
+    merge and write a float EXR. Median of ``runs`` interleaved runs after one warm-up
+    each (the warm-up is where numba loads or, the first time, compiles its kernels).
+    CPU = user + system seconds of the process. Floors in the same run: decoding the
+    7 files, and writing the result EXR (both tools do both).
+    """
+    import shutil
+    import tempfile
+
+    import cv2
+
+    rig = shutil.which("rig", path=str(Path(sys.executable).parent))
+    rig_cmd = [rig] if rig else [sys.executable, "-m", "rig.cli.main"]
+    times = ",".join(f"1/{round(1 / t)}" if t < 1 else "1" for t in TIMES7)
+    for mp in sizes_mp:
+        w = round((mp * 1e6 * 1.5) ** 0.5)
+        h = round(w / 1.5)
+        size = f"{w}x{h} JPEG x7"
+        d = Path(tempfile.mkdtemp(prefix="hdrig-e2e-"))
+        try:
+            rng = np.random.default_rng(0)
+            rad = synthetic_scene(h, w)
+            truth = rad * 8.0
+            files = []
+            for j, f in enumerate(gamma_frames(rad, TIMES7, rng)):
+                p = d / f"f{j}.jpg"
+                cv2.imwrite(str(p), np.ascontiguousarray(f[..., ::-1]),
+                            [cv2.IMWRITE_JPEG_QUALITY, 95])  # fmt: skip
+                files.append(str(p))
+            del rad
+            ours = [*rig_cmd, "merge", *files, "--times", times, "-o", str(d / "ours.exr")]
+            peer = [sys.executable, "-c", OPENCV_SCRIPT, *files, times, str(d / "cv.exr")]
+            warm, _ = _run(ours)
+            _run(peer)
+            got = {"ours": [], "cv": []}
+            for _ in range(runs):
+                got["ours"].append(_run(ours))
+                got["cv"].append(_run(peer))
+            med = {k: (statistics.median(a for a, _ in v), statistics.median(c for _, c in v))
+                   for k, v in got.items()}  # fmt: skip
+            err_ours = errors(_exr(d / "ours.exr"), truth)
+            err_cv = errors(_exr(d / "cv.exr"), truth)
+            t_dec, _, _ = measure(lambda paths=files: [cv2.imread(f) for f in paths], runs)
+            img = np.ascontiguousarray(_exr(d / "cv.exr"), np.float32)
+            t_wr, _, _ = measure(lambda im=img, out=d / "floor.exr": _write_exr(out, im), runs)
+            ratio = med["cv"][0] / med["ours"][0]
+            case = f"end to end {mp:g} MP"
+            add(case, "rig merge (defaults), whole process", size, med["ours"][0], None, err_ours,
+                f"CPU {med['ours'][1]:.2f} s; {ratio:.2f}x the OpenCV script's speed; "
+                f"warm-up {warm:.1f} s")  # fmt: skip
+            add(case, "OpenCV script (read, MTB, Debevec, EXR)", size, med["cv"][0], None, err_cv,
+                f"CPU {med['cv'][1]:.2f} s")  # fmt: skip
+            add(case, "  floor: decode the 7 JPEGs (cv2, serial)", size, t_dec, None, None,
+                "both tools pay it")  # fmt: skip
+            add(case, "  floor: write the float EXR (zip:1)", size, t_wr, None, None,
+                "both tools pay it (OpenCV's at the default zip level)")  # fmt: skip
+        finally:
+            shutil.rmtree(d, ignore_errors=True)
+    _startup_floor(runs)
+
+
+def _startup_floor(runs: int) -> None:
+    """What a process pays before any pixel: Python + imports, and numba's first call."""
+    code = ("import numpy as np\nfrom pipeline.merge import _kernels\n"
+            "a = np.zeros((8, 8, 3), np.uint8)\ng = np.empty((8, 8), np.float32)\n"
+            "_kernels.grey_mean((a[..., 0], a[..., 1], a[..., 2]), g)")  # fmt: skip
+    root = str(Path(__file__).resolve().parents[1])
+    env_cmd = [sys.executable, "-c", f"import sys; sys.path.insert(0, {root!r})\n{code}"]
+    cv_cmd = [sys.executable, "-c", "import cv2, numpy, OpenImageIO"]
+    ours = [_run(env_cmd) for _ in range(runs)]
+    peer = [_run(cv_cmd) for _ in range(runs)]
+    add("end to end start-up", "python + merge kernels + numba's first call", "-",
+        statistics.median(w for w, _ in ours), None, None,
+        f"CPU {statistics.median(c for _, c in ours):.2f} s: a bound at small sizes")  # fmt: skip
+    add("end to end start-up", "python + import cv2, numpy, OpenImageIO", "-",
+        statistics.median(w for w, _ in peer), None, None,
+        f"CPU {statistics.median(c for _, c in peer):.2f} s")  # fmt: skip
+
+
+# ----------------------------------------------------------------------------- ghosts
+
+#: Memorial rows and columns no frame's blue marker border touches.
+MARKER_FREE = (slice(32, 748), slice(4, 505))
+
+
+def _ghost_fraction(result) -> float:
+    from pipeline.merge import GHOST
+
+    return float(np.mean((result.flags & GHOST) != 0))
+
+
+def _steep(x: np.ndarray, g: float) -> np.ndarray:
+    x0 = 0.18
+    xg = np.power(np.clip(x, 0, 1), g)
+    return (xg / (xg + x0**g)) * (1 + x0**g)
+
+
+def _jpeg(rgb: np.ndarray, quality: int) -> np.ndarray:
+    import cv2
+
+    params = [cv2.IMWRITE_JPEG_QUALITY, quality, cv2.IMWRITE_JPEG_SAMPLING_FACTOR,
+              cv2.IMWRITE_JPEG_SAMPLING_FACTOR_420]  # fmt: skip
+    _, buf = cv2.imencode(".jpg", np.ascontiguousarray(rgb[..., ::-1]), params)
+    return cv2.imdecode(buf, cv2.IMREAD_COLOR)[..., ::-1].copy()
+
+
+def ghosts(quick: bool) -> None:
+    """False ghosts on static brackets (fraction flagged; goal < 0.5%) and recall on
+    the simulator's moving disc, hdrig defaults (OpenCV's merge has no deghosting)."""
+    import cv2
+
+    from pipeline.io import match_exposure_list, read_codes, read_exposure_list, read_raw
+    from pipeline.merge import GHOST, merge, merge_raw
+    from simulators.scenes import SkyEnvironment
+    from simulators.scenes.variation import Moving
+    from simulators.shoot import shoot_bracket
+
+    files = sorted(MEMORIAL.glob("*.png"))
+    times = np.array(match_exposure_list(
+        read_exposure_list(MEMORIAL / "memorial.hdr_image_list.txt"), files))  # fmt: skip
+    imgs = [np.ascontiguousarray(read_codes(f)[0][MARKER_FREE]) for f in files]
+    picks = {"all 16": slice(None), "every other (8)": slice(None, None, 2),
+             "2 s .. 1/32 s (7)": slice(4, 11)}  # fmt: skip
+    if quick:
+        picks = {"2 s .. 1/32 s (7)": slice(4, 11)}
+    for name, pick in picks.items():
+        t0 = time.perf_counter()
+        res = merge(imgs[pick], times[pick])
+        note = f"{100 * _ghost_fraction(res):.3f}% flagged; motion {res.info['motion_found']}"
+        add("static: false ghosts", f"Memorial {name}", "501x716",
+            time.perf_counter() - t0, None, None, note)  # fmt: skip
+    # Rendered here from the Memorial radiance: steep curves, noise, 4:2:0 JPEG, a
+    # reference dark over most of the frame.
+    rad = merge([im[::2, ::2] for im in imgs], times, align="off", deghost="off").radiance
+    rad = rad.astype(np.float64) / np.percentile(rad, 99.5)
+    rtimes = [1 / 64, 1 / 16, 1 / 4, 1.0, 4.0, 16.0, 64.0]
+    for contrast in (1.5, 3.0, 5.0) if not quick else (3.0,):
+        for quality in (75, 95):
+            rng = np.random.default_rng(int(10 * contrast) + quality)
+            frames = []
+            for t in rtimes:
+                v = rad * t * 0.5
+                v = v + rng.standard_normal(v.shape) * np.sqrt(v / 2000 + 1e-6)
+                frames.append(_jpeg(np.clip(np.rint(255 * _steep(v, contrast)), 0, 255)
+                                    .astype(np.uint8), quality))  # fmt: skip
+            dark = float(np.mean(frames[3].max(axis=2) < 16))
+            t0 = time.perf_counter()
+            res = merge(frames, rtimes)
+            add("static: false ghosts", f"rendered, contrast {contrast:g}, JPEG q{quality}",
+                "250x358x7", time.perf_counter() - t0, None, None,
+                f"{100 * _ghost_fraction(res):.3f}% flagged; reference {100 * dark:.0f}% "
+                "below code 16")  # fmt: skip
+    for resp in ("srgb", "film", "measured"):
+        b = shoot_bracket(SkyEnvironment(seed=0), TIMES5, width=384, height=256, seed=1,
+                          formats=("jpeg",), response=resp, jpeg_quality=85)  # fmt: skip
+        frames = [cv2.imdecode(np.frombuffer(f.jpeg, np.uint8), cv2.IMREAD_COLOR)[..., ::-1]
+                  for f in b.frames]  # fmt: skip
+        t0 = time.perf_counter()
+        res = merge(frames, TIMES5)
+        add("static: false ghosts", f"simulator sky, {resp} curve, JPEG q85", "384x256x5",
+            time.perf_counter() - t0, None, None,
+            f"{100 * _ghost_fraction(res):.3f}% flagged")  # fmt: skip
+    for velocity in ((0.15, 0.0), (0.05, 0.02)):
+        b = shoot_bracket(Moving(SkyEnvironment(seed=0), velocity=velocity), TIMES5, width=192,
+                          height=128, seed=1)  # fmt: skip
+        masks = [r.layers["object_mask"] for r in b.truth.per_frame]
+        moved = np.logical_or.reduce(masks)
+        region = moved & ~masks[2]
+        near = cv2.dilate(moved.astype(np.uint8), np.ones((13, 13), np.uint8)).astype(bool)
+        for path in ("raw", "jpeg"):
+            t0 = time.perf_counter()
+            if path == "raw":
+                res = merge_raw([read_raw(f.dng) for f in b.frames], TIMES5, white_balance=False)
+            else:
+                res = merge([f.rgb8 for f in b.frames], TIMES5)
+            ghost = (res.flags & GHOST) != 0
+            add("moving: recall", f"disc {velocity}, {path}", "192x128x5",
+                time.perf_counter() - t0, None, None,
+                f"recall {100 * ghost[region].mean():.0f}% of where it moved; "
+                f"{100 * ghost[~near].mean():.2f}% flagged away from its path")  # fmt: skip
+
+
+def colour(quick: bool) -> None:
+    """JPEG-only colour: neutral wedge patches (worst |R/G - 1|, |B/G - 1|, goal 2%) and
+    colour speckle in the darkest quarter against OpenCV on the same brackets."""
+    import cv2
+
+    from pipeline.merge import merge
+    from simulators.scenes import SkyEnvironment
+    from simulators.scenes.probe import ProbeStudio
+    from simulators.scenes.wedge import Wedge
+    from simulators.shoot import shoot_bracket
+
+    def dec(b):
+        return cv2.imdecode(np.frombuffer(b, np.uint8), cv2.IMREAD_COLOR)[..., ::-1].copy()
+
+    def neutral(res, frames, pid):
+        worst = 0.0
+        for k in np.unique(pid[pid >= 0]):
+            m = cv2.erode((pid == k).astype(np.uint8), np.ones((5, 5), np.uint8)).astype(bool)
+            m &= res.flags == 0
+            if m.sum() < 20 or not any(32 <= f[m].mean() <= 224 for f in frames):
+                continue
+            rgb = np.median(res.radiance[m], axis=0)
+            worst = max(worst, float(np.max(np.abs(rgb / rgb[1] - 1))))
+        return worst
+
+    def speckle(img):
+        img = np.maximum(np.asarray(img, np.float32), 1e-12)
+        lum = img.mean(2)
+        dark = lum <= np.percentile(lum, 25)
+        out = np.zeros(dark.shape, bool)
+        for c in (0, 2):
+            chroma = np.log(img[..., c] / img[..., 1])
+            out |= np.abs(chroma - cv2.medianBlur(chroma, 5)) > np.log(1.5)
+        return int((out & dark).sum())
+
+    brackets = [[1 / 8000, 1 / 4000], [1 / 8000, 1 / 2000], [1 / 4000, 1 / 1000, 1 / 250],
+                [1 / 2000, 1 / 500, 1 / 125, 1 / 30, 1 / 8]]  # fmt: skip
+    for resp in ("srgb", "film", "measured") if not quick else ("srgb",):
+        for t in brackets:
+            b = shoot_bracket(Wedge(stops=14, max_radiance=2e4), t, width=320, height=240,
+                              seed=1, formats=("jpeg",), response=resp)  # fmt: skip
+            frames = [dec(f.jpeg) for f in b.frames]
+            res = merge(frames, t)
+            dev = neutral(res, frames, b.truth.extra["layers"]["patch_id"])
+            add("colour: neutral wedge", f"{resp} curve, {len(t)} frames from 1/{round(1 / t[0])}",
+                "320x240", None, None, None,
+                f"worst channel/green - 1: {100 * dev:.1f}%; {res.info['response']}")  # fmt: skip
+    probe = ProbeStudio(SkyEnvironment(seed=0))
+    scenes = [("probe", probe, [1 / 8000, 1 / 2000, 1 / 500]),
+              ("probe", probe, [1 / 4000, 1 / 1000, 1 / 250, 1 / 60]),
+              ("sky", SkyEnvironment(seed=0), [*TIMES5[:4], 1 / 15])]  # fmt: skip
+    for name, scene, t in scenes:
+        b = shoot_bracket(scene, t, width=480, height=320, seed=1, formats=("jpeg",))
+        frames = [dec(f.jpeg) for f in b.frames]
+        ours = speckle(merge(frames, t).radiance)
+        theirs = speckle(opencv_debevec(frames, t)[0])
+        add("colour: dark speckle", f"{name}, {len(t)} frames", "480x320", None, None, None,
+            f"hdrig {ours} px, OpenCV {theirs} px ({ours / max(theirs, 1):.2f}x)")  # fmt: skip
+    files = sorted(MEMORIAL.glob("*.png"))
+    from pipeline.io import match_exposure_list, read_codes, read_exposure_list
+
+    times = np.array(match_exposure_list(
+        read_exposure_list(MEMORIAL / "memorial.hdr_image_list.txt"), files))  # fmt: skip
+    imgs = [np.ascontiguousarray(read_codes(f)[0][MARKER_FREE]) for f in files]
+    for label, pick in (("all 16", slice(None)), ("every other (8)", slice(None, None, 2)),
+                        ("2 s .. 1/32 s (7)", slice(4, 11))):  # fmt: skip
+        ours = speckle(merge(imgs[pick], times[pick]).radiance)
+        theirs = speckle(opencv_debevec(imgs[pick], times[pick])[0])
+        add("colour: dark speckle", f"Memorial {label}", "501x716", None, None, None,
+            f"hdrig {ours} px, OpenCV {theirs} px ({ours / max(theirs, 1):.2f}x)")  # fmt: skip
 
 
 # ----------------------------------------------------------------------------- table
@@ -692,7 +1028,8 @@ def print_table() -> None:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="small sizes, smoke test")
-    ap.add_argument("--only", choices=["accuracy", "speed", "memorial"], default=None)
+    tables = ["accuracy", "speed", "memorial", "endtoend", "ghosts", "colour"]
+    ap.add_argument("--only", default=None, choices=tables)
     args = ap.parse_args(argv)
     if args.quick:
         acc, sizes, runs, mem = (96, 64), {"0.1MP": (384, 256)}, 1, (4, [0, 5, 10, 15])
@@ -706,6 +1043,12 @@ def main(argv=None) -> int:
         memorial(*mem)
     if args.only in (None, "speed"):
         speed(sizes, runs)
+    if args.only in (None, "ghosts"):
+        ghosts(args.quick)
+    if args.only in (None, "colour"):
+        colour(args.quick)
+    if args.only in (None, "endtoend"):
+        end_to_end((0.3,) if args.quick else (1, 6, 24), 1 if args.quick else 3)
     print_table()
     return 0
 
