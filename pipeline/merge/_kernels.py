@@ -826,3 +826,28 @@ def grey_downsampled(chans, k, out):  # pragma: no cover - compiled
                     buf[r, x] = q * t
         for x in range(ws):
             out[Y, x] = buf[0, x]
+
+
+@_compiled
+def confidence(radiance, variance, flags, bits, out):  # pragma: no cover - compiled
+    """``out = m^2 / (m^2 + v)`` with m, v the means over channels; 0 where ``flags & bits``.
+
+    :attr:`pipeline.merge.result.MergeResult.confidence` in one pass (float32, the sums
+    over channels in order, as numpy's mean over the last axis forms them).
+    """
+    h, w, C = radiance.shape
+    n = np.float32(C)
+    tiny = np.float32(np.finfo(np.float32).tiny)
+    for y in nb.prange(h):
+        for x in range(w):
+            if flags[y, x] & bits:
+                out[y, x] = np.float32(0.0)
+                continue
+            s = np.float32(0.0)
+            v = np.float32(0.0)
+            for c in range(C):
+                s += radiance[y, x, c]
+                v += variance[y, x, c]
+            m = s / n
+            x2 = m * m
+            out[y, x] = x2 / max(x2 + v / n, tiny)

@@ -49,6 +49,15 @@ class MergeResult:
 
         SNR is the mean radiance over channels divided by the root mean variance.
         """
+        r, v, f = self.radiance, self.variance, self.flags
+        if (r.dtype == v.dtype == np.float32 and r.flags.c_contiguous and v.flags.c_contiguous
+                and f.dtype == np.uint8 and r.shape[:2] == f.shape):  # fmt: skip
+            from pipeline.merge import _kernels
+
+            out = np.empty(f.shape, np.float32)
+            _kernels.confidence(r, v, np.ascontiguousarray(f), np.uint8(SATURATED | DARK | INVALID),
+                                out)  # fmt: skip
+            return out
         x2 = np.square(self.radiance.mean(axis=2, dtype=np.float32))
         v = self.variance.mean(axis=2, dtype=np.float32)
         conf = x2 / np.maximum(x2 + v, np.finfo(np.float32).tiny)

@@ -319,3 +319,16 @@ def test_shared_weights_take_a_pixel_from_the_frames_valid_in_every_channel():
     separate = merge_strips([ArraySource(f) for f in frames],
                             [ldr_model(curve, t) for t in times], want_variance=False)  # fmt: skip
     assert not np.allclose(separate["radiance"][0, 1, 1:], want[1:], rtol=1e-3)
+
+
+def test_compiled_confidence_gives_the_numpy_bits():
+    from pipeline.merge.result import MergeResult
+
+    rng = np.random.default_rng(0)
+    r = rng.random((50, 60, 3), dtype=np.float32) * 100
+    v = rng.random((50, 60, 3), dtype=np.float32) * 10
+    f = (rng.random((50, 60)) < 0.2).astype(np.uint8) * np.uint8(DARK)
+    fast = MergeResult(r, v, f, np.zeros((50, 60), np.float32)).confidence
+    slow = MergeResult(r, v.astype(np.float64), f, np.zeros((50, 60), np.float32)).confidence
+    np.testing.assert_array_equal(fast.view(np.uint32), slow.view(np.uint32))
+    assert (fast[f != 0] == 0).all() and fast.dtype == np.float32
