@@ -30,7 +30,7 @@ import numpy as np
 
 from rig import jsondata
 from rig.errors import DataError
-from rig.session import Frame, Session
+from rig.session import Frame, Session, exposure_time_json, jsonable
 
 RAW_EXTS = (".dng", ".cr2", ".cr3", ".nef", ".arw", ".raf", ".orf", ".rw2")
 LDR_EXTS = (".jpg", ".jpeg", ".tif", ".tiff", ".png")
@@ -127,6 +127,9 @@ def stage_merge(
 ) -> StageResult:
     """Merge every position's bracket to ``derived/merged/<position>.exr``.
 
+    Beside each EXR: ``<position>.json`` (how it was merged, as data) and, for LDR
+    brackets, ``<position>_response.csv`` (the response curve the merge used).
+
     ``response`` applies to JPEG-only frames (:func:`merge_bracket`); ``progress`` is told
     which position is being merged (``"az090 (2 of 2): 3 frames"``).
     """
@@ -154,21 +157,55 @@ def merge_position(
     The serial stage and the task graph (:mod:`rig.process`) both merge through here.
     """
     from pipeline.io import ImageMeta, write_image
+    from pipeline.merge import SATURATED
 
     result = merge_bracket(frames, response=response)
     path = out_dir / f"{position}.exr"
     chroma = result.info.get("chromaticities")
     write_image(path, result.radiance, confidence=result.confidence,
                 meta=ImageMeta(chromaticities=chroma) if chroma else None)  # fmt: skip
-    (out_dir / f"{position}.json").write_text(
-        json.dumps(result.info, indent=2, default=_json_default) + "\n"
-    )
+    times = [exposure_time_json(f.exposure.exposure_time) for f in frames]
+    record = merge_record(result.info, out_dir / f"{position}_response.csv")
+    record["times"] = times
+    _write_json(out_dir / f"{position}.json", record)
     return {
         "frames": len(frames),
-        "times": [str(f.exposure.exposure_time) for f in frames],
-        "saturated_px": int(result.info.get("saturated", 0) or 0),
+        "times": times,
+        "saturated_px": result.count(SATURATED),
         "method": result.info.get("method", ""),
+        "response": result.info.get("response", ""),
     }
+
+
+def merge_record(info: Mapping[str, Any], curve_csv: Path) -> dict[str, Any]:
+    """A merge's ``info`` as JSON data; its response curve goes to ``curve_csv``.
+
+    The curve is written in the CSV layout of :func:`pipeline.response.save_response`
+    and referred to by file name, with its method and fit summary.
+    """
+    from pipeline.response import save_response
+
+    record = {k: v for k, v in info.items() if k != "curve"}
+    curve = info.get("curve")
+    if curve is not None:
+        save_response(curve_csv, curve)
+        record["curve"] = {
+            "file": curve_csv.name,
+            "method": curve.method,
+            "code_max": curve.code_max,
+            "channels": curve.channels,
+            "info": curve.info,
+        }
+    return jsonable(record)
+
+
+def _write_json(path: Path, data: Any) -> None:
+    """JSON data (no NaN, no repr strings) to a temporary name, renamed into place."""
+    import os
+
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(json.dumps(jsonable(data), indent=2, allow_nan=False) + "\n")
+    os.replace(tmp, path)
 
 
 def _json_default(v: Any) -> Any:
@@ -689,7 +726,4 @@ def stage_report(session: Session) -> StageResult:
 
 
 def _write_stages(session: Session, results: list[StageResult]) -> None:
-    (session.dir.derived / "stages.json").write_text(
-        json.dumps([r.as_json(session.root) for r in results], indent=2, default=_json_default)
-        + "\n"
-    )
+    _write_json(session.dir.derived / "stages.json", [r.as_json(session.root) for r in results])

@@ -1,8 +1,8 @@
 """Ghost detection by noise-aware consistency with a reference exposure.
 
 Each frame's radiance estimate X_j = f^-1(z_j) / t_j is compared, per pixel, with
-the reference frame's X_r (the middle exposure, or where it is clipped the valid frame
-nearest to it in exposure time). Frame j is rejected at a pixel when
+the reference frame's X_r (the middle exposure, or where it is clipped or poorly exposed
+the well-exposed frame nearest to it in exposure time). Frame j is rejected at a pixel when
 
     |X_j - X_r| > k sqrt(var_j + var_r) + rel X_r        (any channel),
 
@@ -13,11 +13,13 @@ HDR reconstruction", SIGGRAPH Asia 2013 (Sec. 4), reduced to a single reference.
 
 A clipped (or dark) reference sample is a censored observation, not a missing one: it
 says the radiance at the reference's instant was at least (at most) the value of the
-clipping code. A frame whose estimate lies below ``bound_factor`` times that lower
-bound (above ``1 / bound_factor`` times the upper one), beyond its noise, saw
-something else there: a bright object that moved in front of the background is
-found even though the reference itself cannot measure it. Where every valid frame
-contradicts the bound, the consistent value is the bound itself (flagged saturated).
+clipping code; a dark sample counts as a bound only where every channel of the
+reference is dark (a dim channel beside lit ones is noise pushed to zero). A frame
+whose estimate lies below ``bound_factor`` times that lower bound (above
+``1 / bound_factor`` times the upper one), beyond its noise, saw something else
+there: a bright object that moved in front of the background is found even though
+the reference itself cannot measure it. Where every valid frame contradicts the
+bound, the consistent value is the bound itself (flagged saturated).
 
 The per-strip test (:func:`consistency_test`) runs inside the merge
 (:mod:`pipeline.merge.engine`), which has every frame at hand; :func:`find_ghosts`
@@ -26,7 +28,13 @@ opening by a disc ``bound_open_px`` wide (film halation and blooming leave thin
 violating lines inside clipped areas, a moving object leaves a blob), and regions of
 tolerance rejections must disagree by a median of ``min_excess`` times the tolerance
 (grain, residual misregistration and response error exceed it marginally, motion by
-far).
+far: 4 keeps the hand-registered Memorial frames under 0.5% flagged with the recall
+of the simulator's moving disc unchanged, bench/merge.py).
+
+Where the reference is poorly exposed (its weight below ``well_exposed`` times the
+best frame's: codes in the toe or shoulder of the response), the stand-in is the
+frame nearest it in exposure that is well exposed there, so a dark reference region
+of few code values is neither the yardstick nor the fill.
 """
 
 from __future__ import annotations
@@ -49,7 +57,8 @@ class DeghostParams:
     scales: tuple[float, ...] | None = None  # per-frame noise scale (see noise_scales)
     bound_factor: float = 0.5  # a frame below this x a clipped reference's bound is a ghost
     bound_open_px: int = 7  # bound violations must survive an opening this wide
-    min_excess: float = 3.0  # median disagreement / tolerance a rejected region needs
+    min_excess: float = 4.0  # median disagreement / tolerance a rejected region needs
+    well_exposed: float = 1 / 16  # a stand-in reference's weight / the best frame's, at least
 
 
 def noise_scales(
@@ -138,13 +147,19 @@ def consistency_test(
     lower = np.zeros((C, h, W), np.float32)
     upper = np.full((C, h, W), np.inf, np.float32)
     mr = models[r]
+    # A dark sample bounds the radiance from above only where the reference is dark in
+    # every channel: one channel at its floor beside lit ones is a dim colour that
+    # noise pushed to zero, not a bound.
+    all_dark = np.ones((h, W), bool)
     for c in range(C):
-        value, _w, _v, high, low, _f = per_frame[r][c]
+        all_dark &= per_frame[r][c][4]
+    for c in range(C):
+        value, _w, _v, high, _low, _f = per_frame[r][c]
         lower[c] = np.where(high, value, 0.0)
         if mr.low is not None and mr.value is not None:
             dark_codes = np.flatnonzero(mr.low[c])
             if dark_codes.size and dark_codes[-1] + 1 < len(mr.value[c]):
-                upper[c] = np.where(low, mr.value[c][dark_codes[-1] + 1], np.inf)
+                upper[c] = np.where(all_dark, mr.value[c][dark_codes[-1] + 1], np.inf)
 
     def scale(j: int) -> float:
         return params.scales[j] if params.scales is not None else 1.0
@@ -160,16 +175,25 @@ def consistency_test(
                 bad |= ok & (value < lower[c] * params.bound_factor - k)
                 bad |= ok & (value > upper[c] / params.bound_factor + k)
         violates.append(bad)
-    # The reference, or where it is clipped or dark the valid frame nearest to it in
-    # exposure time that does not contradict its bound.
+    # The reference, or where it is clipped, dark or poorly exposed the frame nearest to
+    # it in exposure time that is well exposed there (its weight, in every channel, at
+    # least ``well_exposed`` times the best weight any frame not contradicting the
+    # bounds has) and does not contradict the bounds itself.
     order = np.argsort(np.abs(np.log(times) - np.log(times[r])), kind="stable")
+    best = np.zeros((C, h, W), np.float32)
+    for j in range(len(per_frame)):
+        for c in range(C):
+            np.maximum(best[c], np.where(violates[j], np.float32(0.0), per_frame[j][c][1]),
+                       out=best[c])  # fmt: skip
+    enough = best * np.float32(params.well_exposed)
     ref_v = np.zeros((C, h, W), np.float32)
     ref_var = np.zeros((C, h, W), np.float32)
     have = np.zeros((h, W), bool)
     for j in order:
         valid_all = np.ones((h, W), bool)
         for c in range(C):
-            valid_all &= per_frame[j][c][1] > 0
+            w = per_frame[j][c][1]
+            valid_all &= (w > 0) & (w >= enough[c])
         take = valid_all & ~have & ~violates[j]
         if take.any():
             for c in range(C):

@@ -8,7 +8,7 @@ solvers use. Float files (OpenEXR, Radiance RGBE, float TIFF) are returned as st
 Writers choose the file format from the extension:
 
 ========================  ===============================================
-``.exr``                  OpenEXR, half (``half=True``) or float, ZIP
+``.exr``                  OpenEXR, half (``half=True``) or float, ZIP (zlib level 1)
 ``.hdr`` / ``.rgbe``      Radiance RGBE (run-length encoded)
 ``.tif`` / ``.tiff``      32-bit float TIFF (or 8/16-bit with ``bits=``)
 ``.png``                  8- or 16-bit (``bits=16``), values clipped to [0, 1]
@@ -158,6 +158,12 @@ def _meta_from_spec(spec: Any, path: str) -> ImageMeta:
     )
 
 
+def _one_line(message: str) -> str:
+    """A decoder's message on one line (libpng and libtiff report over several)."""
+    parts = [p.strip() for p in str(message).splitlines() if p.strip()]
+    return "; ".join(dict.fromkeys(parts))
+
+
 def _open_input(path: Path):
     oiio = _oiio()
     if not path.is_file():
@@ -176,7 +182,7 @@ _TRUNCATED = ("premature end", "truncat", "unexpected end", "read error", "short
 
 def _check_decoder_complaints(path: Path, message: str) -> None:
     """Refuse a truncated image; warn about a decodable one the decoder complained of."""
-    text = message.strip()
+    text = _one_line(message)
     if not text:
         return
     if any(key in text.lower() for key in _TRUNCATED):
@@ -195,13 +201,18 @@ def _read_raw_pixels(path: Path, fmt: str) -> tuple[np.ndarray, ImageMeta]:
             return read_repaired(path, _read_raw_pixels, fmt)
     inp, message = _open_input(path)
     if inp is None:
-        raise ImageReadError(f"{path}: cannot open as an image ({message.strip()})")
+        raise ImageReadError(f"{path}: cannot open as an image ({_one_line(message)})")
     try:
         spec = inp.spec()
         meta = _meta_from_spec(spec, str(path))
         pixels = inp.read_image(0, 0, 0, spec.nchannels, fmt)
         if pixels is None:
-            raise ImageReadError(f"{path}: truncated or corrupt image ({inp.geterror()})")
+            text = _one_line(inp.geterror())
+            if any(key in text.lower() for key in (*_TRUNCATED, "end of file")):
+                raise ImageReadError(
+                    f"{path}: the file is truncated ({text}); copy it again from the card or camera"
+                )
+            raise ImageReadError(f"{path}: corrupt image ({text})")
         _check_decoder_complaints(path, inp.geterror())
     finally:
         inp.close()
@@ -238,6 +249,24 @@ def read_image(path: str | os.PathLike[str]) -> tuple[np.ndarray, ImageMeta]:
     return image, meta
 
 
+def read_meta(path: str | os.PathLike[str]) -> ImageMeta:
+    """An image's metadata from its header, without decoding its pixels.
+
+    Raises
+    ------
+    ImageReadError
+        If the file is missing or not an image.
+    """
+    path = Path(path)
+    inp, message = _open_input(path)
+    if inp is None:
+        raise ImageReadError(f"{path}: cannot open as an image ({_one_line(message)})")
+    try:
+        return _meta_from_spec(inp.spec(), str(path))
+    finally:
+        inp.close()
+
+
 def read_codes(path: str | os.PathLike[str]) -> tuple[np.ndarray, ImageMeta]:
     """Read an integer image as its stored code values (uint8 or uint16, ``H x W x C``).
 
@@ -249,7 +278,7 @@ def read_codes(path: str | os.PathLike[str]) -> tuple[np.ndarray, ImageMeta]:
     path = Path(path)
     inp, message = _open_input(path)
     if inp is None:
-        raise ImageReadError(f"{path}: cannot open as an image ({message.strip()})")
+        raise ImageReadError(f"{path}: cannot open as an image ({_one_line(message)})")
     inp.close()
     pixels, meta = _read_raw_pixels(path, "")
     if meta.is_float:
@@ -324,7 +353,8 @@ def write_image(
         EXR only: store half floats. Finite values beyond +-65504 are clamped with a
         :class:`HalfOverflowWarning` (half would turn them into Inf).
     confidence : ndarray, shape (H, W), optional
-        EXR (and float TIFF) only: appended as an extra channel named ``confidence``.
+        EXR (and float TIFF) only: appended as an extra channel named ``confidence``
+        (stored as half in a float EXR: a weight in [0, 1] needs no more).
     bits : {8, 16, 32}, optional
         Sample size for PNG (8/16) and TIFF (8/16/32); default 8 for PNG/JPEG, 32 TIFF.
     quality : int
@@ -413,10 +443,13 @@ def write_image(
     if "A" in names:
         spec.alpha_channel = names.index("A")
     if ext == ".exr":
-        spec.attribute("compression", "zip")
+        # zlib level 1: files 1% larger than level 6, written about twice as fast
+        spec.attribute("compression", "zip:1")
         # an empty DateTime keeps OpenImageIO from stamping the write time: the same
         # pixels and metadata give the same bytes (reruns and workers agree bit for bit)
         spec.attribute("DateTime", "")
+        if confidence is not None and fmt == "float":  # a weight in [0, 1]: half is plenty
+            spec.channelformats = tuple([oiio.FLOAT] * (len(names) - 1) + [oiio.HALF])
     if ext in (".jpg", ".jpeg"):
         spec.attribute("Compression", f"jpeg:{int(quality)}")
     _apply_meta(spec, meta, oiio, exr=ext == ".exr")
@@ -472,5 +505,6 @@ __all__ = [
     "ImageMeta",
     "read_codes",
     "read_image",
+    "read_meta",
     "write_image",
 ]

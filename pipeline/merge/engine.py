@@ -41,7 +41,9 @@ class FrameModel:
     ``wvar`` w_j(z)^2 var_j(z); ``var`` var_j(z). ``high``/``low`` mark codes at or
     beyond the clipping points (saturated / dark), as bool. For float frames the
     tables are None and ``float_noise=(a, b)`` gives var(v) = a v + b of the value
-    v, with ``white`` the saturation value.
+    v, with ``white`` the saturation value. ``shared``: three-channel frames weigh
+    every channel of a pixel alike, by the smallest of the channels' weights (see
+    :func:`pipeline.merge._kernels.merge_lut_shared`).
     """
 
     time: float
@@ -56,6 +58,7 @@ class FrameModel:
     float_noise: tuple[float, float] = (0.0, 1.0)
     white: float = np.inf
     noise_weights: bool = True
+    shared: bool = False  # one weight per pixel for all channels (see merge_lut_shared)
 
 
 def _strip_rows(width: int, channels: int) -> int:
@@ -91,20 +94,101 @@ def _channel_arrays(z: np.ndarray, m: FrameModel, c: int) -> tuple[np.ndarray, .
     return value, weight, var, high, low, None
 
 
-def _shift(arr: np.ndarray, dy: float, dx: float, y_off: int, out_rows: int) -> np.ndarray:
-    """Translate a slab: out(y, x) = arr(y + y_off - dy, x - dx), zero outside."""
-    import cv2
+#: per-channel arrays of one frame on a strip: value, weight, var, high, low, finite
+_FILL = (0.0, 0.0, 0.0, False, False, False)
 
-    if arr.dtype == bool:
-        arr = arr.astype(np.uint8)
-    integer = float(dy).is_integer() and float(dx).is_integer()
-    M = np.array([[1.0, 0.0, dx], [0.0, 1.0, dy - y_off]], dtype=np.float64)
-    flags = cv2.INTER_NEAREST if integer else cv2.INTER_LINEAR
-    src = arr if arr.dtype != np.float64 else arr.astype(np.float32)
-    return cv2.warpAffine(
-        src, M, (arr.shape[1], out_rows), flags=flags, borderMode=cv2.BORDER_CONSTANT,
-        borderValue=0,
-    )  # fmt: skip
+
+def _frame_rows(src: FrameSource, m: FrameModel, r0: int, r1: int) -> list[list[np.ndarray]]:
+    """The six per-channel arrays of source rows ``r0:r1``, any range.
+
+    Rows outside the frame hold the fill of :data:`_FILL`: no weight, not finite.
+    """
+    H, W, C = src.shape
+    a, b = max(0, r0), min(H, r1)
+    out = [[np.full((r1 - r0, W), f, np.float32 if k < 3 else bool) for k, f in enumerate(_FILL)]
+           for _ in range(C)]  # fmt: skip
+    if b <= a:
+        return out
+    for c, z in enumerate(src.channels(a, b)):
+        value, weight, var, high, low, finite = _channel_arrays(z, m, c)
+        if finite is None:
+            finite = True
+        for k, arr in enumerate((value, weight, var, high, low, finite)):
+            out[c][k][a - r0 : b - r0] = arr
+    return out
+
+
+def _columns(arr: np.ndarray, dx: int, fill) -> np.ndarray:
+    """``out[:, x] = arr[:, x - dx]``, ``fill`` where ``x - dx`` is outside."""
+    if dx == 0:
+        return arr
+    out = np.full(arr.shape, fill, arr.dtype)
+    W = arr.shape[1]
+    if abs(dx) < W:
+        if dx > 0:
+            out[:, dx:] = arr[:, : W - dx]
+        else:
+            out[:, : W + dx] = arr[:, -dx:]
+    return out
+
+
+def _shifted_arrays(
+    src: FrameSource, m: FrameModel, shift: tuple[float, float], rows: tuple[int, int]
+) -> list[tuple[np.ndarray, ...]]:
+    """Per-channel (value, weight, var, high, low, finite) of a translated frame.
+
+    On output rows ``rows = (y0, y1)``: out(y, x) = frame(y - dy, x - dx), ``shift =
+    (dy, dx)`` in pixels.
+
+    An integer shift moves the frame's own samples (each output sample is one input
+    sample, exactly). A fractional shift interpolates bilinearly in the linear domain:
+    with b_k the bilinear coefficients of the (up to four) neighbours, the value is
+    sum b_k X_k, the variance sum b_k var_k and the weight sum b_k w_k, where every
+    neighbour is usable (w_k > 0); a sample with a clipped, dark or out-of-frame
+    neighbour gets no weight (one-sided extrapolation next to a clipped area would bias
+    it; the other frames cover it). The clipped / dark masks, which only pick fill
+    policies, come from the nearest neighbour. Outside the frame a sample has no weight
+    and is not finite.
+    """
+    (dy, dx), (y0, y1) = shift, rows
+    iy, ix = int(np.floor(dy)), int(np.floor(dx))
+    fy, fx = float(dy) - iy, float(dx) - ix
+    if fy == 0.0 and fx == 0.0:
+        rows = _frame_rows(src, m, y0 - iy, y1 - iy)
+        return [tuple(_columns(a, ix, f) for a, f in zip(ch, _FILL, strict=True)) for ch in rows]
+    h = y1 - y0
+    # Source rows y - iy - 1 .. y - iy for every output row y: one slab, one read.
+    slab = _frame_rows(src, m, y0 - iy - 1, y1 - iy)
+    terms = [(ry, rx, (fy if ry else 1.0 - fy) * (fx if rx else 1.0 - fx))
+             for ry in (0, 1) for rx in (0, 1)]  # fmt: skip
+    terms = [(ry, rx, np.float32(b)) for ry, rx, b in terms if b > 0]
+    ny, nx = int(fy > 0.5), int(fx > 0.5)  # the nearest neighbour (ties: row y - iy)
+    out = []
+    for value, weight, var, high, low, finite in slab:
+
+        def at(arr, ry, rx, fill):
+            # out(y, x) = arr at source (y - iy - ry, x - ix - rx); slab row 0 = y0 - iy - 1
+            return _columns(arr[1 - ry : 1 - ry + h], ix + rx, fill)
+
+        wsum = np.zeros((h, value.shape[1]), np.float32)
+        xsum = np.zeros_like(wsum)
+        vsum = np.zeros_like(wsum)
+        usable = np.ones(wsum.shape, bool)
+        for ry, rx, b in terms:
+            w = at(weight, ry, rx, 0.0)
+            usable &= w > 0
+            wsum += b * w
+            xsum += b * at(value, ry, rx, 0.0)
+            vsum += b * at(var, ry, rx, 0.0)
+        out.append((
+            np.where(usable, xsum, at(value, ny, nx, 0.0)),
+            np.where(usable, wsum, np.float32(0.0)),
+            np.where(usable, vsum, at(var, ny, nx, 0.0)),
+            at(high, ny, nx, False),
+            at(low, ny, nx, False),
+            at(finite, ny, nx, False) | usable,
+        ))  # fmt: skip
+    return out
 
 
 def _lut_tables(
@@ -138,6 +222,24 @@ def _kernel_blocks(sources: Sequence[FrameSource], y0: int, y1: int, mosaic: boo
     return tuple(out)
 
 
+def _value_tables(models, channels: int) -> np.ndarray:
+    """(X, w, var, sqrt var) of every frame, channel and code: (J, C, K, 4) float32."""
+    K = len(models[0].value[0])
+    tab = np.empty((len(models), channels, K, 4), np.float32)
+    for j, m in enumerate(models):
+        for c in range(channels):
+            tab[j, c, :, 0] = m.value[c]
+            tab[j, c, :, 1] = m.weight[c]
+            tab[j, c, :, 2] = m.var[c]
+            tab[j, c, :, 3] = np.sqrt(tab[j, c, :, 2])  # float32, as numpy's sqrt(var)
+    return tab
+
+
+def _shared(models, channels: int) -> bool:
+    """Whether the merge weighs every channel of a pixel alike (three-channel frames)."""
+    return channels == 3 and all(m.shared and m.value is not None for m in models)
+
+
 def _consistency_tables(models, params: DeghostParams, channels: int) -> tuple:
     """Arguments of ``_kernels.consistency_lut`` after the frames, the merge and outputs.
 
@@ -146,17 +248,11 @@ def _consistency_tables(models, params: DeghostParams, channels: int) -> tuple:
     code after its last dark code, as :func:`consistency_test`; inf if none), the
     reference, the frames by |log t_j - log t_r| (stable), k_sigma times each frame's
     noise scale (float32, as numpy rounds the product), and (bound_factor, rel_tol,
-    1e-30, tiny, 1 if another frame has a valid negative value) float32.
+    1e-30, tiny, 1 if another frame has a valid negative value, well_exposed) float32.
     """
-    K = len(models[0].value[0])
     J = len(models)
-    tab = np.empty((J, channels, K, 4), np.float32)
-    for j, m in enumerate(models):
-        for c in range(channels):
-            tab[j, c, :, 0] = m.value[c]
-            tab[j, c, :, 1] = m.weight[c]
-            tab[j, c, :, 2] = m.var[c]
-            tab[j, c, :, 3] = np.sqrt(tab[j, c, :, 2])  # float32, as numpy's sqrt(var)
+    tab = _value_tables(models, channels)
+    K = tab.shape[2]
     r = params.reference
     mr = models[r]
     ref_hl = np.empty((channels, K), np.uint8)
@@ -173,7 +269,7 @@ def _consistency_tables(models, params: DeghostParams, channels: int) -> tuple:
     others = np.arange(J) != r
     negative = bool(((tab[others, ..., 0] < 0) & (tab[others, ..., 1] > 0)).any())
     p = np.array([params.bound_factor, params.rel_tol, 1e-30, np.finfo(np.float32).tiny,
-                  float(negative)], np.float32)  # fmt: skip
+                  float(negative), params.well_exposed], np.float32)  # fmt: skip
     return tab, ref_hl, upper, np.int64(r), order, ksig, p
 
 
@@ -211,7 +307,11 @@ def _merge_kernel(
     mosaic = all(isinstance(s, MosaicSource) for s in sources)
     if mosaic and C != 4:
         return None
-    wl, ql = _lut_tables(models, C, want_variance)
+    shared = not mosaic and _shared(models, C)
+    if shared:
+        tab = _value_tables(models, C)
+    else:
+        wl, ql = _lut_tables(models, C, want_variance)
     radiance = np.empty((H, W, C), np.float32)
     variance = np.empty((H, W, C), np.float32)
     flags = np.empty((H, W), np.uint8)
@@ -235,17 +335,69 @@ def _merge_kernel(
         else:
             test = _kernels.consistency_lut_rgb if C == 3 else _kernels.consistency_lut
         tables = _consistency_tables(models, deghost, C)
+    prefilter = deghost is not None and whole and not mosaic and H * W >= PREFILTER_PIXELS
+    if deghost is not None and not prefilter:
         ghost = _ghost_outputs(H, W, C)
         result.update(ghost)
     for y0 in range(0, H, rows):
         y1 = min(H, y0 + rows)
         blocks = _kernel_blocks(sources, y0, y1, mosaic)
         out, var, f = radiance[y0:y1], variance[y0:y1], flags[y0:y1]
-        if kernel(blocks, wl, ql, out, var, f, tiny):
+        flagged = (_kernels.merge_lut_shared(blocks, tab, out, var, f, tiny) if shared
+                   else kernel(blocks, wl, ql, out, var, f, tiny))  # fmt: skip
+        if flagged:
             _fill_flagged(out, var, f, blocks, models, ends=ends, mosaic=mosaic)
-        if deghost is not None:
+        if deghost is not None and not prefilter:
             test(blocks, *tables, out, *(g[y0:y1] for g in ghost.values()))
+    if prefilter:
+        if not _motion_candidates(test, blocks, tables, radiance, deghost):
+            result["ghost_skipped"] = True  # nothing on the subgrid: no motion
+            return result
+        ghost = _ghost_outputs(H, W, C)
+        result.update(ghost)
+        test(blocks, *tables, radiance, *ghost.values())
     return result
+
+
+#: In-memory brackets of at least this many pixels are first tested on a subgrid.
+PREFILTER_PIXELS = 1 << 20
+#: The subgrid's step, pixels, on each axis.
+PREFILTER_STEP = 4
+
+
+def _motion_candidates(test, blocks, tables, out, params: DeghostParams) -> bool:
+    """Whether the consistency test on a ``PREFILTER_STEP`` subgrid leaves a chance of motion.
+
+    That is, of :func:`pipeline.deghost.consistency.find_ghosts` finding a mask, whose
+    rules are applied here to the subgrid, each one weaker than at full resolution:
+    regions of tolerance rejections (8-connected on the subgrid, no opening, no least
+    area) kept when at least half their samples reach ``min_excess``; bound violations
+    kept when a neighbouring sample violates too (a violation must survive an opening
+    ``bound_open_px`` wide, which an isolated sample 4 px from the next cannot). What
+    is kept, were it a mask, must reach a quarter of ``min_fraction`` (the mask needs
+    all of it at full resolution); else there is no motion and the full-resolution
+    test, the ghost masks and their morphology are skipped.
+    """
+    import cv2
+
+    k = PREFILTER_STEP
+    sub = tuple(b[::k, ::k] for b in blocks)
+    o = np.ascontiguousarray(out[::k, ::k])
+    h, w, c = o.shape
+    ghost = _ghost_outputs(h, w, c)
+    test(sub, *tables, o, *ghost.values())
+    rejected = (ghost["ghost_count"] > 0).astype(np.uint8)
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(rejected, connectivity=8)
+    high = np.bincount(labels[ghost["ghost_excess"] >= params.min_excess], minlength=n)
+    keep = 2 * high >= stats[:, cv2.CC_STAT_AREA]
+    keep[0] = False
+    kept = int(stats[keep, cv2.CC_STAT_AREA].sum())
+    viol = ghost["ghost_violation"].astype(np.uint8)
+    if viol.any():
+        around = cv2.filter2D(viol, -1, np.ones((3, 3), np.float32),
+                              borderType=cv2.BORDER_CONSTANT)  # fmt: skip
+        kept += int(np.count_nonzero(viol & (around >= 2)))
+    return kept >= 0.25 * params.min_fraction * h * w
 
 
 #: :func:`consistency_test` output -> merge_strips result key (also the kernel's order)
@@ -302,6 +454,7 @@ def merge_strips(
     deghost: DeghostParams | None = None,
     want_variance: bool = True,
     kernel: bool = True,
+    strip_rows: int | None = None,
 ) -> dict[str, np.ndarray]:
     """Merge frames strip by strip.
 
@@ -312,7 +465,10 @@ def merge_strips(
     models : sequence of FrameModel
         The per-frame look-up tables, same order.
     shifts : sequence of (dy, dx), optional
-        Per-frame translations to apply, pixels.
+        Per-frame translations to apply, pixels: frame j contributes
+        frame_j(y - dy, x - dx) at (y, x) (:class:`pipeline.align.ward2003.Alignment`),
+        nothing where that falls outside it; fractional shifts interpolate in the
+        linear domain (see :func:`_shifted_arrays`).
     deghost : DeghostParams, optional
         Consistency-test parameters; None skips the test.
     want_variance : bool
@@ -323,6 +479,9 @@ def merge_strips(
         the consistency test in a second); False forces the general numpy strip path,
         which gives the same values to float32 rounding (the same ghost counts,
         violations and bound-only pixels exactly).
+    strip_rows : int, optional
+        Rows per strip of the numpy path (default: what fits in cache). Results do
+        not depend on it.
 
     Returns
     -------
@@ -349,41 +508,33 @@ def merge_strips(
     variance = np.empty((H, W, C), np.float32)
     flags = np.zeros((H, W), np.uint8)
     ghost = _ghost_outputs(H, W, C) if deghost is not None else {}
-    rows = _strip_rows(W, C)
+    rows = strip_rows or _strip_rows(W, C)
     tiny = np.float32(np.finfo(np.float32).tiny)
+    shared = _shared(models, C)
     for y0 in range(0, H, rows):
         y1 = min(H, y0 + rows)
         h = y1 - y0
         num = np.zeros((C, h, W), np.float32)
         den = np.zeros((C, h, W), np.float32)
-        q = np.zeros((C, h, W), np.float32) if want_variance else None
+        q = np.zeros((C, h, W), np.float32) if (want_variance or shared) else None
+        if shared:  # sums with one weight per frame and pixel (merge_lut_shared)
+            s_num = np.zeros((C, h, W), np.float32)
+            s_q = np.zeros((C, h, W), np.float32)
+            s_den = np.zeros((h, W), np.float32)
         any_finite = np.zeros((C, h, W), bool)
         edge: dict[int, list[np.ndarray]] = {}
         per_frame = []
         for j, (src, m) in enumerate(zip(sources, models, strict=True)):
             dy, dx = shifts[j] if shifts is not None else (0.0, 0.0)
             if dy or dx:
-                a = int(max(0, np.floor(y0 - dy) - 1))
-                b = int(min(H, np.ceil(y1 - dy) + 2))
-                if b <= a:  # the shift moved this frame entirely off the strip
-                    a, b = 0, 1
-                chans = src.channels(a, b)
+                arrays = _shifted_arrays(src, m, (dy, dx), (y0, y1))
             else:
-                a = y0
-                chans = src.channels(y0, y1)
-            arrays = []
-            for c, z in enumerate(chans):
-                value, weight, var, high, low, finite = _channel_arrays(z, m, c)
-                if finite is None:
-                    finite = np.ones(z.shape, bool)
-                if dy or dx:
-                    value = _shift(value, dy, dx, a - y0, h)
-                    weight = _shift(weight, dy, dx, a - y0, h)
-                    var = _shift(var, dy, dx, a - y0, h)
-                    high = _shift(high, dy, dx, a - y0, h).astype(bool)
-                    low = _shift(low, dy, dx, a - y0, h).astype(bool)
-                    finite = _shift(finite, dy, dx, a - y0, h).astype(bool)
-                arrays.append((value, weight, var, high, low, finite))
+                arrays = []
+                for c, z in enumerate(src.channels(y0, y1)):
+                    value, weight, var, high, low, finite = _channel_arrays(z, m, c)
+                    if finite is None:
+                        finite = np.ones(z.shape, bool)
+                    arrays.append((value, weight, var, high, low, finite))
             per_frame.append(arrays)
             for c, (value, weight, var, _, _, finite) in enumerate(arrays):
                 num[c] += weight * value
@@ -391,8 +542,19 @@ def merge_strips(
                 if q is not None:
                     q[c] += weight * weight * var
                 any_finite[c] |= finite
+            if shared:
+                w = np.minimum(np.minimum(arrays[0][1], arrays[1][1]), arrays[2][1])
+                ww = w * w
+                s_den += w
+                for c, (value, _, var, *_rest) in enumerate(arrays):
+                    s_num[c] += w * value
+                    s_q[c] += ww * var
         out = num / np.maximum(den, tiny)
         var_out = q / np.maximum(den * den, tiny) if q is not None else 1.0 / np.maximum(den, tiny)
+        if shared:
+            some = s_den > 0
+            out = np.where(some, s_num / np.maximum(s_den, tiny), out)
+            var_out = np.where(some, s_q / np.maximum(s_den * s_den, tiny), var_out)
         f = np.zeros((h, W), np.uint8)
         empty = den <= 0
         if empty.any():

@@ -8,10 +8,16 @@ directory (frames plus exposures from its journal) plugs in there as another res
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
 
+from rig.cli.outputs import (
+    check_display_output,
+    check_hdr_output,
+    check_writable_dir,
+    tone_mapped,
+)
 from rig.errors import ConfigError, DataError
 
 
@@ -25,6 +31,7 @@ def _merge_session(
     half: bool,
     confidence: bool,
     as_json: bool = False,
+    preview: Path | None = None,
 ) -> None:
     """Merge every bracket of a capture session; exposures come from its journal.
 
@@ -48,13 +55,20 @@ def _merge_session(
         exr = path.suffix.lower() in (".exr", ".tif", ".tiff")
         write_image(path, result.radiance, half=half,
                     confidence=result.confidence if confidence and exr else None)  # fmt: skip
+        if preview is not None:
+            shown = preview if len(brackets) == 1 else preview.with_name(
+                f"{preview.stem}_{position}{preview.suffix}")  # fmt: skip
+            write_image(shown, tone_mapped(result.radiance))
         times = ", ".join(format_time(f.exposure.exposure_time) for f in frames)
+        if result.info.get("response_fallback"):
+            typer.echo(f"warning: {position}: response: {result.info['response_fallback']}",
+                       err=True)  # fmt: skip
         if as_json:
             _echo_json({"position": position, "output": str(path), "frames": len(frames),
                         "times": [str(f.exposure.exposure_time) for f in frames],
                         **_result_json(result)})  # fmt: skip
         else:
-            typer.echo(f"{position}: merged {len(frames)} frames ({times}) -> {path}")
+            typer.echo(f"{position}: merged {len(frames)} frames ({times} s) -> {path}")
 
 
 def _echo_json(doc: dict) -> None:
@@ -79,9 +93,16 @@ def _result_json(result) -> dict:
     }
 
 
-def _bracket_inputs(images: list[Path], times: str | None) -> tuple[list[Path], list[float]]:
-    """Frame paths and exposure times from the arguments (EXIF, list file or --times)."""
-    from pipeline.io import read_image, read_raw, resolve_times
+def _bracket_inputs(
+    images: list[Path], times: str | None
+) -> tuple[list[Path], list[float], list[Any]]:
+    """Frame paths, exposure times (EXIF, list file or --times) and what was read.
+
+    Nothing is decoded twice: LDR and float frames give their metadata from the file
+    header (``pipeline.io.read_meta``); raw frames are read once here and returned
+    (the third list holds an ``ImageMeta`` or a ``RawFrame`` per frame).
+    """
+    from pipeline.io import read_meta, read_raw, resolve_times
     from pipeline.io.raw import is_raw
 
     if not images:
@@ -94,13 +115,30 @@ def _bracket_inputs(images: list[Path], times: str | None) -> tuple[list[Path], 
             )
         if not p.is_file():
             raise ConfigError(f"{p}: no such file")
-    exif: list[float | None] = []
-    for p in images:
-        if is_raw(p):
-            exif.append(read_raw(p).exposure_time)
-        else:
-            exif.append(read_image(p)[1].exposure_time)
-    return images, resolve_times(images, times, exif)
+    read = [read_raw(p) if is_raw(p) else read_meta(p) for p in images]
+    exif = [r.exposure_time for r in read]
+    return images, resolve_times(images, times, exif), read
+
+
+def _decode_all(paths: list[Path], metas: list[Any]) -> list[Any]:
+    """Every frame's samples, decoded once, two at a time where there are two cores.
+
+    Integer files give their code values (uint8 / uint16), float files linear values.
+    """
+    import os
+    from concurrent.futures import ThreadPoolExecutor
+
+    from pipeline.io import read_codes, read_image
+
+    def one(item):
+        path, meta = item
+        return read_image(path)[0] if meta.is_float else read_codes(path)[0]
+
+    workers = max(1, min(len(paths), os.cpu_count() or 1))
+    if workers == 1:
+        return [one(item) for item in zip(paths, metas, strict=True)]
+    with ThreadPoolExecutor(workers) as pool:  # the decoders release the GIL
+        return list(pool.map(one, zip(paths, metas, strict=True)))
 
 
 def _load_ldr(paths: list[Path]):
@@ -138,7 +176,10 @@ def merge_command(
         list[Path],
         typer.Argument(help="Bracketed frames (JPEG/PNG/TIFF or raw), or one capture session."),
     ],
-    output: Annotated[Path, typer.Option("-o", "--output", help="Output .exr, .hdr or .tif.")],
+    output: Annotated[
+        Path,
+        typer.Option("-o", "--output", help="Output HDR image: .exr, .hdr or .tif (float)."),
+    ],
     times: Annotated[
         str | None,
         typer.Option("--times", help="Exposure list file, or times like '1/250,1/60,1/15'."),
@@ -161,66 +202,74 @@ def merge_command(
         bool,
         typer.Option("--json", help="Print the result as JSON (one line per output) on stdout."),
     ] = False,
+    preview: Annotated[
+        Path | None,
+        typer.Option("--preview", help="Also write a tone-mapped preview (PNG or JPEG)."),
+    ] = None,
 ) -> None:
     """Merge a bracket into one HDR image.
 
     Example: rig merge IMG_0001.JPG IMG_0002.JPG IMG_0003.JPG -o merged.exr (or: rig merge
     SHOOT1 -o SHOOT1.exr, a capture session: exposures from its journal)
     """
+    _check_sampling(sampling)
+    check_hdr_output(output, "-o", preview="--preview")
+    check_writable_dir(output, "-o")
+    if preview is not None:
+        check_display_output(preview, "--preview")
+        check_writable_dir(preview, "--preview")
+    if ghost_mask is not None:
+        check_writable_dir(ghost_mask, "--ghost-mask")
     import numpy as np
 
-    _check_sampling(sampling)
-    from pipeline.io import ImageMeta, read_raw, write_image
+    from pipeline.io import ImageMeta, write_image
     from pipeline.io.raw import is_raw
     from pipeline.merge import FLAG_NAMES, merge, merge_raw
     from pipeline.response import load_response
 
     if len(images) == 1 and (images[0] / "session.json").is_file():
         _merge_session(images[0], output, weights=weights, align=align, deghost=deghost,
-                       half=half, confidence=confidence, as_json=as_json)  # fmt: skip
+                       half=half, confidence=confidence, as_json=as_json,
+                       preview=preview)  # fmt: skip
         return
-    paths, t = _bracket_inputs(list(images), times)
+    paths, t, read = _bracket_inputs(list(images), times)
     raw_flags = {is_raw(p) for p in paths}
     if len(raw_flags) != 1:
         raise ConfigError("mix of raw and non-raw frames: merge one kind at a time")
     if raw_flags == {True}:
-        raws = [read_raw(p) for p in paths]
-        result = merge_raw(raws, t, weights=weights, align=align, deghost=deghost)
-        meta = ImageMeta(make=raws[0].make, model=raws[0].model, iso=raws[0].iso,
-                         f_number=raws[0].f_number,
+        result = merge_raw(read, t, weights=weights, align=align, deghost=deghost)
+        meta = ImageMeta(make=read[0].make, model=read[0].model, iso=read[0].iso,
+                         f_number=read[0].f_number,
                          chromaticities=result.info.get("chromaticities"))  # fmt: skip
     else:
-        from pipeline.io import read_image as _read
-        from pipeline.merge import FileSource
-        from pipeline.response import recover_response
+        if len({m.is_float for m in read}) != 1:
+            raise ConfigError("mix of float (HDR) and integer frames: merge one kind at a time")
+        frames = _decode_all(paths, read)
+        curve = response if response in ("auto", "linear") else load_response(response)
+        if curve == "auto" and not read[0].is_float and sampling != "histogram":
+            from pipeline.response import recover_response
 
-        metas = [_read(p)[1] for p in paths]
-        if response == "auto" and not metas[0].is_float:
-            # The response needs samples, not whole frames: recover it from a 2x
-            # decimated copy, then stream the full-resolution merge from the files.
-            # (Histogram samples are counted over every pixel: no decimation needed.)
-            frames, _ = _load_ldr(paths)
-            step = 1 if sampling == "histogram" else 2
-            curve = recover_response([f[::step, ::step] for f in frames], t, sampling=sampling)
-            del frames
-        else:
-            curve = response if response in ("auto", "linear") else load_response(response)
-        sources = [FileSource(p) for p in paths]
-        try:
-            result = merge(sources, t, response=curve, weights=weights, align=align,
-                           deghost=deghost)  # fmt: skip
-        finally:
-            for src in sources:
-                src.close()
-        m0 = metas[0]
+            # Pixel samples need no full resolution: a 2x decimated copy is enough.
+            curve = recover_response([f[::2, ::2] for f in frames], t, sampling=sampling)
+        result = merge(frames, t, response=curve, weights=weights, align=align,
+                       deghost=deghost)  # fmt: skip
+        del frames
+        m0 = read[0]
         meta = ImageMeta(make=m0.make, model=m0.model, iso=m0.iso, f_number=m0.f_number)
+    if not np.isfinite(result.radiance).all():  # defensive: the merge guarantees this
+        raise DataError("merge produced non-finite values")
+    # Everything is computed and checked first; each file goes to a temporary name and
+    # is renamed into place complete (write_image).
+    shown = tone_mapped(result.radiance) if preview is not None else None
     write_image(output, result.radiance, meta=meta, half=half,
                 confidence=result.confidence if confidence and output.suffix.lower() in (
                     ".exr", ".tif", ".tiff") else None)  # fmt: skip
     if ghost_mask is not None:
         write_image(ghost_mask, result.ghost_mask)
-    if not np.isfinite(result.radiance).all():  # defensive: the merge guarantees this
-        raise DataError("merge produced non-finite values")
+    if shown is not None:
+        write_image(preview, shown)
+    if result.info.get("response_fallback"):
+        typer.echo(f"warning: response: {result.info['response_fallback']}", err=True)
     if as_json:
         _echo_json({"output": str(output), "frames": len(paths), "times": [float(x) for x in t],
                     "weights": weights, **_result_json(result)})  # fmt: skip
@@ -239,6 +288,8 @@ def merge_command(
         "alignment: " + (f"applied ({'; '.join(moved)})" if moved else "no shift detected")
         + "; motion: " + ("found" if result.info.get("motion_found") else "none")
     )  # fmt: skip
+    if preview is not None:
+        typer.echo(f"preview (tone-mapped, reinhard-global) -> {preview}")
 
 
 def response_command(
@@ -264,17 +315,20 @@ def response_command(
     _check_sampling(sampling)
     from pipeline.response import heldout_error, recover_response, save_response
 
-    paths, t = _bracket_inputs(list(images), times)
+    paths, t, _ = _bracket_inputs(list(images), times)
     frames, metas = _load_ldr(paths)
     if any(m.is_float for m in metas):
         raise ConfigError("response recovery needs 8- or 16-bit frames (float data is linear)")
     curve = recover_response(frames, t, method=method, sampling=sampling)
     save_response(output, curve)
     err = heldout_error(curve, frames, t)
+    shared = " (one curve for every channel)" if curve.info.get("channels") == "shared" else ""
     typer.echo(
-        f"{curve.method}: {curve.codes.size} codes x {curve.channels} channels -> {output}; "
-        f"re-exposure error {err:.2f} codes"
+        f"{curve.method}{shared}: {curve.codes.size} codes x {curve.channels} channels -> "
+        f"{output}; re-exposure error {err:.2f} codes"
     )
+    if curve.info.get("fallback"):
+        typer.echo(f"warning: {curve.info['fallback']}", err=True)
     if plot is not None:
         import matplotlib
 
@@ -288,8 +342,15 @@ def response_command(
         ax.set_ylabel("code value")
         ax.set_title(f"{curve.method} response")
         fig.tight_layout()
-        fig.savefig(plot, dpi=100)
-        plt.close(fig)
+        import os
+
+        tmp = plot.with_name(f".{plot.name}.tmp{plot.suffix}")
+        try:
+            fig.savefig(tmp, dpi=100)
+            os.replace(tmp, plot)
+        finally:
+            plt.close(fig)
+            tmp.unlink(missing_ok=True)
 
 
 def register(app: typer.Typer, sim: typer.Typer) -> None:
