@@ -171,11 +171,12 @@ def _response_png(session: Session, truth: Any = None) -> tuple[bytes | None, li
     """Recover a response from each JPEG bracket and plot it, one line style per view.
 
     Each channel of Debevec & Malik's solution is known up to its own scale; the
-    pipeline fixes it at the middle code (128), which a dark bracket may never reach,
-    so the channels' offsets there are extrapolation, not data. The plot draws every
-    channel through 0 at one code that all channels observed, where their relation
-    is measured. With a simulator's truth for an sRGB body, the standard sRGB curve
-    (IEC 61966-2-1) is drawn dashed, through the same point.
+    solvers fix it at the middle code (128), which a dark bracket may never reach, and
+    the pipeline then re-anchors the channels at a code every channel observed
+    (:func:`pipeline.response.anchor_channels`). The plot draws every channel through
+    0 at one code that all channels observed, where their relation is measured. With a
+    simulator's truth for an sRGB body, the standard sRGB curve (IEC 61966-2-1) is
+    drawn dashed, through the same point.
     """
     import cv2
     import matplotlib
@@ -214,7 +215,11 @@ def _response_png(session: Session, truth: Any = None) -> tuple[bytes | None, li
         if ref is not None:
             mid = len(curve.codes) // 2
             at = f"; channels drawn through 0 at code {int(curve.codes[ref])}"
-            if spread > 0.25 and not known[mid].all():
+            anchor = curve.info.get("anchor")
+            if isinstance(anchor, (int, float)):  # the pipeline's scale is set by the data
+                at += f" (the merge anchors the channels at code {anchor:g}, seen in each"
+                at += f"; {spread:.2f} stops apart there)" if spread > 0.05 else ")"
+            elif spread > 0.25 and not known[mid].all():
                 at += (
                     f": anchored at the middle code {int(curve.codes[mid])}, which the bracket "
                     f"never reached, they sat {spread:.1f} stops apart (an extrapolation, "

@@ -98,9 +98,13 @@ def test_log_lines_and_the_compile_notice_without_a_terminal():
 def test_a_first_run_compile_says_so_on_the_stage_line(session, tmp_path):
     env = {k: v for k, v in os.environ.items() if k not in ("NUMBA_CACHE_DIR",)}
     env["HDRIG_CACHE_DIR"] = str(tmp_path / "fresh-cache")
-    r = _rig("report", str(session), "--process", env=env)
+    import shutil
+
+    fresh = tmp_path / "b"  # nothing processed yet: an earlier run's outputs would be reused
+    shutil.copytree(session, fresh, ignore=shutil.ignore_patterns("derived"))
+    r = _rig("report", str(fresh), "--process", env=env)
     assert r.returncode == 0, r.stderr
-    assert f"merge: {COMPILING}" in r.stderr.splitlines()
+    assert f"merge: {COMPILING}" in r.stderr.splitlines(), r.stderr
 
 
 @pytest.mark.slow

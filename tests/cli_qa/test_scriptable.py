@@ -245,7 +245,11 @@ def test_frame_check_needs_no_flag_to_check_a_probe():
 
 
 def test_third_party_warnings_do_not_reach_the_terminal(tmp_path):
-    """All-white frames make scipy warn (FutureWarning, MatrixRankWarning): one note."""
+    """All-white frames cannot constrain a response: one line saying what ran instead.
+
+    (They used to reach scipy's sparse solver, which warned MatrixRankWarning; the
+    response now refuses too few code levels before solving, and names its fallback.)
+    """
     import cv2
 
     frames = []
@@ -257,11 +261,28 @@ def test_third_party_warnings_do_not_reach_the_terminal(tmp_path):
              "--sampling", "pixels", "--method", "debevec1997")  # fmt: skip
     assert r.returncode == 0, r.stderr
     assert "Warning" not in r.stderr and ".py:" not in r.stderr, r.stderr
-    assert r.stderr.count("note: a least-squares solve had too little independent data") == 1
-    debug = _rig("response", *frames, "--times", "1/100,1/25", "-o", str(tmp_path / "r.csv"),
-                 "--sampling", "pixels", "--method", "debevec1997",
-                 env={"RIG_DEBUG": "1"})  # fmt: skip
-    assert "rig.warnings: MatrixRankWarning" in debug.stderr  # logged, for who asks
+    (line,) = r.stderr.splitlines()
+    assert line.startswith("warning: ") and "the sRGB curve was used" in line
+
+
+def test_a_third_party_warning_is_one_note_and_a_log_record(capsys, caplog):
+    import logging
+
+    from rig.cli import main as cli_main
+
+    class MatrixRankWarning(UserWarning):  # as scipy.sparse.linalg names it
+        pass
+
+    MatrixRankWarning.__module__ = "scipy.sparse.linalg._dsolve.linsolve"
+    cli_main._notes_shown.clear()
+    with caplog.at_level(logging.INFO, logger="rig.warnings"):
+        for _ in range(2):
+            cli_main.show_warning(MatrixRankWarning("Matrix is exactly singular"),
+                                  MatrixRankWarning, "/site-packages/scipy/x.py", 7)  # fmt: skip
+    err = capsys.readouterr().err
+    assert err.count("note: a least-squares solve had too little independent data") == 1
+    assert "Warning" not in err and ".py:" not in err
+    assert "MatrixRankWarning: Matrix is exactly singular" in caplog.text  # for who asks
 
 
 def test_own_warnings_print_as_one_line(capsys):

@@ -56,7 +56,7 @@ def test_report_is_self_contained(probe_session: Path) -> None:
         assert heading in page
     assert page.count("data:image/png;base64,") >= 2 * 3 + 2 + 2 + 1
     stages = json.loads((probe_session / "derived" / "stages.json").read_text())
-    assert [s["name"] for s in stages] == ["merge", "probe", "previews", "report"]
+    assert [s["name"] for s in stages] == ["merge", "probe", "previews", "viewer", "report"]
 
 
 @pytest.mark.slow

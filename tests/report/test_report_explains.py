@@ -99,9 +99,10 @@ def test_histograms_have_axes_and_clipping(page):
 
 
 def test_response_channels_are_aligned_and_explained(page, session):
-    """The ~3-5 stops between channels were the middle-code anchor, unobserved here."""
-    assert re.search(r"channels drawn through 0 at code \d+: anchored at the middle code 128, "
-                     r"which the bracket never reached", page)  # fmt: skip
+    """The channels are drawn through one observed code, where the merge anchors them."""
+    assert re.search(r"channels drawn through 0 at code \d+ \(the merge anchors the channels "
+                     r"at code \d+, seen in each", page)  # fmt: skip
+    assert "which the bracket never reached" not in page
     assert "sRGB (IEC 61966-2-1)" in page  # the truth curve, from the standard
 
 
@@ -116,7 +117,8 @@ def test_aligned_channels_agree_with_each_other_and_with_srgb(session):
     stack = [cv2.imread(str(f.file(".jpg")), cv2.IMREAD_COLOR)[..., ::-1] for f in frames]
     curve = recover_response(stack, [float(f.exposure.exposure_time) for f in frames])
     logs, known, ref, spread = aligned_response(curve)
-    assert spread > 1.0  # as the pipeline anchors them: stops apart
+    # the pipeline anchors the channels where the data is (was: stops apart, at code 128)
+    assert curve.info["anchor"] != 128 and spread < 0.5
     both = known.all(axis=1)
     codes = np.flatnonzero(both & (np.arange(len(both)) > 4))
     assert len(codes) > 10
@@ -227,14 +229,6 @@ def test_the_report_in_headless_chromium(session, failed, tmp_path_factory):
     assert (shots / "report_full.png").stat().st_size > 10_000
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="pipeline.response anchors each channel at the middle code (128) even when no "
-    "frame reached it, so merging JPEGs of a dark bracket gives each channel an arbitrary "
-    "scale: a colour cast (about -1.3 and +2.7 stops, R and B against G, on this probe). "
-    "The fix belongs in pipeline.response (anchor at a code every channel observed, as "
-    "rig.report.aligned_response does for the plot); this test then passes.",
-)
 def test_a_jpeg_merge_of_a_dark_bracket_keeps_its_colour(session):
     from pipeline.io import read_codes
     from pipeline.merge import merge

@@ -35,7 +35,7 @@ def _rig(*args: str) -> subprocess.CompletedProcess[str]:
 def test_merge_a_session_uses_its_journal(bracket_session: Path, tmp_path: Path) -> None:
     r = _rig("merge", str(bracket_session), "-o", str(tmp_path / "m.exr"))
     assert r.returncode == 0, r.stderr
-    assert "here: merged 3 frames (1/2000, 1/250, 1/30)" in r.stdout
+    assert "here: merged 3 frames (1/2000, 1/250, 1/30 s)" in r.stdout
     image, _ = read_image(tmp_path / "m.exr")
     assert image.shape[:2] == (80, 120) and np.isfinite(image).all()
 

@@ -234,9 +234,9 @@ def format_exposure_time(t: Any) -> str:
     """An exposure time as photographers write it: ``1/160``, ``1/4``, ``0.8"``, ``2"``.
 
     A time within :data:`MARK_TOLERANCE_STOPS` of a marked shutter speed is shown as
-    that mark (ExposureTime 62, i.e. 6.2 ms, is the body's 1/160); any other time
-    below 0.3 s as ``1/N`` with N rounded, longer ones in seconds with the seconds mark
-    (``45"``). Names (``bulb``) are shown as they are. The exact value is never lost:
+    that mark (ExposureTime 62, i.e. 6.2 ms, is the body's 1/160); an exact unit
+    fraction as itself (``1/3``); any other time below 0.3 s as ``1/N`` with N
+    rounded, longer ones in seconds with the seconds mark (``45"``). Names (``bulb``) are shown as they are. The exact value is never lost:
     this is display only.
     """
     if isinstance(t, int) and not isinstance(t, bool):
@@ -249,6 +249,8 @@ def format_exposure_time(t: Any) -> str:
     mark, label = min(_MARKED, key=lambda m: abs(m[0] - x))
     if abs(mark - x) <= MARK_TOLERANCE_STOPS:
         return label if "/" in label else f'{label}"'
+    if t.numerator == 1 and t.denominator < 10**7:
+        return f"1/{t.denominator}"
     if t < Fraction(3, 10):
         inverse = 1 / t
         return f"1/{round(inverse)}" if inverse < 10**7 else f"1/{float(inverse):.3g}"
