@@ -1,6 +1,6 @@
 """The capture directory and its append-only journal.
 
-Layout (DESIGN.md)::
+Layout (``docs/design.md``, "The capture directory")::
 
     SESSION/
       session.json        plan, rig profile, devices, software versions

@@ -1,7 +1,7 @@
 """Processing stages on a capture directory: merge, probe, previews.
 
-Each stage reads what the one before wrote (DESIGN.md data flow) and can be rerun
-alone; all of them write under ``SESSION/derived/`` and describe themselves in
+Each stage reads what the one before wrote (``docs/design.md``, "Data flow") and can be
+rerun alone; all of them write under ``SESSION/derived/`` and describe themselves in
 ``derived/stages.json`` (time, outputs, error against truth where known), which the
 report reads.
 

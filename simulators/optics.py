@@ -1,12 +1,13 @@
 """Camera geometry and the light a lens gathers: a perspective pinhole at the rig pose.
 
-Conventions (DESIGN.md, :mod:`simulators.world`): world right-handed, +Y up. At azimuth
-0 the camera's centre of projection sits at ``(0, 0, distance_mm)`` looking along -Z
-at the origin, image right = +X, image up = +Y. Azimuth ``a`` rotates the camera about
-+Y (counter-clockwise seen from above): position ``R_y(a) (0, 0, d)`` with
+Conventions (``docs/design.md``, "World axes and azimuth"; :mod:`simulators.world`):
+world right-handed, +Y up. At azimuth 0 the camera's centre of projection sits at
+``(0, 0, distance_mm)`` looking along -Z at the origin, image right = +X, image up =
++Y. Azimuth ``a`` rotates the camera about +Y (counter-clockwise seen from above):
+position ``R_y(a) (0, 0, d)`` with
 ``R_y(a) = [[cos a, 0, sin a], [0, 1, 0], [-sin a, 0, cos a]]``. The gantry moves the
-camera without turning it: ``x_mm`` along image right, ``y_mm`` along image up,
-``z_mm`` along the optical axis toward the scene.
+camera without turning it: ``x_mm`` along image right,
+``y_mm`` along image up, ``z_mm`` along the optical axis toward the scene.
 
 Pixel ``(row i, column j)`` has its centre at image coordinates ``(j + 0.5, i + 0.5)``;
 the principal point is the image centre ``(W/2, H/2)`` plus an optional offset in

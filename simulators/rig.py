@@ -1,14 +1,15 @@
 """One simulated rig: a PTP/IP camera and a GRBL controller that share one world.
 
-``rig sim camera`` and ``rig sim motion`` started apart hold two worlds: the camera never
-sees the turntable turn, so both probe views are the same picture and a light-field
-grid has identical views. :class:`SimulatedRig` serves one :class:`~simulators.world.World`
-to both devices (DESIGN.md, "One World object holds the scene and the rig pose"): the
-GRBL simulator writes the pose as its axes move (:mod:`simulators.grbl.firmware`), the
-camera renders from that pose when its shutter opens (:mod:`simulators.camera_source`),
-exactly as the in-process ``sim:`` + ``sim://grbl`` pair of ``rig demo`` does, but over
-the transports real hardware uses: PTP/IP on TCP (:mod:`simulators.ptp.ptpip`, CIPA
-DC-005) and a pseudo-terminal that pyserial opens as a tty (:mod:`simulators.grbl.serve`).
+``rig sim camera`` and ``rig sim motion`` started apart hold two worlds: the camera
+never sees the turntable turn, so both probe views are the same picture and a
+light-field grid has identical views. :class:`SimulatedRig` serves one
+:class:`~simulators.world.World` to both devices (``docs/design.md``, "Seams": one world
+holds the scene and the rig pose): the GRBL simulator writes the pose as its axes move
+(:mod:`simulators.grbl.firmware`), the camera renders from that pose when its shutter
+opens (:mod:`simulators.camera_source`), exactly as the in-process ``sim:`` +
+``sim://grbl`` pair of ``rig demo`` does, but over the transports real hardware uses:
+PTP/IP on TCP (:mod:`simulators.ptp.ptpip`, CIPA DC-005) and a pseudo-terminal that
+pyserial opens as a tty (:mod:`simulators.grbl.serve`).
 
 The body starts set to RAW + JPEG, as a photographer sets it for bracketing
 (:data:`RAW_PLUS_JPEG`: the values each body's own property table takes, per

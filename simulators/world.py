@@ -4,10 +4,11 @@ The motion simulator writes the rig pose as its axes move; the camera simulator 
 the pose when it exposes and renders the scene from there. Both hold the same
 :class:`World`, which is how a turntable move shows up in the next frame.
 
-Conventions (DESIGN.md): right-handed, +Y up; at azimuth 0 the camera sits on +Z
-looking along -Z at the origin; azimuth turns the camera about +Y, counter-clockwise
-seen from above. Gantry ``x_mm``/``y_mm`` translate the camera in its own image plane
-(x to the camera's right, y up), ``z_mm`` along its optical axis toward the scene.
+Conventions (``docs/design.md``, "World axes and azimuth"): right-handed, +Y up; at
+azimuth 0 the camera sits on +Z looking along -Z at the origin; azimuth turns the camera
+about +Y, counter-clockwise seen from above. Gantry ``x_mm``/``y_mm`` translate the
+camera in its own image plane (x to the camera's right, y up), ``z_mm`` along its
+optical axis toward the scene.
 """
 
 from __future__ import annotations

@@ -2,7 +2,7 @@
 
 All maps are functions between unit world directions and continuous pixel
 coordinates. The world is right-handed with +Y up; at azimuth 0 the camera sits on +Z
-looking along -Z (DESIGN.md, "Conventions").
+looking along -Z (``docs/design.md``, "Conventions", describes these for users).
 
 Pixel coordinates
     ``x`` grows to the right and ``y`` downwards; pixel ``(col, row)`` has its centre at

@@ -3,8 +3,9 @@
 Each view fails in two places of its own: around its camera direction (the camera,
 lens and tripod reflected in the ball) and toward the rim (directions behind the ball
 are smeared into a thin ring, and a cone of ``alpha_max`` is not seen at all). Views
-90 degrees apart see each other's bad zones well (REFERENCES.md). The merge, with no
-hand-made masks:
+90 degrees apart see each other's bad zones well (the probes of Debevec's Light Probe
+Image Gallery combine two ball views 90 degrees apart; ``docs/design.md``, "Mirror ball
+and angular map"). The merge, with no hand-made masks:
 
 1. **Sampling-quality weights** per view and direction, from ``theta`` (the angle from
    that view's camera direction): the ball's radial resolution ``cos(theta / 2)``

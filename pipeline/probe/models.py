@@ -15,7 +15,8 @@ direction back toward the camera:
     sphere at ``t = D cos(alpha) - sqrt(a^2 - D^2 sin^2(alpha))``, the normal is
     ``n = (t r - C) / a`` and the reflected direction ``d = r - 2 (r . n) n``
     (mirror reflection). The rim reflects ``theta = pi - alpha_max``: a cone of half
-    angle ``alpha_max`` behind the ball is never seen (REFERENCES.md).
+    angle ``alpha_max`` behind the ball is never seen (the tangent rays from the pinhole
+    touch the sphere at ``sin(alpha_max) = a / D``).
 
 ``choose_model`` keeps the orthographic model when it departs from the perspective one
 by less than a tolerance over the part of the ball that is used, and says which.

@@ -1,8 +1,8 @@
 """HDR environments at infinity: an analytic sun-and-sky, or a user's lat-long map.
 
 An environment is a radiance function of direction only, ``L(omega)``, and also a
-scene (a camera pointed at it sees the sky). Lat-long convention (DESIGN.md):
-``u = 0.5 + atan2(x, -z) / (2 pi)``, ``v = acos(y) / pi``; pixel ``(i, j)`` of a W x H
+scene (a camera pointed at it sees the sky). Lat-long convention (``docs/design.md``,
+"Lat-long"): ``u = 0.5 + atan2(x, -z) / (2 pi)``, ``v = acos(y) / pi``; pixel ``(i, j)`` of a W x H
 map has its centre at ``u = (j + 0.5) / W``, ``v = (i + 0.5) / H``; the image centre is
 -Z. Azimuths of the sun are measured from -Z toward +X, so they grow with ``u``.
 """
@@ -47,7 +47,7 @@ class LatLongTexture:
     Parameters
     ----------
     image : ndarray, (H, W, C) float32, C <= 4
-        Lat-long image in the DESIGN.md convention.
+        Lat-long image in hdrig's convention (``docs/design.md``, "Lat-long").
     """
 
     #: map width for remap (maps are reshaped to rows of this many samples)
@@ -331,7 +331,7 @@ class EnvironmentMap(Environment):
     Parameters
     ----------
     image : ndarray, (H, W, 3) or (H, W)
-        Lat-long radiance in the DESIGN.md convention (centre = -Z).
+        Lat-long radiance in hdrig's convention (``docs/design.md``, "Lat-long": centre = -Z).
     name : str
         Where it came from (shown in the truth).
     """

@@ -11,7 +11,7 @@ from pipeline.panorama import conventions as cv
 
 S2 = math.sqrt(0.5)
 
-# direction -> (u, v) on the lat-long (DESIGN.md: centre = -Z, +X at u = 0.75, top = +Y)
+# direction -> (u, v) on the lat-long (docs/design.md: centre = -Z, +X at u = 0.75, top = +Y)
 LATLONG_GOLDEN = [
     ((0, 0, -1), (0.5, 0.5)),
     ((1, 0, 0), (0.75, 0.5)),
@@ -23,7 +23,7 @@ LATLONG_GOLDEN = [
     ((0, -S2, -S2), (0.5, 0.75)),
 ]
 
-# direction -> (face, s, t), OpenGL table (REFERENCES.md)
+# direction -> (face, s, t), OpenGL table (OpenGL 4.6 core specification, table 8.19)
 CUBE_GOLDEN = [
     ((1, 0, 0), (0, 0.5, 0.5)),
     ((-1, 0, 0), (1, 0.5, 0.5)),

@@ -34,7 +34,7 @@ class DirectionEnv(Environment):
 
 
 def _mirror_ball_pixel(d, cx, cy, radius_px):
-    """Closed form (DESIGN.md): theta from +Z, r = sin(theta / 2), image y down."""
+    """Closed form (docs/design.md): theta from +Z, r = sin(theta / 2), image y down."""
     theta = np.arccos(np.clip(d[..., 2], -1, 1))
     phi = np.arctan2(d[..., 1], d[..., 0])
     r = np.sin(theta / 2) * radius_px

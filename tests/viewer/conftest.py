@@ -18,7 +18,7 @@ from tests.support import require_module, require_tool
 
 
 def sky_latlong(width: int = 128, sun: float = 2000.0) -> np.ndarray:
-    """A lat-long sky written from the DESIGN.md convention alone (not the pipeline's code).
+    """A lat-long sky written from the docs/design.md convention alone (not the pipeline's code).
 
     u = 0.5 + atan2(x, -z) / (2 pi), v = acos(y) / pi. Blue above the horizon, brighter
     toward it; a brown ground; a red wall toward +X and a green one toward -X near the

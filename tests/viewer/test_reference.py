@@ -18,7 +18,7 @@ W, H = 96, 64
 
 
 def _patch_latlong(direction, colour, width: int = 128, radius_deg: float = 12.0) -> np.ndarray:
-    """A dim grey lat-long with one bright patch around ``direction`` (DESIGN.md mapping)."""
+    """A dim grey lat-long with one bright patch around ``direction`` (docs/design.md mapping)."""
     h = width // 2
     u = (np.arange(width) + 0.5) / width
     v = (np.arange(h) + 0.5) / h
