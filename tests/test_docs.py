@@ -131,14 +131,14 @@ def test_scripting_md_blocks_run(tmp_path: Path, capsys: pytest.CaptureFixture[s
     assert (tmp_path / "ring" / "derived" / "process.jsonl").is_file()
 
 
-#: product files: code, examples and user docs that ship in the repository
+#: product files: code, examples, user docs and project files that ship in the repository
 _PRODUCT = ("rig", "drivers", "pipeline", "simulators", "bench", "examples", "docs")
 _TEXT = {".py", ".md", ".toml", ".txt", ".html", ".js", ".glsl", ".csv", ".json", ".rst"}
 _NOTES = re.compile(r"DESIGN\.md|REFERENCES\.md|STYLE\.md|\.\./shared")
 
 
 def _product_files() -> list[Path]:
-    files = [ROOT / "README.md"]
+    files = [ROOT / name for name in ("README.md", "CONTRIBUTING.md", "pyproject.toml")]
     for top in _PRODUCT:
         files += [
             p
