@@ -236,8 +236,8 @@ def format_exposure_time(t: Any) -> str:
     A time within :data:`MARK_TOLERANCE_STOPS` of a marked shutter speed is shown as
     that mark (ExposureTime 62, i.e. 6.2 ms, is the body's 1/160); an exact unit
     fraction as itself (``1/3``); any other time below 0.3 s as ``1/N`` with N
-    rounded, longer ones in seconds with the seconds mark (``45"``). Names (``bulb``) are shown as they are. The exact value is never lost:
-    this is display only.
+    rounded, longer ones in seconds with the seconds mark (``45"``). Names (``bulb``) are
+    shown as they are. The exact value is never lost: this is display only.
     """
     if isinstance(t, int) and not isinstance(t, bool):
         t = Fraction(t)
