@@ -45,7 +45,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from pipeline.lightfield import fourier_slice_stack, shift_add_stack
 from pipeline.lightfield._geometry import plan_views
-from pipeline.lightfield.cost import measured_costs, predict
+from pipeline.lightfield.cost import costs_file, measured_costs, predict, timed_costs
 from pipeline.lightfield.refocus import choose_method
 
 ALPHA_LAYERS = (0.37, -0.61)  # disparity of the two texture layers, px per view step
@@ -240,8 +240,9 @@ def auto_rows(cases, repeats: int):
     cost model's predictions and its choice are printed beside the measured times.
     """
     t0 = time.perf_counter()
-    costs = measured_costs()
-    print(f"cost model timed in {time.perf_counter() - t0:.2f} s: {costs.as_dict()}")
+    costs = timed_costs()
+    print(f"cost model timed now in {time.perf_counter() - t0:.2f} s: {costs.as_dict()}")
+    print(f"auto uses this machine's kept costs ({costs_file()}): {measured_costs().as_dict()}")
     head = (
         f"{'job':<24} {'shift-add s':>12} {'pred':>7} {'fourier s':>10} {'pred':>7} "
         f"{'faster':>14} {'auto':>14}  verdict"

@@ -14,10 +14,14 @@ costs scale differently with the grid, the image, the shift range and the depths
     (views + row groups) + P log2 P)`` (the spectra's multiply-adds per frequency, then
     one inverse FFT per depth).
 
-:func:`measured_costs` finds ``a`` and ``b`` of each method by timing the methods
-themselves on two small synthetic jobs that differ in their number of depths (once per
-process, about 0.3 s on an idle 2-core machine; the median of three runs each, so the
-costs are those of the machine as it is, busy or not). Timing the real code, not
+:func:`timed_costs` finds ``a`` and ``b`` of each method by timing the methods
+themselves on two small synthetic jobs that differ in their number of depths (about
+0.3 s on an idle 2-core machine; the median of three runs each).
+:func:`measured_costs` does that once per machine and keeps the result in the user
+cache directory (``lightfield-costs-*.json`` beside the compiled kernels): the choice
+of method then does not change from run to run, or between a serial run and a
+cluster's workers on the same machine, so processing gives the same bits (the two
+methods agree only to interpolation accuracy). Delete the file to re-time. Timing the real code, not
 primitives, keeps what the counts leave out: BLAS threading on small products, strided
 copies, Python overhead. On a 2-core machine under heavy load the Fourier method's
 small BLAS products slow down by 3-10x from one run to the next (OpenBLAS threads
@@ -28,11 +32,16 @@ the cheaper one.
 
 from __future__ import annotations
 
+import contextlib
 import functools
+import json
 import math
+import os
+import platform
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -101,8 +110,55 @@ def _solve(
     return float(a), float(b)
 
 
+#: bump when :func:`work` or :func:`timed_costs` change meaning (old cached costs retire)
+COST_MODEL_VERSION = 1
+
+
+def costs_file() -> Path:
+    """Where this machine's costs are kept (see the module docstring)."""
+    from pipeline._jit import cache_dir
+
+    key = f"{platform.machine()}-{os.cpu_count()}cpu-np{np.__version__}-v{COST_MODEL_VERSION}"
+    return cache_dir().parent / f"lightfield-costs-{key}.json"
+
+
 @functools.cache
 def measured_costs() -> Costs:
+    """Unit costs of this machine: timed once (:func:`timed_costs`), then read back.
+
+    The first process to time them writes the file (created exclusively); every process,
+    that one included, then uses what the file holds, so concurrent first runs agree.
+    """
+    path = costs_file()
+    cached = _read_costs(path)
+    if cached is not None:
+        return cached
+    costs = timed_costs()
+    with contextlib.suppress(OSError):
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+        tmp.write_text(json.dumps(costs.as_dict()))
+        try:
+            if path.exists():  # unreadable (damaged): replaced
+                os.replace(tmp, path)
+            else:
+                os.link(tmp, path)  # exclusive: never replaces what another process wrote
+        except FileExistsError:
+            pass
+        finally:
+            tmp.unlink(missing_ok=True)
+    return _read_costs(path) or costs
+
+
+def _read_costs(path: Path) -> Costs | None:
+    try:
+        data = json.loads(path.read_text())
+        return Costs(**{k: float(data[k]) for k in Costs.__dataclass_fields__})
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+
+
+def timed_costs() -> Costs:
     """Time both methods on two small jobs (2 and 10 depths) and fit their unit costs."""
     rng = np.random.default_rng(0)
     n, size = 5, 96
@@ -133,7 +189,7 @@ def predict(
 ) -> dict[str, float]:
     """Predicted seconds of each method for the job ``plan`` describes.
 
-    ``costs`` defaults to :func:`measured_costs` (timed on first use).
+    ``costs`` defaults to :func:`measured_costs` (timed once per machine).
     """
     c = costs or measured_costs()
     w = work(plan, height, width, channels, order=order)
@@ -145,4 +201,4 @@ def predict(
     }
 
 
-__all__ = ["Costs", "measured_costs", "predict", "work"]
+__all__ = ["Costs", "costs_file", "measured_costs", "predict", "timed_costs", "work"]

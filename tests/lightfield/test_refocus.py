@@ -296,3 +296,27 @@ def test_estimate_alpha_range_brackets_the_truth():
     flat = from_array(np.ones((3, 3, 64, 64, 3), np.float32))
     with pytest.raises(LightFieldOptionError, match="could not estimate"):
         estimate_alpha_range(flat)
+
+
+def test_costs_are_timed_once_per_machine_and_read_back(tmp_path, monkeypatch):
+    """The method choice must not change between runs (same bits), so costs are kept."""
+    import json
+
+    from pipeline.lightfield import cost
+
+    monkeypatch.setenv("HDRIG_CACHE_DIR", str(tmp_path))
+    cost.measured_costs.cache_clear()
+    try:
+        first = cost.measured_costs()
+        path = cost.costs_file()
+        assert path.parent == tmp_path and json.loads(path.read_text()) == first.as_dict()
+        kept = Costs(1e-9, 2e-9, 3e-9, 4e-9)  # what another process wrote first
+        path.write_text(json.dumps(kept.as_dict()))
+        cost.measured_costs.cache_clear()
+        assert cost.measured_costs() == kept
+        path.write_text("{not json")  # a damaged file is timed again, never fatal
+        cost.measured_costs.cache_clear()
+        assert cost.measured_costs().shift_add_per_depth > 0
+        assert json.loads(path.read_text())  # and the file is whole again
+    finally:
+        cost.measured_costs.cache_clear()
