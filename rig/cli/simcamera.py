@@ -115,15 +115,16 @@ def camera_command(
         raise ConfigError(f"{exc.strerror or exc}; --ptpip 127.0.0.1:0 picks a free port") from exc
     host, port = server.address
     # Ctrl-C is a clean stop from the moment the address is out: a client that reads it
-    # may interrupt before this process gets to its wait loop
+    # may interrupt before this process gets to its wait loop. The stderr line goes
+    # first: whoever has read the URL has been given the gphoto2 port too.
     try:
-        typer.echo(server.url, color=False)
         typer.echo(
             f"simulated camera {cam.vendor} {cam.model} ({personality}, scene {scene}, time "
             f"scale {time_scale:g}); "
             f"gphoto2: --port ptpip:{host}:{port}:{port} --camera 'PTP/IP Camera'; Ctrl-C stops",
             err=True,
         )
+        typer.echo(server.url, color=False)
         while True:
             time.sleep(0.5)
     except KeyboardInterrupt:

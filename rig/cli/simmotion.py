@@ -161,11 +161,11 @@ def register(app: typer.Typer, sim: typer.Typer) -> None:
             raise
         # Ctrl-C is a clean stop from the moment the address is out (see rig sim camera)
         try:
-            typer.echo(f"simulated GRBL on {where}")
             typer.echo(
                 f"GRBL 1.1, time scale {time_scale:g}; open it with --motion {where}; Ctrl-C stops",
                 err=True,
             )
+            typer.echo(f"simulated GRBL on {where}")  # after stderr's line (rig sim camera)
             threading.Event().wait()
         except KeyboardInterrupt:
             typer.echo("stopping the simulated controller", err=True)
