@@ -21,12 +21,29 @@ Scenes: ``pattern`` is the built-in test pattern scaled by exposure
 
 from __future__ import annotations
 
+import signal
 import time
 from typing import Any
 
 import typer
 
 from rig.errors import ConfigError, RigError
+
+
+def stop_on_signals() -> None:
+    """Make Ctrl-C (SIGINT) and ``kill`` (SIGTERM) stop a simulator cleanly.
+
+    A shell script that starts ``rig sim camera &`` hands it SIGINT ignored (POSIX: a
+    non-interactive shell's background jobs ignore SIGINT), and Python keeps an
+    ignored SIGINT ignored; ``kill -INT`` would then never stop it. Both signals
+    raise KeyboardInterrupt here, which the serve loop turns into a clean stop.
+    """
+
+    def interrupt(signum: int, frame: Any) -> None:
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    signal.signal(signal.SIGTERM, interrupt)
 
 
 def _frame_source(scene: str, width: int, height: int, seed: int) -> Any:
@@ -114,6 +131,7 @@ def camera_command(
         # the server's OSError carries the whole sentence; drop the "[Errno N]" prefix
         raise ConfigError(f"{exc.strerror or exc}; --ptpip 127.0.0.1:0 picks a free port") from exc
     host, port = server.address
+    stop_on_signals()
     # Ctrl-C is a clean stop from the moment the address is out: a client that reads it
     # may interrupt before this process gets to its wait loop. The stderr line goes
     # first: whoever has read the URL has been given the gphoto2 port too.

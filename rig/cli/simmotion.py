@@ -159,6 +159,9 @@ def register(app: typer.Typer, sim: typer.Typer) -> None:
         except BaseException:
             sim_.close()
             raise
+        from rig.cli.simcamera import stop_on_signals
+
+        stop_on_signals()
         # Ctrl-C is a clean stop from the moment the address is out (see rig sim camera)
         try:
             typer.echo(

@@ -139,6 +139,9 @@ def rig_command(
         "scene": scene,
         "vendor": personality,
     }
+    from rig.cli.simcamera import stop_on_signals
+
+    stop_on_signals()
     try:  # Ctrl-C is a clean stop from the moment the addresses are out
         if as_json:
             typer.echo(json.dumps(where))

@@ -4,6 +4,8 @@ import signal
 import subprocess
 import sys
 
+import pytest
+
 from drivers.ptp.ptpip_packets import InitCommandAck
 from rig.cli.main import main
 from tests.sim_ptp.conftest import PtpIpHost
@@ -95,3 +97,28 @@ def test_sim_urls_name_the_personality():
             assert cam.vendor.key == key
     with pytest.raises(ConfigError, match="unknown simulated camera 'pentax'"):
         open_camera("sim:pentax")
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_stops_cleanly_when_started_with_sigint_ignored(sig):
+    """As a shell script's `rig sim camera &` starts it: SIGINT ignored, then kill -INT."""
+
+    command = [sys.executable, "-m", "rig.cli.main", "sim", "camera", "--ptpip", "127.0.0.1:0",
+               "--time-scale", "0", "--width", "64", "--height", "48"]  # fmt: skip
+    # SIG_IGN survives exec, as it does from a shell to its background job
+    shim = "import os, signal, sys; signal.signal(signal.SIGINT, signal.SIG_IGN); "
+    shim += "os.execv(sys.argv[1], sys.argv[1:])"
+    proc = subprocess.Popen(
+        [sys.executable, "-c", shim, *command],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    try:
+        assert proc.stdout.readline().startswith("ptpip://127.0.0.1:")
+        proc.send_signal(sig)
+        _, err = proc.communicate(timeout=SUBPROCESS_TIMEOUT)
+        assert proc.returncode == 0, err
+        assert "stopping the simulated camera" in err
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
